@@ -1,0 +1,252 @@
+"""Discrete-time action models: x+ = f(x, u), cost l(x, u), and their derivatives.
+
+A model is stateless; its per-node scratch and results live in an :class:`ActionData`.
+The derivative arrays of a data object may be rebound by their owner (a
+:class:`~ddpkit.problem.ShootingProblem` binds them to views into its stacks), so a model
+always writes them in place (``data.Fx[:] = ...``) and never keeps aliases of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddpkit._checks import as_bounds
+from ddpkit.state import State
+
+#: The derivative arrays of a node, with their shapes as functions of (ndx, nu).
+DERIVATIVES = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
+
+
+class ActionData:
+    """Results of one node: ``xnext``, ``cost`` and the derivatives Fx Fu Lx Lu Lxx Lxu Luu.
+
+    ``Fx`` (ndx, ndx) and ``Fu`` (ndx, nu) are Jacobians of ``f`` in the tangent space;
+    ``Lx`` ``Lu`` the cost gradient; ``Lxx`` ``Lxu`` ``Luu`` its Hessian blocks.
+    """
+
+    def __init__(self, model: "ActionModel") -> None:
+        ndx, nu = model.state.ndx, model.nu
+        self.xnext = np.zeros(model.state.nx)
+        self.cost = 0.0
+        self.Fx = np.zeros((ndx, ndx))
+        self.Fu = np.zeros((ndx, nu))
+        self.Lx = np.zeros(ndx)
+        self.Lu = np.zeros(nu)
+        self.Lxx = np.zeros((ndx, ndx))
+        self.Lxu = np.zeros((ndx, nu))
+        self.Luu = np.zeros((nu, nu))
+
+    def bind(self, **views: np.ndarray) -> None:
+        """Replace result arrays by caller-owned views of the same shape."""
+        for name, view in views.items():
+            if view.shape != getattr(self, name).shape:
+                raise ValueError(f"{name}: view of shape {view.shape}, "
+                                 f"expected {getattr(self, name).shape}")
+            setattr(self, name, view)
+
+
+@dataclass
+class ActionBatch:
+    """The stacked results of a run of consecutive nodes that share one model.
+
+    Every array has a leading node axis: ``xnext`` (n, nx), ``cost`` (n,), ``Fx`` (n, ndx, ndx)...
+    They are views into the problem's stacks; ``datas`` are the per-node data objects.
+    """
+
+    datas: list
+    xnext: np.ndarray
+    cost: np.ndarray
+    Fx: np.ndarray
+    Fu: np.ndarray
+    Lx: np.ndarray
+    Lu: np.ndarray
+    Lxx: np.ndarray
+    Lxu: np.ndarray
+    Luu: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+
+class ActionModel:
+    """Base class of discrete-time models ``x+ = f(x, u)`` with cost ``l(x, u)``.
+
+    Subclasses implement :meth:`calc` and :meth:`calc_diff`; ``u`` is ``None`` on the
+    terminal node, where only ``cost``, ``Lx`` and ``Lxx`` are meaningful. A subclass may
+    override :meth:`calc_batch` / :meth:`calc_diff_batch` to evaluate a run of nodes at
+    once; the defaults loop over the nodes.
+    """
+
+    def __init__(self, state: State, nu: int, u_lb=None, u_ub=None) -> None:
+        if not isinstance(state, State):
+            raise ValueError(f"state: expected a ddpkit State, got {type(state).__name__}")
+        if int(nu) != nu or nu < 0:
+            raise ValueError(f"nu: expected a non-negative integer, got {nu!r}")
+        self.state = state
+        self.nu = int(nu)
+        self.u_lb, self.u_ub = as_bounds(u_lb, u_ub, self.nu)
+
+    @property
+    def has_bounds(self) -> bool:
+        """True when some control has a finite bound."""
+        return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
+
+    def create_data(self) -> ActionData:
+        """A fresh data object for one node."""
+        return ActionData(self)
+
+    def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        """Fill ``data.xnext`` (running nodes) and ``data.cost``."""
+        raise NotImplementedError
+
+    def calc_diff(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        """Fill Fx Fu Lx Lu Lxx Lxu Luu (after :meth:`calc` at the same point)."""
+        raise NotImplementedError
+
+    def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        """:meth:`calc` on every node of ``batch``; writes ``batch.cost``."""
+        for i, data in enumerate(batch.datas):
+            self.calc(data, xs[i], us[i])
+            batch.cost[i] = data.cost
+
+    def calc_diff_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        """:meth:`calc_diff` on every node of ``batch``."""
+        for i, data in enumerate(batch.datas):
+            self.calc_diff(data, xs[i], us[i])
+
+
+class NumDiff(ActionModel):
+    """The same model with every derivative computed by central finite differences.
+
+    States are perturbed on their manifold (``x ⊕ h e_i``) and next states compared in the
+    tangent space (``f(x ⊕ h e_i, u) ⊖ f(x, u)``). Hessians are second differences of the
+    cost, with a larger step because their error grows as eps / h^2.
+    """
+
+    def __init__(self, model: ActionModel, eps: float = 1e-6, eps_hessian: float = 1e-4) -> None:
+        super().__init__(model.state, model.nu, model.u_lb, model.u_ub)
+        self.model = model
+        self.eps = float(eps)
+        self.eps_hessian = float(eps_hessian)
+
+    def create_data(self) -> ActionData:
+        data = ActionData(self)
+        data.inner = self.model.create_data()
+        data.probe = self.model.create_data()
+        return data
+
+    def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        self.model.calc(data.inner, x, u)
+        if u is not None:
+            data.xnext[:] = data.inner.xnext
+        data.cost = data.inner.cost
+
+    def _eval(self, data: ActionData, x: np.ndarray, u: np.ndarray | None):
+        self.model.calc(data.probe, x, u)
+        return data.probe.xnext.copy(), data.probe.cost
+
+    def _perturbed(self, x, u, dz):
+        """(x ⊕ dz[:ndx], u + dz[ndx:])."""
+        ndx = self.state.ndx
+        xp = self.state.integrate(x, dz[:ndx])
+        up = None if u is None else u + dz[ndx:]
+        return xp, up
+
+    def calc_diff(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        self.calc(data, x, u)
+        ndx = self.state.ndx
+        nz = ndx + (0 if u is None else self.nu)
+        h = self.eps
+        grad = np.zeros(nz)
+        jac = np.zeros((ndx, nz))
+        x0 = data.inner.xnext.copy()
+        for i in range(nz):
+            dz = np.zeros(nz)
+            dz[i] = h
+            xp, cp = self._eval(data, *self._perturbed(x, u, dz))
+            xm, cm = self._eval(data, *self._perturbed(x, u, -dz))
+            grad[i] = (cp - cm) / (2 * h)
+            if u is not None:
+                jac[:, i] = (self.state.diff(x0, xp) - self.state.diff(x0, xm)) / (2 * h)
+        hess = self._hessian(data, x, u, nz)
+        data.Lx[:] = grad[:ndx]
+        data.Lxx[:] = hess[:ndx, :ndx]
+        if u is not None:
+            data.Fx[:] = jac[:, :ndx]
+            data.Fu[:] = jac[:, ndx:]
+            data.Lu[:] = grad[ndx:]
+            data.Lxu[:] = hess[:ndx, ndx:]
+            data.Luu[:] = hess[ndx:, ndx:]
+
+    def _hessian(self, data, x, u, nz) -> np.ndarray:
+        h = self.eps_hessian
+        hess = np.zeros((nz, nz))
+        for i in range(nz):
+            for j in range(i, nz):
+                total = 0.0
+                for si, sj, sign in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
+                    dz = np.zeros(nz)
+                    dz[i] += si * h
+                    dz[j] += sj * h
+                    total += sign * self._eval(data, *self._perturbed(x, u, dz))[1]
+                hess[i, j] = hess[j, i] = total / (4 * h * h)
+        return hess
+
+
+@dataclass
+class DerivativeCheck:
+    """Outcome of :func:`check_derivatives`: the relative error of each derivative."""
+
+    errors: dict
+    tolerance: dict
+
+    @property
+    def ok(self) -> bool:
+        return all(self.errors[k] <= self.tolerance[k] for k in self.errors)
+
+    def __str__(self) -> str:
+        rows = [f"{k:>4}: {v:.2e} (tol {self.tolerance[k]:.0e})" for k, v in self.errors.items()]
+        return "\n".join(rows)
+
+
+def relative_error(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b| scaled by max(1, max |b|)."""
+    if a.size == 0:
+        return 0.0
+    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+def check_derivatives(model: ActionModel, x: np.ndarray | None = None,
+                      u: np.ndarray | None = None, terminal: bool = False,
+                      hessians: bool = True, tol: float = 1e-6, tol_hessian: float = 1e-4,
+                      rng: np.random.Generator | None = None,
+                      raise_error: bool = True) -> DerivativeCheck:
+    """Compare a model's analytic derivatives with :class:`NumDiff` at (x, u).
+
+    x and u default to random points (``state.rand()`` and a standard normal u).
+    ``terminal=True`` checks the terminal node (u is None: Lx and Lxx only).
+    ``hessians=False`` skips Lxx Lxu Luu (for Gauss-Newton models, whose Hessians are
+    approximations by design). Raises AssertionError listing the errors unless
+    ``raise_error`` is False.
+    """
+    rng = np.random.default_rng() if rng is None else rng
+    x = model.state.rand(rng) if x is None else np.asarray(x, dtype=float)
+    if terminal:
+        u = None
+    elif u is None:
+        u = rng.standard_normal(model.nu)
+    analytic, numeric = model.create_data(), NumDiff(model)
+    numeric_data = numeric.create_data()
+    model.calc(analytic, x, u)
+    model.calc_diff(analytic, x, u)
+    numeric.calc_diff(numeric_data, x, u)
+    names = ["Lx"] + (["Lxx"] if hessians else [])
+    if u is not None:
+        names = ["Fx", "Fu", "Lx", "Lu"] + (["Lxx", "Lxu", "Luu"] if hessians else [])
+    errors = {n: relative_error(getattr(analytic, n), getattr(numeric_data, n)) for n in names}
+    tolerance = {n: (tol_hessian if len(n) == 3 else tol) for n in names}
+    check = DerivativeCheck(errors, tolerance)
+    if raise_error and not check.ok:
+        raise AssertionError(f"derivatives of {type(model).__name__} differ from finite "
+                             f"differences:\n{check}")
+    return check

@@ -1,0 +1,86 @@
+"""Linear-quadratic action model: x+ = A x + B u + c with a quadratic cost.
+
+    l(x, u) = 1/2 x^T Q x + x^T S u + 1/2 u^T R u + q^T x + r^T u
+
+Its derivatives are exact, its dynamics Hessian is zero, and DDP solves it in one step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ddpkit.action import ActionBatch, ActionData, ActionModel
+from ddpkit.state import StateVector
+
+
+def _matrix(value, shape, name) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return arr
+
+
+class LQModel(ActionModel):
+    """x+ = A x + B u + c, l = 1/2 x'Qx + x'Su + 1/2 u'Ru + q'x + r'u (all but A, B optional).
+
+    As a terminal model only ``Q`` and ``q`` matter: see :meth:`terminal`.
+    """
+
+    def __init__(self, A, B, Q=None, R=None, c=None, S=None, q=None, r=None,
+                 u_lb=None, u_ub=None) -> None:
+        A = np.atleast_2d(np.array(A, dtype=float))
+        n = A.shape[0]
+        B = np.array(B, dtype=float).reshape(n, -1)
+        m = B.shape[1]
+        super().__init__(StateVector(n), m, u_lb, u_ub)
+        self.A = _matrix(A, (n, n), "A")
+        self.B = _matrix(B, (n, m), "B")
+        self.c = np.zeros(n) if c is None else _matrix(c, (n,), "c")
+        self.Q = np.zeros((n, n)) if Q is None else _matrix(Q, (n, n), "Q")
+        self.R = np.zeros((m, m)) if R is None else _matrix(R, (m, m), "R")
+        self.S = np.zeros((n, m)) if S is None else _matrix(S, (n, m), "S")
+        self.q = np.zeros(n) if q is None else _matrix(q, (n,), "q")
+        self.r = np.zeros(m) if r is None else _matrix(r, (m,), "r")
+        if not np.allclose(self.Q, self.Q.T) or not np.allclose(self.R, self.R.T):
+            raise ValueError("Q, R: expected symmetric matrices")
+
+    @classmethod
+    def terminal(cls, Q, q=None) -> "LQModel":
+        """A cost-only model ``1/2 x'Qx + q'x`` for the terminal node."""
+        Q = np.atleast_2d(np.array(Q, dtype=float))
+        n = Q.shape[0]
+        return cls(np.eye(n), np.zeros((n, 0)), Q=Q, q=q)
+
+    def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        data.cost = 0.5 * x @ self.Q @ x + self.q @ x
+        if u is not None:
+            data.xnext[:] = self.A @ x + self.B @ u + self.c
+            data.cost += x @ self.S @ u + 0.5 * u @ self.R @ u + self.r @ u
+
+    def calc_diff(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        data.Lx[:] = self.Q @ x + self.q
+        data.Lxx[:] = self.Q
+        if u is not None:
+            data.Lx += self.S @ u
+            data.Fx[:] = self.A
+            data.Fu[:] = self.B
+            data.Lu[:] = self.R @ u + self.S.T @ x + self.r
+            data.Lxu[:] = self.S
+            data.Luu[:] = self.R
+
+    def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        batch.xnext[:] = xs @ self.A.T + us @ self.B.T + self.c
+        batch.cost[:] = (0.5 * np.einsum("ki,ij,kj->k", xs, self.Q, xs) + xs @ self.q
+                         + np.einsum("ki,ij,kj->k", xs, self.S, us)
+                         + 0.5 * np.einsum("ki,ij,kj->k", us, self.R, us) + us @ self.r)
+
+    def calc_diff_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        batch.Fx[:] = self.A
+        batch.Fu[:] = self.B
+        batch.Lx[:] = xs @ self.Q + us @ self.S.T + self.q
+        batch.Lu[:] = us @ self.R + xs @ self.S + self.r
+        batch.Lxx[:] = self.Q
+        batch.Lxu[:] = self.S
+        batch.Luu[:] = self.R

@@ -1,0 +1,165 @@
+"""The shooting problem: N running nodes and a terminal node, with stacked derivatives.
+
+The problem owns every node's results as arrays stacked over the horizon (``Fx`` of shape
+(N, ndx, ndx), ``Lx`` of shape (N+1, ndx), ...). Each node's :class:`ActionData` holds views
+into those stacks, so a solver reads whole arrays while models write their own node.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ddpkit._checks import as_trajectory
+from ddpkit.action import ActionBatch, ActionData, ActionModel
+
+
+class ShootingProblem:
+    """``min sum_k l_k(x_k, u_k) + l_N(x_N)`` s.t. ``x_{k+1} = f_k(x_k, u_k)``, x_0 given.
+
+    Parameters
+    ----------
+    x0: the initial state (size nx, on the state's manifold).
+    running_models: N action models, one per running node (the same object may repeat).
+    terminal_model: the terminal node's model, evaluated with ``u = None``.
+    """
+
+    def __init__(self, x0, running_models: Sequence[ActionModel],
+                 terminal_model: ActionModel) -> None:
+        self.running_models, self.terminal_model = _check_models(running_models, terminal_model)
+        first = self.running_models[0]
+        self.state = first.state
+        self.N = len(self.running_models)
+        self.nx, self.ndx, self.nu = self.state.nx, self.state.ndx, first.nu
+        self.x0 = self.state.check(x0, "x0")
+        #: Default controls of an initial guess (None: zeros). Problem builders may set it.
+        self.default_us: np.ndarray | None = None
+        self._allocate()
+
+    def _allocate(self) -> None:
+        N, nx, ndx, nu = self.N, self.nx, self.ndx, self.nu
+        self.xnext = np.zeros((N, nx))
+        self.costs = np.zeros(N + 1)
+        self.Fx = np.zeros((N, ndx, ndx))
+        self.Fu = np.zeros((N, ndx, nu))
+        self.Lx = np.zeros((N + 1, ndx))
+        self.Lu = np.zeros((N, nu))
+        self.Lxx = np.zeros((N + 1, ndx, ndx))
+        self.Lxu = np.zeros((N, ndx, nu))
+        self.Luu = np.zeros((N, nu, nu))
+        self.u_lb = np.array([m.u_lb for m in self.running_models]).reshape(N, nu)
+        self.u_ub = np.array([m.u_ub for m in self.running_models]).reshape(N, nu)
+        self.running_datas: list[ActionData] = []
+        for k, model in enumerate(self.running_models):
+            data = model.create_data()
+            data.bind(xnext=self.xnext[k], Fx=self.Fx[k], Fu=self.Fu[k], Lx=self.Lx[k],
+                      Lu=self.Lu[k], Lxx=self.Lxx[k], Lxu=self.Lxu[k], Luu=self.Luu[k])
+            self.running_datas.append(data)
+        self.terminal_data = self.terminal_model.create_data()
+        self.terminal_data.bind(Lx=self.Lx[N], Lxx=self.Lxx[N])
+        self.batches = [(model, start, stop, self._batch(start, stop))
+                        for model, start, stop in _runs(self.running_models)]
+
+    def _batch(self, start: int, stop: int) -> ActionBatch:
+        s = slice(start, stop)
+        return ActionBatch(self.running_datas[s], self.xnext[s], self.costs[s], self.Fx[s],
+                           self.Fu[s], self.Lx[s], self.Lu[s], self.Lxx[s], self.Lxu[s],
+                           self.Luu[s])
+
+    @property
+    def has_bounds(self) -> bool:
+        """True when some running node bounds its controls."""
+        return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
+
+    def check_xs(self, xs, name: str = "xs") -> np.ndarray:
+        """``xs`` as an (N+1, nx) array of states on the manifold, or raise ValueError."""
+        xs = as_trajectory(xs, self.N + 1, self.nx, name)
+        for k, x in enumerate(xs):
+            self.state.check(x, f"{name}[{k}]")
+        return xs
+
+    def check_us(self, us, name: str = "us") -> np.ndarray:
+        """``us`` as an (N, nu) array, or raise ValueError."""
+        return as_trajectory(us, self.N, self.nu, name)
+
+    def initial_us(self) -> np.ndarray:
+        """The default controls of an initial guess: ``default_us`` or zeros."""
+        if self.default_us is None:
+            return np.zeros((self.N, self.nu))
+        return np.array(self.default_us, dtype=float).reshape(self.N, self.nu)
+
+    def rollout(self, us) -> np.ndarray:
+        """States (N+1, nx) from x0 under the controls ``us``; also evaluates the costs."""
+        us = self.check_us(us)
+        xs = np.empty((self.N + 1, self.nx))
+        xs[0] = self.x0
+        for k, (model, data) in enumerate(zip(self.running_models, self.running_datas)):
+            model.calc(data, xs[k], us[k])
+            self.costs[k] = data.cost
+            xs[k + 1] = data.xnext
+        self.terminal_model.calc(self.terminal_data, xs[-1], None)
+        self.costs[-1] = self.terminal_data.cost
+        return xs
+
+    def calc(self, xs: np.ndarray, us: np.ndarray) -> float:
+        """Evaluate every node at (xs, us): next states and costs. Returns the total cost."""
+        for model, start, stop, batch in self.batches:
+            model.calc_batch(batch, xs[start:stop], us[start:stop])
+        self.terminal_model.calc(self.terminal_data, xs[-1], None)
+        self.costs[-1] = self.terminal_data.cost
+        return float(self.costs.sum())
+
+    def calc_diff(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
+        """Derivatives of every node at (xs, us), after :meth:`calc` unless ``recalc=False``
+        promises that the last call of :meth:`calc` or :meth:`rollout` was at this point."""
+        if recalc:
+            self.calc(xs, us)
+        for model, start, stop, batch in self.batches:
+            model.calc_diff_batch(batch, xs[start:stop], us[start:stop])
+        self.terminal_model.calc_diff(self.terminal_data, xs[-1], None)
+
+    def gaps(self, xs: np.ndarray) -> np.ndarray:
+        """Defects ``f(x_k, u_k) ⊖ x_{k+1}`` (N+1, ndx) of the last :meth:`calc`; row 0 is
+        ``x0 ⊖ xs[0]``."""
+        gaps = np.empty((self.N + 1, self.ndx))
+        gaps[0] = self.state.diff(xs[0], self.x0)
+        for k in range(self.N):
+            gaps[k + 1] = self.state.diff(xs[k + 1], self.xnext[k])
+        return gaps
+
+
+def _check_models(running_models, terminal_model) -> tuple[list[ActionModel], ActionModel]:
+    try:
+        running = list(running_models)
+    except TypeError:
+        raise ValueError("running_models: expected a sequence of ActionModel") from None
+    if not running:
+        raise ValueError("running_models: expected at least one running model, got none")
+    for k, model in enumerate(running):
+        if not isinstance(model, ActionModel):
+            raise ValueError(f"running_models[{k}]: expected an ActionModel, "
+                             f"got {type(model).__name__}")
+    if not isinstance(terminal_model, ActionModel):
+        raise ValueError("terminal_model: expected one ActionModel, "
+                         f"got {type(terminal_model).__name__}")
+    first = running[0]
+    for k, model in enumerate(running[1:] + [terminal_model], start=1):
+        name = "terminal_model" if model is terminal_model and k == len(running) \
+            else f"running_models[{k}]"
+        if (model.state.nx, model.state.ndx) != (first.state.nx, first.state.ndx):
+            raise ValueError(f"{name}: state of size (nx={model.state.nx}, "
+                             f"ndx={model.state.ndx}), expected that of running_models[0] "
+                             f"(nx={first.state.nx}, ndx={first.state.ndx})")
+        if model is not terminal_model and model.nu != first.nu:
+            raise ValueError(f"{name}: nu={model.nu}, expected nu={first.nu} as on every node")
+    return running, terminal_model
+
+
+def _runs(models: list[ActionModel]):
+    """Maximal runs of consecutive nodes that share one model object: (model, start, stop)."""
+    start = 0
+    for k in range(1, len(models) + 1):
+        if k == len(models) or models[k] is not models[start]:
+            yield models[start], start, k
+            start = k

@@ -1,0 +1,50 @@
+"""The forward pass: a nonlinear rollout under the policy of the backward pass (seed §3.9.5).
+
+    u_k = u_bar_k + alpha k_k + K_k (x_k ⊖ x_bar_k)        (K is not scaled by alpha)
+    x_{k+1} = f(x_k, u_k)
+
+For multiple shooting (FDDP) the rollout closes only a fraction alpha of each gap:
+x_{k+1} = f(x_k, u_k) ⊕ (alpha - 1) gap_{k+1}, with x_0 = x_bar_0 ⊕ alpha gap_0.
+With control bounds, u_k is clamped into [u_lb, u_ub].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def forward_pass(problem, xs: np.ndarray, us: np.ndarray, k: np.ndarray, K: np.ndarray,
+                 alpha: float, xs_out: np.ndarray, us_out: np.ndarray,
+                 gaps: np.ndarray | None = None, clamp: bool = False) -> float:
+    """Roll out the policy into ``xs_out``/``us_out``; return the new total cost
+    (inf if the rollout leaves the finite numbers)."""
+    try:
+        with np.errstate(all="ignore"):
+            return _rollout(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp)
+    except (OverflowError, FloatingPointError, ValueError):
+        return np.inf
+
+
+def _rollout(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp) -> float:
+    state = problem.state
+    if gaps is None:
+        xs_out[0] = problem.x0
+    else:
+        xs_out[0] = state.integrate(xs[0], alpha * gaps[0])
+    for t, (model, data) in enumerate(zip(problem.running_models, problem.running_datas)):
+        u = us[t] + alpha * k[t] + K[t] @ state.diff(xs[t], xs_out[t])
+        if clamp:
+            np.clip(u, problem.u_lb[t], problem.u_ub[t], out=u)
+        us_out[t] = u
+        model.calc(data, xs_out[t], u)
+        problem.costs[t] = data.cost
+        if gaps is None or alpha == 1.0:
+            xs_out[t + 1] = data.xnext
+        else:
+            xs_out[t + 1] = state.integrate(data.xnext, (alpha - 1.0) * gaps[t + 1])
+        if not np.isfinite(xs_out[t + 1]).all():
+            return np.inf
+    problem.terminal_model.calc(problem.terminal_data, xs_out[-1], None)
+    problem.costs[-1] = problem.terminal_data.cost
+    cost = float(problem.costs.sum())
+    return cost if np.isfinite(cost) else np.inf

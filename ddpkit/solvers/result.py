@@ -1,0 +1,87 @@
+"""What a solve returns: the trajectory, the feedback policy and a per-iteration history."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: History columns: name, header, format.
+COLUMNS = (
+    ("cost", "cost", "{:>16.10e}"),
+    ("stop", "stop", "{:>9.2e}"),
+    ("qu_inf", "|Qu|inf", "{:>9.2e}"),
+    ("alpha", "alpha", "{:>9.3g}"),
+    ("mu", "mu", "{:>9.2e}"),
+    ("gaps", "|gaps|", "{:>9.2e}"),
+    ("active", "active", "{:>6d}"),
+)
+
+
+@dataclass
+class History:
+    """One entry per iteration, as arrays: ``cost`` after the iteration, ``stop`` (sum of
+    ||Qu_k||^2, Crocoddyl's stopping measure), ``qu_inf`` (max |Qu|), the accepted step
+    ``alpha`` (0 when the line search failed), the regularisation ``mu`` of the backward
+    pass, the ``gaps`` norm before the step and the number of ``active`` bounds."""
+
+    cost: list = field(default_factory=list)
+    stop: list = field(default_factory=list)
+    qu_inf: list = field(default_factory=list)
+    alpha: list = field(default_factory=list)
+    mu: list = field(default_factory=list)
+    gaps: list = field(default_factory=list)
+    active: list = field(default_factory=list)
+
+    def append(self, **row) -> None:
+        for name, _, _ in COLUMNS:
+            getattr(self, name).append(row[name])
+
+    def __len__(self) -> int:
+        return len(self.cost)
+
+    def as_arrays(self) -> dict:
+        """Every column as a numpy array."""
+        return {name: np.asarray(getattr(self, name)) for name, _, _ in COLUMNS}
+
+    @staticmethod
+    def header() -> str:
+        return "iter " + " ".join(f"{h:>16}" if n == "cost" else
+                                  f"{h:>6}" if n == "active" else f"{h:>9}"
+                                  for n, h, _ in COLUMNS)
+
+    def row(self, i: int) -> str:
+        cells = [fmt.format(getattr(self, name)[i]) for name, _, fmt in COLUMNS]
+        return f"{i + 1:>4} " + " ".join(cells)
+
+    def table(self) -> str:
+        """The whole history as the text table that ``verbose=True`` prints."""
+        return "\n".join([self.header()] + [self.row(i) for i in range(len(self))])
+
+
+@dataclass
+class SolverResult:
+    """Outcome of ``solver.solve``.
+
+    ``xs`` (N+1, nx) and ``us`` (N, nu) are the best iterate; ``k`` (N, nu) and
+    ``K`` (N, nu, ndx) the feedforward and feedback terms of the backward pass at that
+    iterate, so that ``u = us[k] + K[k] @ (x ⊖ xs[k])`` is the local optimal policy;
+    ``cost`` its cost, ``iterations`` the number of forward passes, ``converged`` and
+    ``status`` why it stopped, ``history`` the per-iteration record, ``solve_time`` seconds.
+    """
+
+    xs: np.ndarray
+    us: np.ndarray
+    k: np.ndarray
+    K: np.ndarray
+    cost: float
+    iterations: int
+    converged: bool
+    status: str
+    history: History
+    solve_time: float
+    gaps: float = 0.0
+
+    def __repr__(self) -> str:
+        return (f"SolverResult(cost={self.cost:.10g}, iterations={self.iterations}, "
+                f"converged={self.converged}, status={self.status!r})")
