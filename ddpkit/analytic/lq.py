@@ -32,8 +32,9 @@ class LQModel(ActionModel):
                  u_lb=None, u_ub=None) -> None:
         A = np.atleast_2d(np.array(A, dtype=float))
         n = A.shape[0]
-        B = np.array(B, dtype=float).reshape(n, -1)
-        m = B.shape[1]
+        B = np.array(B, dtype=float)
+        B = B.reshape(-1, 1) if B.ndim == 1 else B
+        m = B.shape[-1]
         super().__init__(StateVector(n), m, u_lb, u_ub)
         self.A = _matrix(A, (n, n), "A")
         self.B = _matrix(B, (n, m), "B")

@@ -133,6 +133,7 @@ class SolverDDPFamily:
         mu, Delta = self.mu0, 1.0
         history = History()
         status, converged, stalled, fresh = "", False, False, True
+        iterations = 0
         if verbose:
             print(History.header())
         for it in range(maxiter + 1):
@@ -140,31 +141,26 @@ class SolverDDPFamily:
             gaps = self.gaps(xs)
             gap_norm = 0.0 if gaps is None else float(np.abs(gaps).max())
             hessian = self.hessian_terms(xs, us)
+            mu_used = mu
             while not bp.run(problem, mu, gaps, hessian):
                 mu, Delta = self._raise_mu(mu, Delta)
+                mu_used = mu
                 if mu > self.mu_max:
                     status = f"regularisation mu exceeded mu_max = {self.mu_max:g}"
                     break
+            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=mu_used,
+                       gaps=gap_norm, active=0)
+            if not status:
+                row.update(stop=float((bp.Qu ** 2).sum()), qu_inf=self.gradient_norm(xs, us))
+                status, converged = self._stop_test(row["qu_inf"], gap_norm, stalled,
+                                                    it == maxiter)
             if status:
+                self._record(history, row, verbose)
                 break
-            qu_inf = self.gradient_norm(xs, us)
-            if qu_inf <= self.tol_grad and gap_norm <= 1e-12:
-                status, converged = f"converged: ||Qu||_inf = {qu_inf:.2e} <= tol_grad", True
-                break
-            if stalled:
-                status, converged = "converged: relative cost change below tol_cost", True
-                break
-            if it == maxiter:
-                status = f"maximum number of iterations ({maxiter}) reached"
-                break
-            alpha, new_cost = 0.0, cost
-            for a in self.alphas:
-                trial = forward_pass(problem, xs, us, bp.k, bp.K, a, self._xs_try,
-                                     self._us_try, gaps, clamp=self.box)
-                if self.accept(trial - cost, self.expected_change(a), cost):
-                    alpha, new_cost = a, trial
-                    break
-            mu_used = mu
+            alpha, new_cost = self._line_search(xs, us, gaps, cost)
+            iterations += 1
+            row["alpha"] = alpha
+            self._record(history, row, verbose)
             if alpha > 0:
                 xs, self._xs_try = self._xs_try, xs
                 us, self._us_try = self._us_try, us
@@ -174,21 +170,44 @@ class SolverDDPFamily:
             else:
                 fresh = False
                 mu, Delta = self._raise_mu(mu, Delta)
-            history.append(cost=cost, stop=float((bp.Qu ** 2).sum()), qu_inf=qu_inf,
-                           alpha=float(alpha), mu=mu_used, gaps=gap_norm, active=0)
-            if verbose:
-                print(history.row(len(history) - 1))
-            if mu > self.mu_max:
-                status = f"regularisation mu exceeded mu_max = {self.mu_max:g}"
-                break
+                if mu > self.mu_max:
+                    status = f"line search failed with mu beyond mu_max = {self.mu_max:g}"
+                    break
         if not fresh:
             cost = problem.calc(xs, us)
         if verbose:
             print(status)
         return SolverResult(xs=xs.copy(), us=us.copy(), k=bp.k.copy(), K=bp.K.copy(),
-                            cost=cost, iterations=len(history), converged=converged,
+                            cost=cost, iterations=iterations, converged=converged,
                             status=status, history=history,
                             solve_time=time.perf_counter() - start)
+
+    def _stop_test(self, qu_inf: float, gap_norm: float, stalled: bool,
+                   last: bool) -> tuple[str, bool]:
+        """(status, converged), status empty while the solver should go on."""
+        if qu_inf <= self.tol_grad and gap_norm <= 1e-12:
+            return f"converged: ||Qu||_inf = {qu_inf:.2e} <= tol_grad", True
+        if stalled:
+            return "converged: relative cost change below tol_cost", True
+        if last:
+            return "maximum number of iterations reached", False
+        return "", False
+
+    def _line_search(self, xs, us, gaps, cost) -> tuple[float, float]:
+        """Backtracking over alphas: (accepted alpha or 0, its cost)."""
+        bp = self.backward
+        for alpha in self.alphas:
+            trial = forward_pass(self.problem, xs, us, bp.k, bp.K, alpha, self._xs_try,
+                                 self._us_try, gaps, clamp=self.box)
+            if self.accept(trial - cost, self.expected_change(alpha), cost):
+                return float(alpha), trial
+        return 0.0, cost
+
+    @staticmethod
+    def _record(history: History, row: dict, verbose: bool) -> None:
+        history.append(**row)
+        if verbose:
+            print(history.row(len(history) - 1))
 
     def gradient_norm(self, xs, us) -> float:
         """||Qu||_inf of the last backward pass (projected on the free set with bounds)."""

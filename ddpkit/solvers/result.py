@@ -20,10 +20,12 @@ COLUMNS = (
 
 @dataclass
 class History:
-    """One entry per iteration, as arrays: ``cost`` after the iteration, ``stop`` (sum of
-    ||Qu_k||^2, Crocoddyl's stopping measure), ``qu_inf`` (max |Qu|), the accepted step
-    ``alpha`` (0 when the line search failed), the regularisation ``mu`` of the backward
-    pass, the ``gaps`` norm before the step and the number of ``active`` bounds."""
+    """One row per backward pass, the last one at the returned iterate.
+
+    Row i holds the iterate's ``cost``, its ``stop`` (sum of ||Qu_k||^2, Crocoddyl's
+    stopping measure) and ``qu_inf`` (max |Qu|), the ``mu`` of its backward pass, the
+    largest ``gaps`` entry, the number of ``active`` bounds, and the step ``alpha``
+    accepted from it (0 when the line search failed, and on the last row)."""
 
     cost: list = field(default_factory=list)
     stop: list = field(default_factory=list)
@@ -52,7 +54,7 @@ class History:
 
     def row(self, i: int) -> str:
         cells = [fmt.format(getattr(self, name)[i]) for name, _, fmt in COLUMNS]
-        return f"{i + 1:>4} " + " ".join(cells)
+        return f"{i:>4} " + " ".join(cells)
 
     def table(self) -> str:
         """The whole history as the text table that ``verbose=True`` prints."""

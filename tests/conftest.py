@@ -1,0 +1,27 @@
+"""Shared fixtures: robot models from example-robot-data, loaded once per session."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+
+@functools.lru_cache(maxsize=None)
+def robot_model(name: str) -> pin.Model:
+    """Pinocchio model of a robot; Panda with its fingers locked (BENCHMARKS.md §1)."""
+    import example_robot_data as erd
+
+    robot = erd.load(name)
+    if name != "panda":
+        return robot.model
+    model = robot.model
+    locked = [model.getJointId(j) for j in ("panda_finger_joint1", "panda_finger_joint2")]
+    return pin.buildReducedModel(model, locked, model.referenceConfigurations["default"])
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261213)
