@@ -103,6 +103,46 @@ class ActionModel:
         """Fill Fx Fu Lx Lu Lxx Lxu Luu (after :meth:`calc` at the same point)."""
         raise NotImplementedError
 
+    def dynamics_hessian(self, data: ActionData, x: np.ndarray, u: np.ndarray,
+                         lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The dynamics' second-order terms of exact DDP, contracted with ``lam``:
+        (lam·f_xx (ndx, ndx), lam·f_ux (nu, ndx), lam·f_uu (nu, nu)).
+
+        They are the Hessian at zero of ``(dx, du) -> lam' (f(x ⊕ dx, u + du) ⊖ f(x, u))``.
+        This default takes central differences of the analytic first derivatives in the
+        tangent space (2 (ndx + nu) calls of calc and calc_diff on a scratch data object);
+        analytic models override it with the exact contraction.
+        """
+        state, ndx = self.state, self.state.ndx
+        probe = data.__dict__.get("hessian_probe")
+        if probe is None:
+            probe = data.hessian_probe = self.create_data()
+        self.calc(probe, x, u)
+        f0 = probe.xnext.copy()
+        nz = ndx + self.nu
+        h = 1e-6
+        H = np.zeros((nz, nz))
+        for i in range(nz):
+            grads = []
+            for sign in (1.0, -1.0):
+                dz = np.zeros(nz)
+                dz[i] = sign * h
+                grads.append(self._lambda_gradient(probe, x, u, dz, f0, lam))
+            H[i] = (grads[0] - grads[1]) / (2 * h)
+        H = 0.5 * (H + H.T)
+        return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
+
+    def _lambda_gradient(self, probe, x, u, dz, f0, lam) -> np.ndarray:
+        """Gradient in (dx, du) of lam' (f(x ⊕ dx, u + du) ⊖ f0) at dz, from Fx and Fu."""
+        state, ndx = self.state, self.state.ndx
+        xp, up = state.integrate(x, dz[:ndx]), u + dz[ndx:]
+        self.calc(probe, xp, up)
+        self.calc_diff(probe, xp, up)
+        J_next = state.Jdiff(f0, probe.xnext)[1]
+        J_int = state.Jintegrate(x, dz[:ndx])[1]
+        row = lam @ J_next
+        return np.concatenate([row @ probe.Fx @ J_int, row @ probe.Fu])
+
     def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
         """:meth:`calc` on every node of ``batch``; writes ``batch.cost``."""
         for i, data in enumerate(batch.datas):

@@ -76,6 +76,52 @@ class CartPoleModel(ActionModel):
         a_u = np.array([1.0 / D, -c / (l * D)])
         return a_theta, a_omega, a_u
 
+    def acceleration_hessian(self, theta, omega, u):
+        """Second derivatives of (pdd, thetadd) in z = (theta, omega, u): two 3x3 arrays.
+
+        Writing each acceleration as N / D' (D' = D for pdd, l D for thetadd), the quotient
+        rule gives a_ij = (N_ij - a_i D'_j - a_j D'_i - a D'_ij) / D' (D' depends on theta).
+        """
+        M, m, l, g = self.M, self.m, self.l, self.g
+        s, c = np.sin(theta), np.cos(theta)
+        s2, c2 = np.sin(2 * theta), np.cos(2 * theta)
+        D = M + m * s * s
+        pdd, thetadd = self.acceleration(theta, omega, u)
+        a_theta, a_omega, a_u = self.acceleration_diff(theta, omega, u)
+        grads = np.array([a_theta, a_omega, a_u]).T  # (2 accelerations, 3 variables)
+        # Numerator Hessians in (theta, omega, u); they vanish in (omega, u) and (u, u).
+        Np = np.array([[-m * l * omega ** 2 * s + 2 * m * g * s2, 2 * m * l * omega * c, 0.0],
+                       [2 * m * l * omega * c, 2 * m * l * s, 0.0],
+                       [0.0, 0.0, 0.0]])
+        Nt = np.array([[u * c + 2 * m * l * omega ** 2 * s2 - (M + m) * g * s,
+                        -2 * m * l * omega * c2, s],
+                       [-2 * m * l * omega * c2, -m * l * s2, 0.0],
+                       [s, 0.0, 0.0]])
+        hessians = []
+        for N_zz, a, grad, scale in ((Np, pdd, grads[0], 1.0), (Nt, thetadd, grads[1], l)):
+            Dz = np.array([scale * m * s2, 0.0, 0.0])       # dD'/dz
+            Dzz = np.zeros((3, 3))
+            Dzz[0, 0] = scale * 2 * m * c2
+            H = (N_zz - np.outer(grad, Dz) - np.outer(Dz, grad) - a * Dzz) / (scale * D)
+            hessians.append(H)
+        return hessians
+
+    def dynamics_hessian(self, data, x, u, lam):
+        """Exact lam·f_xx, lam·f_ux, lam·f_uu: f is linear but for dt a (explicit Euler) or
+        dt^2 a and dt a (semi-implicit), so only the accelerations' curvature remains."""
+        dt = self.dt
+        w = dt * lam[2:]
+        if self.integrator == "semi-implicit":
+            w = w + dt * dt * lam[:2]
+        H_p, H_t = self.acceleration_hessian(x[1], x[3], u[0])
+        H = w[0] * H_p + w[1] * H_t      # in (theta, omega, u)
+        idx = [1, 3]                    # theta and omega in x
+        Hxx = np.zeros((4, 4))
+        Hxx[np.ix_(idx, idx)] = H[:2, :2]
+        Hux = np.zeros((1, 4))
+        Hux[0, idx] = H[2, :2]
+        return Hxx, Hux, H[2:, 2:].copy()
+
     # -- discrete model -----------------------------------------------------------------
 
     def _step(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:

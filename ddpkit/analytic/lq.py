@@ -54,6 +54,11 @@ class LQModel(ActionModel):
         n = Q.shape[0]
         return cls(np.eye(n), np.zeros((n, 0)), Q=Q, q=q)
 
+    def dynamics_hessian(self, data, x, u, lam):
+        """Linear dynamics: the second-order terms are zero."""
+        n, m = self.state.ndx, self.nu
+        return np.zeros((n, n)), np.zeros((m, n)), np.zeros((m, m))
+
     def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
         data.cost = 0.5 * x @ self.Q @ x + self.q @ x
         if u is not None:

@@ -1,6 +1,6 @@
 """The DDP family of solvers: one backward pass, one forward pass, several configurations."""
 
-from ddpkit.solvers.ddp import ILQR, SolverDDPFamily
+from ddpkit.solvers.ddp import DDP, FDDP, ILQR, BoxDDP, BoxFDDP, SolverDDPFamily
 from ddpkit.solvers.result import History, SolverResult
 
-__all__ = ["ILQR", "SolverDDPFamily", "History", "SolverResult"]
+__all__ = ["DDP", "FDDP", "ILQR", "BoxDDP", "BoxFDDP", "SolverDDPFamily", "History", "SolverResult"]

@@ -13,6 +13,9 @@ Options select the members of the family:
   lambda·fuu with lambda = Vx' (exact DDP); without it the sweep is Gauss-Newton (iLQR).
 - ``gaps``: multiple shooting (FDDP): Vx' is taken at the gap-corrected next state,
   Vx' + Vxx' gap_{k+1}.
+- ``bounds``: box-constrained controls (BoxDDP, BoxFDDP): k solves the projected-Newton box
+  QP of Tassa, Mansard and Todorov 2014 within [u_lb - u_bar, u_ub - u_bar], and K is
+  the feedback on its free subspace (zero rows for the clamped controls).
 - ``regularisation``: "state" puts mu on Vxx' in the gains (Tassa 2012: Quu + mu Fu'Fu,
   Qux + mu Fu'Fx), "control" puts mu on Quu. The value update uses the unregularised Q, so
   V is the value of the computed policy under the true quadratic model.
@@ -21,7 +24,9 @@ Options select the members of the family:
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
+
+from ddpkit.solvers.boxqp import box_qp
+from ddpkit.solvers.linalg import cho_solve
 
 
 class BackwardPass:
@@ -45,10 +50,11 @@ class BackwardPass:
         self.Quu = np.zeros((N, nu, nu))
         self.d1 = 0.0
         self.d2 = 0.0
+        self.active = 0
         self.failed_node = -1
 
     def run(self, problem, mu: float, gaps: np.ndarray | None = None,
-            hessian_terms=None) -> bool:
+            hessian_terms=None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
         """Sweep over ``problem``'s stacked derivatives; False if some Quu is not positive
         definite (``failed_node`` says where), in which case the caller raises mu."""
         Fx, Fu, Lx, Lu = problem.Fx, problem.Fu, problem.Lx, problem.Lu
@@ -58,6 +64,7 @@ class BackwardPass:
         Vx[-1] = Lx[-1]
         Vxx[-1] = Lxx[-1]
         d1 = d2 = 0.0
+        self.active = 0
         for t in range(self.N - 1, -1, -1):
             Vx_next = Vx[t + 1] if gaps is None else Vx[t + 1] + Vxx[t + 1] @ gaps[t + 1]
             FxT_Vxx = Fx[t].T @ Vxx[t + 1]
@@ -76,17 +83,13 @@ class BackwardPass:
                 Qux_reg = Qux + mu * (Fu[t].T @ Fx[t])
             elif mu > 0:
                 Quu_reg = Quu + mu * np.eye(self.nu)
-            try:
-                L = np.linalg.cholesky(Quu_reg)
-            except np.linalg.LinAlgError:
+            if bounds is None:
+                ok = self._free_gains(t, Quu_reg, Qu, Qux_reg)
+            else:
+                ok = self._box_gains(t, Quu_reg, Qu, Qux_reg, bounds[0][t], bounds[1][t])
+            if not ok:
                 self.failed_node = t
                 return False
-            gains = _cho_solve(L, np.column_stack([Qu, Qux_reg]))
-            if not np.isfinite(gains).all():
-                self.failed_node = t
-                return False
-            k[t] = -gains[:, 0]
-            K[t] = -gains[:, 1:]
             Quu_k = Quu @ k[t]
             Vx[t] = Qx + K[t].T @ (Quu_k + Qu) + Qux.T @ k[t]
             KT_Quu = K[t].T @ Quu
@@ -100,8 +103,27 @@ class BackwardPass:
         self.failed_node = -1
         return True
 
+    def _free_gains(self, t, Quu, Qu, Qux) -> bool:
+        """k = -Quu^-1 Qu, K = -Quu^-1 Qux by Cholesky; False if Quu is not PD."""
+        try:
+            L = np.linalg.cholesky(Quu)
+        except np.linalg.LinAlgError:
+            return False
+        gains = cho_solve(L, np.column_stack([Qu, Qux]))
+        if not np.isfinite(gains).all():
+            return False
+        self.k[t] = -gains[:, 0]
+        self.K[t] = -gains[:, 1:]
+        return True
 
-def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Solve (L L') X = B for a lower-triangular Cholesky factor L."""
-    Y = solve_triangular(L, B, lower=True, check_finite=False)
-    return solve_triangular(L.T, Y, lower=False, check_finite=False)
+    def _box_gains(self, t, Quu, Qu, Qux, lower, upper) -> bool:
+        """k from the box QP warm-started at the previous k; K on the free subspace."""
+        qp = box_qp(Quu, Qu, lower, upper, x0=self.k[t])
+        if qp.L is None or not np.isfinite(qp.x).all():
+            return False
+        self.k[t] = qp.x
+        self.K[t] = 0.0
+        if qp.free.any():
+            self.K[t][qp.free] = -cho_solve(qp.L, Qux[qp.free])
+        self.active += int((~qp.free).sum())
+        return True

@@ -1,7 +1,15 @@
 """The DDP-family main loop: derivatives, backward pass, line search, regularisation.
 
 One loop and one backward pass serve every solver; a solver class only states its
-configuration (class attributes ``exact_hessian``, ``multiple_shooting``, ``box``).
+configuration (class attributes ``exact_hessian``, ``multiple_shooting``, ``box``):
+
+| class     | Hessian        | shooting | controls |
+|-----------|----------------|----------|----------|
+| ILQR      | Gauss-Newton   | single   | free     |
+| DDP       | exact          | single   | free     |
+| FDDP      | Gauss-Newton   | multiple | free     |
+| BoxDDP    | Gauss-Newton   | single   | box      |
+| BoxFDDP   | Gauss-Newton   | multiple | box      |
 """
 
 from __future__ import annotations
@@ -16,12 +24,19 @@ from ddpkit.solvers.forward import forward_pass
 from ddpkit.solvers.result import History, SolverResult
 
 
-def _positive(value, name: str, allow_zero: bool = False) -> float:
-    ok = value >= 0 if allow_zero else value > 0
-    if not (isinstance(value, (int, float, np.floating)) and np.isfinite(value) and ok):
+def _number(value, name: str, allow_zero: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    ok = ok and np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
         what = "a non-negative" if allow_zero else "a positive"
         raise ValueError(f"{name}: expected {what} finite number, got {value!r}")
     return float(value)
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
 
 
 class SolverDDPFamily:
@@ -29,15 +44,21 @@ class SolverDDPFamily:
 
     Keyword options (all configurable per solver instance):
 
-    - ``tol_grad`` (1e-6): converged when ||Qu||_inf falls below it.
+    - ``tol_grad`` (1e-6): converged when ||Qu||_inf (for box solvers, the projected
+      gradient ||u - clip(u - Qu)||_inf) falls below it, with the gaps below ``tol_gap``.
     - ``tol_cost`` (1e-12): converged when an accepted step changes the cost by less than
       ``tol_cost * max(1, |cost|)``; 0 disables this test.
+    - ``tol_stop`` (0, off): converged when ``stop`` (the expected change of a full step,
+      |d1 + d2/2|, Crocoddyl's th_stop measure) falls below it, gaps closed.
+    - ``tol_gap`` (1e-9): the largest gap entry that counts as a closed gap.
     - ``regularisation`` ("state"): Tassa's V'xx + mu I, or "control" for Quu + mu I.
     - ``mu0`` (0), ``mu_min`` (1e-6), ``mu_max`` (1e10), ``Delta0`` (2): the quadratic
       schedule of Tassa 2012 (seed §3.9.6).
     - ``alphas`` (1, 1/2, ..., 2^-10): the backtracking steps.
     - ``z_min``, ``z_max`` (0.1, 10): a step is accepted when the ratio z of actual to
-      expected decrease lies strictly between them.
+      expected decrease lies strictly between them. When the model predicts an increase
+      (closing gaps may cost), a step is accepted if the actual increase is at most
+      ``z_increase`` (2) times the predicted one.
     - ``verbose`` (False): print one row per iteration.
     """
 
@@ -46,66 +67,120 @@ class SolverDDPFamily:
     box = False
 
     def __init__(self, problem: ShootingProblem, *, tol_grad: float = 1e-6,
-                 tol_cost: float = 1e-12, regularisation: str = "state", mu0: float = 0.0,
-                 mu_min: float = 1e-6, mu_max: float = 1e10, Delta0: float = 2.0,
-                 alphas=None, z_min: float = 0.1, z_max: float = 10.0,
-                 verbose: bool = False) -> None:
+                 tol_cost: float = 1e-12, tol_stop: float = 0.0, tol_gap: float = 1e-9,
+                 regularisation: str = "state", mu0: float = 0.0, mu_min: float = 1e-6,
+                 mu_max: float = 1e10, Delta0: float = 2.0, alphas=None, z_min: float = 0.1,
+                 z_max: float = 10.0, z_increase: float = 2.0, verbose: bool = False) -> None:
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
         self.problem = problem
-        self.tol_grad = _positive(tol_grad, "tol_grad", allow_zero=True)
-        self.tol_cost = _positive(tol_cost, "tol_cost", allow_zero=True)
-        self.mu0 = _positive(mu0, "mu0", allow_zero=True)
-        self.mu_min = _positive(mu_min, "mu_min")
-        self.mu_max = _positive(mu_max, "mu_max")
-        self.Delta0 = _positive(Delta0, "Delta0")
+        self.tol_grad = _number(tol_grad, "tol_grad", allow_zero=True)
+        self.tol_cost = _number(tol_cost, "tol_cost", allow_zero=True)
+        self.tol_stop = _number(tol_stop, "tol_stop", allow_zero=True)
+        self.tol_gap = _number(tol_gap, "tol_gap", allow_zero=True)
+        self.mu0 = _number(mu0, "mu0", allow_zero=True)
+        self.mu_min = _number(mu_min, "mu_min")
+        self.mu_max = _number(mu_max, "mu_max")
+        self.Delta0 = _number(Delta0, "Delta0")
         if self.Delta0 <= 1:
             raise ValueError(f"Delta0: expected a factor greater than 1, got {Delta0!r}")
         self.alphas = (2.0 ** -np.arange(11) if alphas is None
-                       else np.array([_positive(a, "alphas") for a in alphas]))
+                       else np.array([_number(a, "alphas") for a in alphas]))
         self.z_min, self.z_max = float(z_min), float(z_max)
         if not 0 <= self.z_min < self.z_max:
             raise ValueError(f"z_min, z_max: expected 0 <= z_min < z_max, got {z_min}, {z_max}")
+        self.z_increase = _number(z_increase, "z_increase")
         self.verbose = bool(verbose)
         self.backward = BackwardPass(problem.N, problem.ndx, problem.nu, regularisation)
         self._xs_try = np.zeros((problem.N + 1, problem.nx))
         self._us_try = np.zeros((problem.N, problem.nu))
+        self._d1 = self._d2 = 0.0
 
-    # -- the pieces of one iteration, each replaceable by a configuration ---------------
+    # -- the pieces of one iteration that the configuration selects ---------------------
 
     def initial_guess(self, init_xs, init_us) -> tuple[np.ndarray, np.ndarray]:
-        """Checked copies of the guess; defaults: ``problem.initial_us()`` and its rollout."""
+        """Checked copies of the guess. Controls default to ``problem.initial_us()``;
+        multiple shooting keeps ``init_xs`` as given (default: the rollout of the
+        controls), single shooting always starts from the rollout."""
         problem = self.problem
         us = problem.initial_us() if init_us is None else problem.check_us(init_us, "init_us")
+        if self.box:  # iterates never leave the box, the first included
+            us = np.clip(us, problem.u_lb, problem.u_ub)
         if init_xs is not None:
             xs = problem.check_xs(init_xs, "init_xs")
             if self.multiple_shooting:
-                return xs, us.copy()
+                return xs.copy(), us.copy()
         return problem.rollout(us), us.copy()
 
-    def hessian_terms(self, xs, us):
-        """Callback for the backward pass adding lambda·f_xx etc. (None: Gauss-Newton)."""
-        return None
+    def _hessian_terms(self, xs, us):
+        """The backward pass's callback for lambda·f_xx etc. (None: Gauss-Newton)."""
+        if not self.exact_hessian:
+            return None
+        problem = self.problem
 
-    def gaps(self, xs) -> np.ndarray | None:
-        """Defects of the current iterate (None for single shooting)."""
-        return None
+        def terms(t, lam):
+            model, data = problem.running_models[t], problem.running_datas[t]
+            return model.dynamics_hessian(data, xs[t], us[t], lam)
+
+        return terms
+
+    def _bounds(self, us):
+        """Bounds of the control step, [u_lb - u, u_ub - u] (None without a box)."""
+        if not self.box:
+            return None
+        return self.problem.u_lb - us, self.problem.u_ub - us
+
+    def _expected_terms(self, xs, us, gaps) -> tuple[float, float]:
+        """(d1, d2) with expected change alpha d1 + alpha^2 d2 / 2.
+
+        Without gaps, Tassa's d1 = sum k'Qu, d2 = sum k'Quu k. With gaps (FDDP), the
+        linearised rollout of the step, dx_{k+1} = Fx dx_k + Fu du_k + gap_{k+1} with
+        du_k = k_k + K_k dx_k and dx_0 = gap_0, scales with alpha (the forward pass closes
+        a fraction alpha of every gap), so the cost's quadratic model along it gives
+        d1 = sum Lx'dx + Lu'du and d2 = sum of its quadratic terms, exactly.
+        """
+        bp = self.backward
+        if gaps is None:
+            return bp.d1, bp.d2
+        p = self.problem
+        dx = gaps[0].copy()
+        d1 = d2 = 0.0
+        for t in range(p.N):
+            du = bp.k[t] + bp.K[t] @ dx
+            Lxx_dx = p.Lxx[t] @ dx
+            d1 += p.Lx[t] @ dx + p.Lu[t] @ du
+            d2 += dx @ Lxx_dx + 2 * dx @ (p.Lxu[t] @ du) + du @ (p.Luu[t] @ du)
+            dx = p.Fx[t] @ dx + p.Fu[t] @ du + gaps[t + 1]
+        d1 += p.Lx[-1] @ dx
+        d2 += dx @ (p.Lxx[-1] @ dx)
+        return float(d1), float(d2)
 
     def expected_change(self, alpha: float) -> float:
         """Model prediction of cost(alpha) - cost: alpha d1 + alpha^2 d2 / 2."""
-        bp = self.backward
-        return alpha * bp.d1 + 0.5 * alpha * alpha * bp.d2
+        return alpha * self._d1 + 0.5 * alpha * alpha * self._d2
 
     def accept(self, dV: float, dV_exp: float, cost: float) -> bool:
-        """The ratio test z = dV / dV_exp in (z_min, z_max); when both changes are below the
-        cost's rounding level, any step that does not raise the cost is accepted."""
+        """Ratio test on the actual change dV against the predicted dV_exp (see class
+        docstring); below the cost's rounding level any step that does not raise the cost
+        is accepted."""
         if not np.isfinite(dV):
             return False
         noise = 1e-13 * max(1.0, abs(cost))
-        if -dV_exp <= noise:
+        if abs(dV_exp) <= noise:
             return dV <= noise
-        z = dV / dV_exp
-        return self.z_min < z < self.z_max
+        if dV_exp > 0:
+            return dV <= self.z_increase * dV_exp
+        return self.z_min < dV / dV_exp < self.z_max
+
+    def gradient_norm(self, us) -> float:
+        """||Qu||_inf of the last backward pass; with a box, the projected gradient
+        ||u - clip(u - Qu, u_lb, u_ub)||_inf, zero at a KKT point."""
+        Qu = self.backward.Qu
+        if Qu.size == 0:
+            return 0.0
+        if self.box:
+            Qu = us - np.clip(us - Qu, self.problem.u_lb, self.problem.u_ub)
+        return float(np.abs(Qu).max())
 
     # -- the loop -----------------------------------------------------------------------
 
@@ -119,41 +194,46 @@ class SolverDDPFamily:
         return (mu if mu >= self.mu_min else 0.0), Delta
 
     def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
-              verbose: bool | None = None) -> SolverResult:
-        """Solve from the initial guess; returns a :class:`SolverResult`."""
+              verbose: bool | None = None, callback=None) -> SolverResult:
+        """Solve from the initial guess; returns a :class:`SolverResult`.
+
+        ``callback(iteration, xs, us)``, if given, sees every iterate (read-only views),
+        the initial guess as iteration 0.
+        """
         if isinstance(maxiter, bool) or int(maxiter) != maxiter or maxiter < 0:
             raise ValueError(f"maxiter: expected a non-negative integer, got {maxiter!r}")
         verbose = self.verbose if verbose is None else verbose
         start = time.perf_counter()
         problem, bp = self.problem, self.backward
         xs, us = self.initial_guess(init_xs, init_us)
+        bp.k[:] = 0.0  # the box QP warm-starts from k
         cost = problem.calc(xs, us)
         if not np.isfinite(cost):
             raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
         mu, Delta = self.mu0, 1.0
         history = History()
-        status, converged, stalled, fresh = "", False, False, True
-        iterations = 0
+        status, converged, stalled, fresh, iterations = "", False, False, True, 0
         if verbose:
             print(History.header())
+        if callback is not None:
+            callback(0, _read_only(xs), _read_only(us))
         for it in range(maxiter + 1):
             problem.calc_diff(xs, us, recalc=not fresh)
-            gaps = self.gaps(xs)
+            gaps = problem.gaps(xs) if self.multiple_shooting else None
             gap_norm = 0.0 if gaps is None else float(np.abs(gaps).max())
-            hessian = self.hessian_terms(xs, us)
-            mu_used = mu
-            while not bp.run(problem, mu, gaps, hessian):
-                mu, Delta = self._raise_mu(mu, Delta)
-                mu_used = mu
-                if mu > self.mu_max:
-                    status = f"regularisation mu exceeded mu_max = {self.mu_max:g}"
-                    break
-            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=mu_used,
+            if gaps is not None and gap_norm == 0.0:
+                gaps = None  # feasible: plain rollout and Tassa's expected change
+            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=mu,
                        gaps=gap_norm, active=0)
-            if not status:
-                row.update(stop=float((bp.Qu ** 2).sum()), qu_inf=self.gradient_norm(xs, us))
-                status, converged = self._stop_test(row["qu_inf"], gap_norm, stalled,
-                                                    it == maxiter)
+            mu, Delta, ok = self._backward(xs, us, gaps, mu, Delta)
+            row["mu"] = mu
+            if not ok:
+                status = f"regularisation mu exceeded mu_max = {self.mu_max:g}"
+            else:
+                self._d1, self._d2 = self._expected_terms(xs, us, gaps)
+                row.update(stop=abs(self.expected_change(1.0)), qu_inf=self.gradient_norm(us),
+                           active=bp.active)
+                status, converged = self._stop_test(row, stalled, it == maxiter)
             if status:
                 self._record(history, row, verbose)
                 break
@@ -167,6 +247,8 @@ class SolverDDPFamily:
                 stalled = abs(cost - new_cost) < self.tol_cost * max(1.0, abs(cost))
                 cost, fresh = new_cost, True
                 mu, Delta = self._lower_mu(mu, Delta)
+                if callback is not None:
+                    callback(iterations, _read_only(xs), _read_only(us))
             else:
                 fresh = False
                 mu, Delta = self._raise_mu(mu, Delta)
@@ -180,14 +262,26 @@ class SolverDDPFamily:
         return SolverResult(xs=xs.copy(), us=us.copy(), k=bp.k.copy(), K=bp.K.copy(),
                             cost=cost, iterations=iterations, converged=converged,
                             status=status, history=history,
-                            solve_time=time.perf_counter() - start)
+                            solve_time=time.perf_counter() - start,
+                            gaps=float(np.abs(problem.gaps(xs)).max()))
 
-    def _stop_test(self, qu_inf: float, gap_norm: float, stalled: bool,
-                   last: bool) -> tuple[str, bool]:
-        """(status, converged), status empty while the solver should go on."""
-        if qu_inf <= self.tol_grad and gap_norm <= 1e-12:
-            return f"converged: ||Qu||_inf = {qu_inf:.2e} <= tol_grad", True
-        if stalled:
+    def _backward(self, xs, us, gaps, mu, Delta) -> tuple[float, float, bool]:
+        """Run the backward pass, raising mu until every Quu is positive definite."""
+        hessian, bounds = self._hessian_terms(xs, us), self._bounds(us)
+        while not self.backward.run(self.problem, mu, gaps, hessian, bounds):
+            mu, Delta = self._raise_mu(mu, Delta)
+            if mu > self.mu_max:
+                return mu, Delta, False
+        return mu, Delta, True
+
+    def _stop_test(self, row: dict, stalled: bool, last: bool) -> tuple[str, bool]:
+        """(status, converged); the status is empty while the solver should go on."""
+        closed = row["gaps"] <= self.tol_gap
+        if closed and row["qu_inf"] <= self.tol_grad:
+            return f"converged: ||Qu||_inf = {row['qu_inf']:.2e} <= tol_grad", True
+        if closed and row["stop"] < self.tol_stop:
+            return f"converged: stop = {row['stop']:.2e} < tol_stop", True
+        if closed and stalled:
             return "converged: relative cost change below tol_cost", True
         if last:
             return "maximum number of iterations reached", False
@@ -209,10 +303,6 @@ class SolverDDPFamily:
         if verbose:
             print(history.row(len(history) - 1))
 
-    def gradient_norm(self, xs, us) -> float:
-        """||Qu||_inf of the last backward pass (projected on the free set with bounds)."""
-        return float(np.abs(self.backward.Qu).max()) if self.backward.Qu.size else 0.0
-
 
 class ILQR(SolverDDPFamily):
     """iLQR: Gauss-Newton DDP (the dynamics Hessian dropped), single shooting, free controls.
@@ -220,3 +310,35 @@ class ILQR(SolverDDPFamily):
     The Gauss-Newton Hessian ``Fx' Vxx' Fx`` keeps Quu positive definite whenever
     Luu is, which makes iLQR the robust default (seed §3.9.3).
     """
+
+
+class DDP(SolverDDPFamily):
+    """DDP with the exact Hessian: Q adds lambda·f_xx, lambda·f_ux, lambda·f_uu with
+    lambda = V'x (each model's ``dynamics_hessian``), single shooting, free controls.
+    Quadratic convergence near a minimum, also where the residual does not vanish."""
+
+    exact_hessian = True
+
+
+class FDDP(SolverDDPFamily):
+    """Feasibility-driven DDP (Mastalli et al. 2020): Gauss-Newton, multiple shooting.
+
+    It accepts an infeasible guess (``init_xs`` need not be a rollout): the backward pass
+    takes the gaps f(x_k, u_k) ⊖ x_{k+1} into account and the forward pass closes a
+    fraction alpha of them."""
+
+    multiple_shooting = True
+
+
+class BoxDDP(SolverDDPFamily):
+    """Box-DDP (Tassa, Mansard, Todorov 2014): Gauss-Newton, single shooting, controls in
+    [u_lb, u_ub] through a projected-Newton QP per node; iterates never leave the box."""
+
+    box = True
+
+
+class BoxFDDP(SolverDDPFamily):
+    """Box-FDDP: FDDP's multiple shooting with Box-DDP's control bounds."""
+
+    multiple_shooting = True
+    box = True
