@@ -1,0 +1,146 @@
+"""The DDP family on the analytic models: exact second-order terms, convergence rates,
+FDDP from an infeasible guess, box constraints (BENCHMARKS.md §3)."""
+
+import numpy as np
+import pytest
+
+import ddpkit as dk
+from ddpkit.solvers.boxqp import box_qp
+
+SEED_OPTIMUM = 25.65760487
+BOX10_OPTIMUM = 26.47506618  # Crocoddyl's BoxFDDP with |u| <= 10
+
+
+def hessian_by_values(model, x, u, lam, h=1e-4):
+    """Second differences of phi(dx, du) = lam' (f(x ⊕ dx, u + du) ⊖ f(x, u)), from values
+    of f only (independent of the analytic Jacobians)."""
+    state, data = model.state, model.create_data()
+    model.calc(data, x, u)
+    f0 = data.xnext.copy()
+    ndx, nz = state.ndx, state.ndx + model.nu
+
+    def phi(dz):
+        model.calc(data, state.integrate(x, dz[:ndx]), u + dz[ndx:])
+        return lam @ state.diff(f0, data.xnext)
+
+    H = np.zeros((nz, nz))
+    for i in range(nz):
+        for j in range(i, nz):
+            total = 0.0
+            for si, sj, sign in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
+                dz = np.zeros(nz)
+                dz[i] += si * h
+                dz[j] += sj * h
+                total += sign * phi(dz)
+            H[i, j] = H[j, i] = total / (4 * h * h)
+    return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
+
+
+def assert_contraction(model, x, u, lam, rtol=1e-6, default=False):
+    data = model.create_data()
+    method = dk.ActionModel.dynamics_hessian if default else type(model).dynamics_hessian
+    exact = method(model, data, x, u, lam)
+    reference = hessian_by_values(model, x, u, lam)
+    for name, a, b in zip(("lam.fxx", "lam.fux", "lam.fuu"), exact, reference):
+        scale = max(1.0, np.abs(b).max())
+        assert np.abs(a - b).max() <= rtol * scale + 1e-7, name
+
+
+@pytest.mark.parametrize("integrator", ["semi-implicit", "euler"])
+def test_cartpole_dynamics_hessian_is_exact(integrator, rng):
+    model = dk.CartPoleModel(dt=0.1, integrator=integrator)
+    for _ in range(4):
+        x, u, lam = rng.uniform(-3, 3, 4), rng.uniform(-10, 10, 1), rng.standard_normal(4)
+        assert_contraction(model, x, u, lam)
+        assert_contraction(model, x, u, lam, default=True)  # the generic central differences
+
+
+def test_lq_dynamics_hessian_is_zero(rng):
+    model = dk.LQModel(np.eye(3) + 0.1, rng.standard_normal((3, 2)), Q=np.eye(3), R=np.eye(2))
+    terms = model.dynamics_hessian(model.create_data(), np.ones(3), np.ones(2), np.ones(3))
+    assert all(np.all(t == 0) for t in terms)
+    assert [t.shape for t in terms] == [(3, 3), (2, 3), (2, 2)]
+
+
+def seed_guess(problem):
+    return np.tile(problem.x0, (problem.N + 1, 1)), np.zeros((problem.N, problem.nu))
+
+
+@pytest.mark.parametrize("solver", [dk.ILQR, dk.DDP, dk.FDDP, dk.BoxDDP, dk.BoxFDDP])
+def test_every_solver_reaches_the_seed_optimum(solver):
+    """|u| <= 30 is inactive at the optimum: the box solvers agree with the free ones."""
+    problem = dk.problems.cartpole_swingup(weights="seed", u_bound=30.0)
+    result = solver(problem).solve(*seed_guess(problem), maxiter=200)
+    assert result.converged, result.status
+    assert result.cost == pytest.approx(SEED_OPTIMUM, rel=1e-6)
+
+
+def test_ddp_converges_quadratically_where_ilqr_is_linear():
+    """Seed §3.9.14: with a residual left at the optimum, ILQR's error ratio tends to a
+    constant while DDP's e_{k+1} / e_k^2 stays bounded."""
+    problem = dk.problems.cartpole_swingup(weights="seed")
+    runs = {}
+    for solver in (dk.ILQR, dk.DDP):
+        result = solver(problem, tol_grad=1e-10, tol_cost=0.0).solve(maxiter=200)
+        assert result.converged and result.history.qu_inf[-1] < 1e-10
+        runs[solver.__name__] = np.array(result.history.qu_inf)
+    assert len(runs["DDP"]) < len(runs["ILQR"])
+    tail = runs["DDP"][-4:-1]  # the last entry sits at the rounding floor (~1e-15)
+    assert (tail[1:] / tail[:-1] ** 2 < 1e3).all()       # quadratic: bounded ratio
+    assert (tail[1:] / tail[:-1] < 0.02).all()           # far faster than linear
+    ratios = runs["ILQR"][-10:][1:] / runs["ILQR"][-10:][:-1]
+    assert np.ptp(ratios) < 0.05 and 0.5 < ratios.mean() < 0.8  # linear, constant rate
+
+
+@pytest.mark.parametrize("weights", ["seed", "upright"])
+def test_fddp_solves_from_an_infeasible_guess(weights):
+    """States interpolated from hanging to upright, zero controls: gaps everywhere."""
+    problem = dk.problems.cartpole_swingup(weights=weights)
+    xs0 = np.linspace(problem.x0, np.zeros(4), problem.N + 1)
+    result = dk.FDDP(problem).solve(init_xs=xs0, init_us=np.zeros((problem.N, 1)), maxiter=300)
+    reference = dk.ILQR(problem).solve(maxiter=300)
+    assert result.converged, result.status
+    assert result.history.gaps[0] > 0.1 and result.gaps < 1e-12
+    assert result.cost == pytest.approx(reference.cost, rel=1e-8)
+
+
+@pytest.mark.parametrize("solver", [dk.BoxFDDP, dk.BoxDDP])
+def test_box_solvers_reach_crocoddyls_optimum_within_bounds(solver):
+    problem = dk.problems.cartpole_swingup(weights="seed", u_bound=10.0)
+    iterates = []
+    result = solver(problem).solve(*seed_guess(problem), maxiter=200,
+                                   callback=lambda i, xs, us: iterates.append(us.copy()))
+    assert result.converged, result.status
+    assert result.cost == pytest.approx(BOX10_OPTIMUM, rel=1e-6)
+    assert len(iterates) == result.iterations + 1 - result.history.alpha.count(0.0) + 1
+    for us in iterates:
+        assert (np.abs(us) <= 10.0).all()
+    assert 15 <= result.history.active[-1] <= 30  # about 22 nodes at the bound
+    saturated = np.isclose(np.abs(result.us[:, 0]), 10.0)
+    assert (result.K[saturated] == 0).all()  # no feedback on a clamped control
+
+
+def test_box_solver_clips_an_initial_guess_outside_the_box():
+    problem = dk.problems.cartpole_swingup(weights="seed", u_bound=10.0, N=20)
+    init_us = np.full((20, 1), 50.0)
+    result = dk.BoxDDP(problem).solve(init_us=init_us, maxiter=3)
+    assert (np.abs(result.us) <= 10).all() and (init_us == 50.0).all()
+
+
+def test_box_qp_matches_a_general_solver(rng):
+    from scipy.optimize import Bounds, minimize
+
+    for _ in range(50):
+        n = int(rng.integers(1, 6))
+        A = rng.standard_normal((n, n))
+        H, g = A @ A.T + 0.1 * np.eye(n), 3 * rng.standard_normal(n)
+        lb, ub = -rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+        qp = box_qp(H, g, lb, ub)
+        ref = minimize(lambda x: 0.5 * x @ H @ x + g @ x, np.zeros(n), jac=lambda x: H @ x + g,
+                       bounds=Bounds(lb, ub), method="L-BFGS-B",
+                       options={"ftol": 1e-15, "gtol": 1e-12})
+        value = 0.5 * qp.x @ H @ qp.x + g @ qp.x
+        assert value <= ref.fun + 1e-9
+        assert (qp.x >= lb).all() and (qp.x <= ub).all()
+        grad = H @ qp.x + g
+        assert np.abs(grad[qp.free]).max(initial=0.0) < 1e-8
