@@ -1,0 +1,244 @@
+"""Kinematic residuals of a multibody state: frame placement, translation, rotation,
+velocity, and the centre of mass.
+
+Each reads the kinematics that the node computed in its ``pin.Data`` (see
+:data:`ddpkit.costs.residual.KINEMATICS`) and uses Pinocchio's per-frame queries and Lie
+group derivatives (log6, Jlog6, log3, Jlog3) for the Jacobians. Residuals depend on x
+only, so Ru = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ddpkit._checks import as_vector
+from ddpkit.costs.residual import Residual, ResidualData, check_state, default_nu
+from ddpkit.state import StateMultibody
+
+
+def resolve_frame(model: pin.Model, frame: str | int) -> int:
+    """The id of ``frame`` (a name or an id) in ``model``, or raise ValueError."""
+    if isinstance(frame, str):
+        if not model.existFrame(frame):
+            raise ValueError(f"frame: no frame named {frame!r} in model {model.name!r}")
+        return model.getFrameId(frame)
+    if isinstance(frame, (int, np.integer)) and not isinstance(frame, bool):
+        if not 0 <= frame < model.nframes:
+            raise ValueError(f"frame: id {frame} is not in [0, {model.nframes}) "
+                             f"for model {model.name!r}")
+        return int(frame)
+    raise ValueError(f"frame: expected a frame name or id, got {frame!r}")
+
+
+def as_rotation(value, name: str) -> np.ndarray:
+    """Return ``value`` as a 3x3 rotation matrix (a copy), or raise ValueError."""
+    try:
+        R = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a 3x3 rotation matrix, got {value!r}") from None
+    if R.shape != (3, 3):
+        raise ValueError(f"{name}: expected a 3x3 rotation matrix, got shape {R.shape}")
+    if not (np.isfinite(R).all() and np.allclose(R.T @ R, np.eye(3), atol=1e-6)
+            and np.linalg.det(R) > 0):
+        raise ValueError(f"{name}: not a rotation matrix (R^T R != I or det R != 1)")
+    return R
+
+
+class _MultibodyResidual(Residual):
+    """A residual that reads a multibody state's ``pin.Data``; Rx, Ru zero where not written."""
+
+    def __init__(self, state: StateMultibody, nr: int, nu: int | None) -> None:
+        check_state(state, StateMultibody)
+        super().__init__(state, nr, default_nu(state, nu))
+        self.pin_model = state.pin_model
+
+    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
+        if not isinstance(pin_data, pin.Data):
+            raise ValueError(f"pin_data: {type(self).__name__} reads the node's pinocchio.Data, "
+                             f"got {type(pin_data).__name__}")
+        return ResidualData(self, pin_data)
+
+
+class _FrameResidual(_MultibodyResidual):
+    """A residual of one frame, given by name or id."""
+
+    def __init__(self, state: StateMultibody, frame, nr: int, nu: int | None) -> None:
+        super().__init__(state, nr, nu)
+        self.frame_id = resolve_frame(self.pin_model, frame)
+        self.frame_name = self.pin_model.frames[self.frame_id].name
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(frame={self.frame_name!r}, nu={self.nu})"
+
+
+class ResidualFramePlacement(_FrameResidual):
+    """r = log6(M_ref⁻¹ oMf) (6); Rx = [Jlog6(M_ref⁻¹ oMf) J_local, 0] (Crocoddyl's convention)."""
+
+    needs = frozenset({"frames", "jacobians"})
+
+    def __init__(self, state: StateMultibody, frame, M_ref: pin.SE3,
+                 nu: int | None = None) -> None:
+        super().__init__(state, frame, 6, nu)
+        self.M_ref = M_ref
+
+    @property
+    def M_ref(self) -> pin.SE3:
+        """The reference placement of the frame in the world."""
+        return self._M_ref
+
+    @M_ref.setter
+    def M_ref(self, value: pin.SE3) -> None:
+        if not isinstance(value, pin.SE3):
+            raise ValueError(f"M_ref: expected a pinocchio.SE3, got {type(value).__name__}")
+        self._M_ref = pin.SE3(value)
+
+    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
+        rdata = super().create_data(pin_data)
+        rdata.rMf = pin.SE3.Identity()  # error placement, kept from calc for Jlog6
+        return rdata
+
+    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        rdata.rMf = self._M_ref.actInv(rdata.pinocchio.oMf[self.frame_id])
+        rdata.r[:] = pin.log6(rdata.rMf).vector
+
+    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id, pin.LOCAL)
+        rdata.Rx[:, :self.state.nv] = pin.Jlog6(rdata.rMf) @ J
+
+
+class ResidualFrameTranslation(_FrameResidual):
+    """r = p_f - p_ref (3, world frame); Rx = [linear rows of the LOCAL_WORLD_ALIGNED J, 0]."""
+
+    needs = frozenset({"frames", "jacobians"})
+
+    def __init__(self, state: StateMultibody, frame, p_ref, nu: int | None = None) -> None:
+        super().__init__(state, frame, 3, nu)
+        self.p_ref = p_ref
+
+    @property
+    def p_ref(self) -> np.ndarray:
+        """The reference position of the frame in the world."""
+        return self._p_ref
+
+    @p_ref.setter
+    def p_ref(self, value) -> None:
+        self._p_ref = as_vector(value, 3, "p_ref")
+
+    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        np.subtract(rdata.pinocchio.oMf[self.frame_id].translation, self._p_ref, out=rdata.r)
+
+    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id,
+                                 pin.LOCAL_WORLD_ALIGNED)
+        rdata.Rx[:, :self.state.nv] = J[:3]
+
+
+class ResidualFrameRotation(_FrameResidual):
+    """r = log3(R_refᵀ R_f) (3); Rx = [Jlog3(R_refᵀ R_f) (angular rows of J_local), 0]."""
+
+    needs = frozenset({"frames", "jacobians"})
+
+    def __init__(self, state: StateMultibody, frame, R_ref, nu: int | None = None) -> None:
+        super().__init__(state, frame, 3, nu)
+        self.R_ref = R_ref
+
+    @property
+    def R_ref(self) -> np.ndarray:
+        """The reference orientation of the frame in the world (3x3)."""
+        return self._R_ref
+
+    @R_ref.setter
+    def R_ref(self, value) -> None:
+        self._R_ref = as_rotation(value, "R_ref")
+
+    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
+        rdata = super().create_data(pin_data)
+        rdata.rRf = np.eye(3)  # error rotation, kept from calc for Jlog3
+        return rdata
+
+    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        np.matmul(self._R_ref.T, rdata.pinocchio.oMf[self.frame_id].rotation, out=rdata.rRf)
+        rdata.r[:] = pin.log3(rdata.rRf)
+
+    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id, pin.LOCAL)
+        rdata.Rx[:, :self.state.nv] = pin.Jlog3(rdata.rRf) @ J[3:]
+
+
+class ResidualFrameVelocity(_FrameResidual):
+    """r = v_f - v_ref (6: linear, angular) in ``reference``; Rx = [∂v_f/∂q, ∂v_f/∂v].
+
+    ``reference`` is ``pin.LOCAL`` (the frame's own axes) or ``pin.LOCAL_WORLD_ALIGNED``
+    (at the frame's origin, world axes).
+    """
+
+    needs = frozenset({"frames", "velocity_derivatives"})
+    REFERENCES = (pin.LOCAL, pin.LOCAL_WORLD_ALIGNED)
+
+    def __init__(self, state: StateMultibody, frame, motion_ref,
+                 reference: pin.ReferenceFrame = pin.LOCAL, nu: int | None = None) -> None:
+        super().__init__(state, frame, 6, nu)
+        if reference not in self.REFERENCES:
+            raise ValueError(f"reference: expected pin.LOCAL or pin.LOCAL_WORLD_ALIGNED, "
+                             f"got {reference!r}")
+        self.reference = reference
+        self.motion_ref = motion_ref
+
+    @property
+    def motion_ref(self) -> np.ndarray:
+        """The reference velocity as a 6-vector [linear; angular] (pin.Motion's order)."""
+        return self._motion_ref
+
+    @motion_ref.setter
+    def motion_ref(self, value) -> None:
+        if isinstance(value, pin.Motion):
+            value = value.vector
+        self._motion_ref = as_vector(value, 6, "motion_ref")
+
+    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        v = pin.getFrameVelocity(self.pin_model, rdata.pinocchio, self.frame_id, self.reference)
+        np.subtract(v.vector, self._motion_ref, out=rdata.r)
+
+    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        model, data, fid, nv = self.pin_model, rdata.pinocchio, self.frame_id, self.state.nv
+        dv_dq, dv_dv = pin.getFrameVelocityDerivatives(model, data, fid, pin.LOCAL)
+        if self.reference == pin.LOCAL:
+            rdata.Rx[:, :nv] = dv_dq
+            rdata.Rx[:, nv:] = dv_dv
+            return
+        # Pinocchio 4.0.0's LOCAL_WORLD_ALIGNED dv/dq differs from finite differences in its
+        # linear rows (by -[w]x J_lin; Crocoddyl 3.2.1 inherits this), so differentiate
+        # v_lwa = diag(R, R) v_local instead, with dR a = -R [a]x J_ang dq.
+        R = data.oMf[fid].rotation
+        v = pin.getFrameVelocity(model, data, fid, pin.LOCAL)
+        J_ang = dv_dv[3:]
+        rdata.Rx[:3, :nv] = R @ (dv_dq[:3] - pin.skew(v.linear) @ J_ang)
+        rdata.Rx[3:, :nv] = R @ (dv_dq[3:] - pin.skew(v.angular) @ J_ang)
+        rdata.Rx[:3, nv:] = R @ dv_dv[:3]
+        rdata.Rx[3:, nv:] = R @ J_ang
+
+
+class ResidualCoMPosition(_MultibodyResidual):
+    """r = c(q) - c_ref (3, world frame); Rx = [Jcom, 0]."""
+
+    needs = frozenset({"com"})
+
+    def __init__(self, state: StateMultibody, c_ref, nu: int | None = None) -> None:
+        super().__init__(state, 3, nu)
+        self.c_ref = c_ref
+
+    @property
+    def c_ref(self) -> np.ndarray:
+        """The reference position of the centre of mass in the world."""
+        return self._c_ref
+
+    @c_ref.setter
+    def c_ref(self, value) -> None:
+        self._c_ref = as_vector(value, 3, "c_ref")
+
+    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        np.subtract(rdata.pinocchio.com[0], self._c_ref, out=rdata.r)
+
+    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        rdata.Rx[:, :self.state.nv] = rdata.pinocchio.Jcom
