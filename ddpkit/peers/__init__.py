@@ -1,0 +1,1 @@
+"""Reference ("peer") implementations of the benchmark problems in other libraries."""
