@@ -32,7 +32,7 @@ class ShootingProblem:
         self.state = first.state
         self.N = len(self.running_models)
         self.nx, self.ndx, self.nu = self.state.nx, self.state.ndx, first.nu
-        self.x0 = self.state.check(x0, "x0")
+        self._x0 = self.state.check(x0, "x0")
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
         self._allocate()
@@ -66,6 +66,15 @@ class ShootingProblem:
         return ActionBatch(self.running_datas[s], self.xnext[s], self.costs[s], self.Fx[s],
                            self.Fu[s], self.Lx[s], self.Lu[s], self.Lxx[s], self.Lxu[s],
                            self.Luu[s])
+
+    @property
+    def x0(self) -> np.ndarray:
+        """The initial state; assigning it validates and copies (MPC moves it each step)."""
+        return self._x0
+
+    @x0.setter
+    def x0(self, value) -> None:
+        self._x0[:] = self.state.check(value, "x0")
 
     @property
     def has_bounds(self) -> bool:

@@ -194,14 +194,18 @@ class SolverDDPFamily:
         return (mu if mu >= self.mu_min else 0.0), Delta
 
     def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
-              verbose: bool | None = None, callback=None) -> SolverResult:
+              verbose: bool | None = None, callback=None,
+              time_limit: float | None = None) -> SolverResult:
         """Solve from the initial guess; returns a :class:`SolverResult`.
 
         ``callback(iteration, xs, us)``, if given, sees every iterate (read-only views),
-        the initial guess as iteration 0.
+        the initial guess as iteration 0. ``time_limit`` (seconds) stops the solver before
+        an iteration that would start past it (the MPC budget).
         """
         if isinstance(maxiter, bool) or int(maxiter) != maxiter or maxiter < 0:
             raise ValueError(f"maxiter: expected a non-negative integer, got {maxiter!r}")
+        if time_limit is not None:
+            time_limit = _number(time_limit, "time_limit")
         verbose = self.verbose if verbose is None else verbose
         start = time.perf_counter()
         problem, bp = self.problem, self.backward
@@ -233,7 +237,9 @@ class SolverDDPFamily:
                 self._d1, self._d2 = self._expected_terms(xs, us, gaps)
                 row.update(stop=abs(self.expected_change(1.0)), qu_inf=self.gradient_norm(us),
                            active=bp.active)
-                status, converged = self._stop_test(row, stalled, it == maxiter)
+                out_of_time = (time_limit is not None
+                               and time.perf_counter() - start > time_limit)
+                status, converged = self._stop_test(row, stalled, it == maxiter, out_of_time)
             if status:
                 self._record(history, row, verbose)
                 break
@@ -265,6 +271,17 @@ class SolverDDPFamily:
                             solve_time=time.perf_counter() - start,
                             gaps=float(np.abs(problem.gaps(xs)).max()))
 
+    def linearize(self, xs: np.ndarray, us: np.ndarray) -> bool:
+        """Derivatives and one backward pass at (xs, us), raising mu from ``mu0`` until it
+        succeeds: the preparation of a real-time iteration. The policy is then in
+        ``self.backward.k`` and ``self.backward.K``; False if mu passed mu_max."""
+        problem = self.problem
+        problem.calc_diff(xs, us)
+        gaps = problem.gaps(xs) if self.multiple_shooting else None
+        if gaps is not None and not np.abs(gaps).max() > 0:
+            gaps = None
+        return self._backward(xs, us, gaps, self.mu0, 1.0)[2]
+
     def _backward(self, xs, us, gaps, mu, Delta) -> tuple[float, float, bool]:
         """Run the backward pass, raising mu until every Quu is positive definite."""
         hessian, bounds = self._hessian_terms(xs, us), self._bounds(us)
@@ -274,7 +291,8 @@ class SolverDDPFamily:
                 return mu, Delta, False
         return mu, Delta, True
 
-    def _stop_test(self, row: dict, stalled: bool, last: bool) -> tuple[str, bool]:
+    def _stop_test(self, row: dict, stalled: bool, last: bool,
+                   out_of_time: bool = False) -> tuple[str, bool]:
         """(status, converged); the status is empty while the solver should go on."""
         closed = row["gaps"] <= self.tol_gap
         if closed and row["qu_inf"] <= self.tol_grad:
@@ -285,6 +303,8 @@ class SolverDDPFamily:
             return "converged: relative cost change below tol_cost", True
         if last:
             return "maximum number of iterations reached", False
+        if out_of_time:
+            return "time limit reached", False
         return "", False
 
     def _line_search(self, xs, us, gaps, cost) -> tuple[float, float]:

@@ -1,0 +1,194 @@
+"""Model predictive control around any solver of the DDP family (seed §3.9.10).
+
+Two ways to run it:
+
+- :meth:`MPC.step` solves the receding-horizon problem from the measured state within a
+  budget of iterations and wall time, warm-started from the previous solution shifted by
+  one node, and returns the control to apply.
+- Real-time iteration: :meth:`MPC.prepare` (shift, derivatives, backward pass, all before
+  the measurement arrives) then :meth:`MPC.feedback` (``u = u_bar_0 + k_0 + K_0 (x ⊖
+  x_bar_0)``, a few microseconds) once the measurement is there.
+
+The problem and the solver are reused at every step: nothing is reallocated per step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ddpkit.problem import ShootingProblem
+from ddpkit.solvers.ddp import FDDP, SolverDDPFamily
+from ddpkit.solvers.forward import forward_pass
+
+TAILS = ("repeat", "zero")
+STATE_SHIFTS = ("shift", "rollout")
+
+
+@dataclass
+class StepStats:
+    """One control step: solver iterations, wall time (s), converged flag, predicted cost."""
+
+    iterations: int
+    time: float
+    converged: bool
+    cost: float
+
+
+class MPC:
+    """Receding-horizon controller on ``problem`` (its x0 is moved to each measurement).
+
+    Parameters
+    ----------
+    problem: the horizon's ShootingProblem, reused at every step.
+    solver: a solver class of the family (default FDDP) or an instance bound to ``problem``.
+    maxiter: iteration budget per control step.
+    time_budget: wall-time budget per control step in seconds (None: no limit).
+    tail: the control of the new last node after a shift: "repeat" the last control,
+        "zero", or a callable ``policy(x) -> u`` evaluated at the last predicted state.
+    states: "shift" the predicted states along with the controls (the new last state
+        repeats the old one) or "rollout" the shifted controls from the measured state.
+    shift: False keeps the horizon in place (a static problem: each step iterates on the
+        same problem, as a check of the real-time iteration's contraction).
+    warm_start: False solves every step from the problem's default guess (cold start).
+    initial_maxiter: iterations of the first solve of a real-time-iteration run, which
+        starts it from a converged solution.
+    solver_options: keyword options for the solver class.
+    """
+
+    def __init__(self, problem: ShootingProblem, solver=FDDP, *, maxiter: int = 10,
+                 time_budget: float | None = None, tail="repeat", states: str = "shift",
+                 shift: bool = True, warm_start: bool = True, initial_maxiter: int = 200,
+                 solver_options: dict | None = None) -> None:
+        if not isinstance(problem, ShootingProblem):
+            raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
+        if isinstance(solver, SolverDDPFamily):
+            if solver.problem is not problem:
+                raise ValueError("solver: the solver instance is bound to another problem")
+            self.solver = solver
+        elif isinstance(solver, type) and issubclass(solver, SolverDDPFamily):
+            self.solver = solver(problem, **(solver_options or {}))
+        else:
+            raise ValueError(f"solver: expected a DDP-family solver class or instance, got "
+                             f"{solver!r}")
+        if isinstance(maxiter, bool) or int(maxiter) != maxiter or maxiter < 1:
+            raise ValueError(f"maxiter: expected a positive integer, got {maxiter!r}")
+        if time_budget is not None and not time_budget > 0:
+            raise ValueError(f"time_budget: expected a positive number of seconds, got "
+                             f"{time_budget!r}")
+        if not callable(tail) and tail not in TAILS:
+            raise ValueError(f"tail: expected one of {TAILS} or a callable policy, got {tail!r}")
+        if states not in STATE_SHIFTS:
+            raise ValueError(f"states: expected one of {STATE_SHIFTS}, got {states!r}")
+        self.problem = problem
+        self.maxiter, self.time_budget = int(maxiter), time_budget
+        self.initial_maxiter = int(initial_maxiter)
+        self.tail, self.states = tail, states
+        self.shift, self.warm_start = bool(shift), bool(warm_start)
+        self.xs = np.zeros((problem.N + 1, problem.nx))
+        self.us = np.zeros((problem.N, problem.nu))
+        self._xs_next = np.zeros_like(self.xs)
+        self._us_next = np.zeros_like(self.us)
+        self._initialised = False
+        self._measured = None  # the last measurement given to feedback()
+        self.stats: list[StepStats] = []
+        #: Seconds spent in the last call of :meth:`feedback`.
+        self.feedback_latency = 0.0
+
+    # -- receding horizon ---------------------------------------------------------------
+
+    def reset(self, xs=None, us=None) -> None:
+        """Forget the previous solution (the next step starts from the given guess, or
+        from the problem's default one)."""
+        self._initialised = False
+        self._measured = None
+        if us is not None:
+            self.us[:] = self.problem.check_us(us, "us")
+            self.xs[:] = (self.problem.check_xs(xs, "xs") if xs is not None
+                          else self.problem.rollout(self.us))
+            self._initialised = True
+
+    def _shift(self) -> None:
+        """Advance the stored solution by one node (the warm start of the next step)."""
+        if not self.shift:
+            return
+        xs, us = self.xs, self.us
+        us[:-1] = us[1:].copy()
+        xs[:-1] = xs[1:].copy()
+        if callable(self.tail):
+            us[-1] = self.problem.check_us(np.reshape(self.tail(xs[-1]), (1, -1)), "tail")[0]
+        elif self.tail == "zero":
+            us[-1] = 0.0
+        model, data = self.problem.running_models[-1], self.problem.running_datas[-1]
+        model.calc(data, xs[-2], us[-1])
+        xs[-1] = data.xnext
+
+    def step(self, x) -> np.ndarray:
+        """Solve from the measured state ``x`` within the budget; return the control."""
+        problem, solver = self.problem, self.solver
+        problem.x0 = x
+        if self._initialised and self.warm_start:
+            init_xs, init_us = self.xs, self.us
+            if self.states == "rollout" or not solver.multiple_shooting:
+                init_xs = None
+            else:
+                self.xs[0] = problem.x0
+        else:
+            init_xs, init_us = None, None
+        result = solver.solve(init_xs=init_xs, init_us=init_us, maxiter=self.maxiter,
+                              time_limit=self.time_budget)
+        self.xs[:], self.us[:] = result.xs, result.us
+        self._initialised = True
+        self.stats.append(StepStats(result.iterations, result.solve_time, result.converged,
+                                    result.cost))
+        u = result.us[0] + result.K[0] @ problem.state.diff(result.xs[0], problem.x0)
+        self._shift()
+        return u
+
+    # -- real-time iteration ------------------------------------------------------------
+
+    def prepare(self) -> None:
+        """The preparation phase of a real-time iteration, before the measurement: take the
+        full step of the last policy from the last measurement, shift, linearise and run the
+        backward pass around the predicted state."""
+        problem, solver = self.problem, self.solver
+        start = time.perf_counter()
+        if not self._initialised:
+            result = solver.solve(maxiter=self.initial_maxiter)
+            self.xs[:], self.us[:] = result.xs, result.us
+            self._initialised = True
+        elif self._measured is not None:
+            problem.x0 = self._measured
+            self._policy_step()
+            self._shift()
+        problem.x0 = self.xs[0]
+        ok = solver.linearize(self.xs, self.us)
+        self.stats.append(StepStats(1, time.perf_counter() - start, ok,
+                                    float(problem.costs.sum())))
+
+    def _policy_step(self) -> None:
+        """Move the stored trajectory to the rollout of the last policy from the measured
+        x0: the full step (alpha = 1) of the real-time iteration, halved only if the full
+        step leaves the finite numbers (then the previous trajectory is kept)."""
+        solver, bp = self.solver, self.solver.backward
+        for alpha in solver.alphas:
+            cost = forward_pass(self.problem, self.xs, self.us, bp.k, bp.K, alpha,
+                                self._xs_next, self._us_next, clamp=solver.box)
+            if np.isfinite(cost):
+                self.xs[:], self.us[:] = self._xs_next, self._us_next
+                return
+
+    def feedback(self, x) -> np.ndarray:
+        """The feedback phase: ``u = u_bar_0 + k_0 + K_0 (x ⊖ x_bar_0)`` from the last
+        :meth:`prepare`, clamped to the bounds for box solvers."""
+        start = time.perf_counter()
+        problem, bp = self.problem, self.solver.backward
+        x = problem.state.check(x, "x")
+        u = self.us[0] + bp.k[0] + bp.K[0] @ problem.state.diff(self.xs[0], x)
+        if self.solver.box:
+            np.clip(u, problem.u_lb[0], problem.u_ub[0], out=u)
+        self._measured = x
+        self.feedback_latency = time.perf_counter() - start
+        return u

@@ -1,0 +1,109 @@
+"""Closed-loop simulation of an MPC controller on a plant that may differ from its model."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ddpkit.action import ActionModel
+from ddpkit.mpc import MPC, StepStats
+
+
+@dataclass
+class ClosedLoopResult:
+    """The closed loop: ``xs`` (steps+1, nx) true states, ``us`` (steps, nu) applied
+    controls, ``cost`` the task cost of the run (the horizon's first running model at each
+    step plus its terminal model at the end), per-step solver ``stats``, and the feedback
+    ``latencies`` (s) of a real-time-iteration run."""
+
+    xs: np.ndarray
+    us: np.ndarray
+    cost: float
+    stats: list = field(default_factory=list)
+    latencies: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def solve_times(self) -> np.ndarray:
+        return np.array([s.time for s in self.stats])
+
+    @property
+    def iterations(self) -> np.ndarray:
+        return np.array([s.iterations for s in self.stats])
+
+
+class _Progress:
+    """A one-line text progress bar on stderr (no dependency)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total, self.enabled, self.shown = total, enabled, -1
+
+    def update(self, done: int) -> None:
+        percent = 100 * done // self.total
+        if self.enabled and percent != self.shown:
+            self.shown = percent
+            bar = "#" * (percent // 4)
+            sys.stderr.write(f"\rclosed loop [{bar:<25}] {done}/{self.total}")
+            if done == self.total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
+                         rti: bool = False, disturbance=None, control_disturbance=None,
+                         noise_std: float = 0.0, rng: np.random.Generator | None = None,
+                         progress: bool | None = None) -> ClosedLoopResult:
+    """Run ``mpc`` for ``steps`` control steps on ``plant``.
+
+    ``plant`` is an action model standing for the real system (for example the model with
+    a mass error); its time step is the control period. ``disturbance(step, x)`` returns a
+    tangent vector added to the plant's next state (a push: a velocity impulse);
+    ``control_disturbance(step)`` a force added to the applied control;
+    ``noise_std`` the standard deviation of tangent-space sensor noise. ``rti=True`` uses
+    :meth:`MPC.prepare`/:meth:`MPC.feedback` instead of :meth:`MPC.step`. ``progress``
+    shows a progress bar (default: for runs of 200 steps or more).
+    """
+    if not isinstance(plant, ActionModel):
+        raise ValueError(f"plant: expected an ActionModel, got {type(plant).__name__}")
+    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+        raise ValueError(f"steps: expected a positive integer, got {steps!r}")
+    if noise_std < 0:
+        raise ValueError(f"noise_std: expected a non-negative number, got {noise_std!r}")
+    problem = mpc.problem
+    state = problem.state
+    rng = np.random.default_rng() if rng is None else rng
+    xs = np.empty((steps + 1, problem.nx))
+    us = np.empty((steps, problem.nu))
+    latencies = np.zeros(steps if rti else 0)
+    xs[0] = state.check(x0, "x0")
+    plant_data = plant.create_data()
+    task, task_data = problem.running_models[0], problem.running_models[0].create_data()
+    bar = _Progress(steps, steps >= 200 if progress is None else progress)
+    cost = 0.0
+    first_stat = len(mpc.stats)
+    for t in range(steps):
+        measured = xs[t]
+        if noise_std > 0:
+            measured = state.integrate(xs[t], noise_std * rng.standard_normal(state.ndx))
+        if rti:
+            mpc.prepare()
+            u = mpc.feedback(measured)
+            latencies[t] = mpc.feedback_latency
+        else:
+            u = mpc.step(measured)
+        us[t] = u
+        applied = u if control_disturbance is None else u + control_disturbance(t)
+        task.calc(task_data, xs[t], u)
+        cost += task_data.cost
+        plant.calc(plant_data, xs[t], applied)
+        xs[t + 1] = plant_data.xnext
+        if disturbance is not None:
+            xs[t + 1] = state.integrate(xs[t + 1], disturbance(t, xs[t + 1]))
+        bar.update(t + 1)
+    problem.terminal_model.calc(task_data, xs[-1], None)
+    cost += task_data.cost
+    return ClosedLoopResult(xs, us, float(cost), mpc.stats[first_stat:], latencies)
+
+
+__all__ = ["ClosedLoopResult", "StepStats", "simulate_closed_loop"]
