@@ -1,0 +1,184 @@
+"""What the multibody problem builders share: robots from example-robot-data (loaded once),
+argument checks, the integrator by name, and the assembly of a ShootingProblem."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+import pinocchio as pin
+
+from ddpkit._checks import as_vector
+from ddpkit.actuation import ActuationModel, LinearActuation
+from ddpkit.costs import CostSum
+from ddpkit.costs.frames import resolve_frame
+from ddpkit.integrator import (IntegratedActionModel, IntegratedEuler, IntegratedRK4,
+                               IntegratedSemiImplicitEuler)
+from ddpkit.multibody import FreeFwdDynamics
+from ddpkit.problem import ShootingProblem
+from ddpkit.state import StateMultibody
+
+#: The integrators a builder accepts, by name.
+INTEGRATORS: dict[str, type[IntegratedActionModel]] = {
+    "semi-implicit": IntegratedSemiImplicitEuler,
+    "euler": IntegratedEuler,
+    "rk4": IntegratedRK4,
+}
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A robot's kinematic model, visual model and reference configuration."""
+
+    model: pin.Model
+    visual_model: pin.GeometryModel
+    q_ref: np.ndarray
+
+
+@functools.lru_cache(maxsize=None)
+def _load(name: str, locked_joints: tuple[str, ...], reference: str | None) -> Robot:
+    try:
+        import example_robot_data as erd
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(f"the {name} problem needs example-robot-data: "
+                          f"`pip install example-robot-data` ({exc})") from exc
+    robot = erd.load(name)
+    model, visual = robot.model, robot.visual_model
+    q_ref = (pin.neutral(model) if reference is None
+             else np.array(model.referenceConfigurations[reference]))
+    if locked_joints:
+        full = model
+        ids = [full.getJointId(joint) for joint in locked_joints]
+        model, visual = pin.buildReducedModel(full, visual, ids, q_ref)
+        q_ref = np.concatenate([_joint_q(full, q_ref, name) for name in model.names[1:]])
+    q_ref.setflags(write=False)
+    return Robot(model, visual, q_ref)
+
+
+def _joint_q(model: pin.Model, q: np.ndarray, joint: str) -> np.ndarray:
+    """The coordinates of ``joint`` in the configuration ``q`` of ``model``."""
+    j = model.joints[model.getJointId(joint)]
+    return q[j.idx_q:j.idx_q + j.nq]
+
+
+def load_robot(name: str, locked_joints: tuple[str, ...] = (),
+               reference: str | None = None) -> Robot:
+    """The example-robot-data robot ``name`` with ``locked_joints`` locked at its reference
+    configuration ``reference`` (None: the neutral one), as fresh copies of a model that is
+    loaded and reduced once per process."""
+    robot = _load(name, tuple(locked_joints), reference)
+    return Robot(robot.model.copy(), robot.visual_model.copy(), robot.q_ref.copy())
+
+
+def check_horizon(N) -> int:
+    """``N`` as a positive int, or raise ValueError."""
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
+        raise ValueError(f"N: expected a positive integer, got {N!r}")
+    return int(N)
+
+
+def check_dt(dt) -> float:
+    """``dt`` as a positive finite float, or raise ValueError."""
+    try:
+        value = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"dt: expected a positive time step, got {dt!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"dt: expected a positive time step, got {dt!r}")
+    return value
+
+
+def check_target(target) -> np.ndarray:
+    """``target`` as a position (3,) in the world, or raise ValueError."""
+    return as_vector(target, 3, "target")
+
+
+def check_frame(model: pin.Model, frame) -> int:
+    """The id of ``frame`` (name or id) in ``model``, or raise ValueError naming it."""
+    try:
+        return resolve_frame(model, frame)
+    except ValueError as exc:
+        names = [f.name for f in model.frames]
+        raise ValueError(f"{exc}; its frames are {names}") from None
+
+
+def merge_weights(defaults: Mapping[str, float], weights: Mapping[str, float] | None,
+                  ) -> dict[str, float]:
+    """``defaults`` overridden by ``weights``; unknown keys or values that are not finite
+    numbers >= 0 raise ValueError."""
+    merged = dict(defaults)
+    if weights is None:
+        return merged
+    if not isinstance(weights, Mapping):
+        raise ValueError(f"weights: expected a dict overriding some of {sorted(defaults)}, "
+                         f"got {type(weights).__name__}")
+    unknown = sorted(set(weights) - set(defaults), key=str)
+    if unknown:
+        raise ValueError(f"weights: unknown key(s) {unknown}, expected some of "
+                         f"{sorted(defaults)}")
+    for key, value in weights.items():
+        try:
+            w = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"weights[{key!r}]: expected a number, got {value!r}") from None
+        if not (np.isfinite(w) and w >= 0):
+            raise ValueError(f"weights[{key!r}]: expected a finite number >= 0, got {value!r}")
+        merged[key] = w
+    return merged
+
+
+def check_integrator(integrator: str) -> type[IntegratedActionModel]:
+    """The integrator class named ``integrator``, or raise ValueError."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator: expected one of {list(INTEGRATORS)}, "
+                         f"got {integrator!r}")
+    return INTEGRATORS[integrator]
+
+
+def quasi_static_controls(actuation: LinearActuation, q: np.ndarray) -> np.ndarray:
+    """The controls that hold the robot still at ``q`` against gravity: the least-squares
+    solution of ``S u = g(q)`` (exact when the actuation can balance gravity)."""
+    model = actuation.state.pin_model
+    g = pin.computeGeneralizedGravity(model, model.createData(), q)
+    return np.linalg.lstsq(actuation.S, g, rcond=None)[0]  # full actuation: g(q) exactly
+
+
+def multibody_problem(state: StateMultibody, actuation: ActuationModel, running: CostSum,
+                      terminal: CostSum, x0: np.ndarray, N: int, dt: float,
+                      integrator: str, u_lb=None, u_ub=None) -> ShootingProblem:
+    """N identical running nodes (free forward dynamics under ``running`` costs, bounds
+    ``u_lb``/``u_ub``, integrated with ``integrator`` at ``dt``) and a terminal node with
+    ``terminal`` costs, from ``x0``."""
+    Integrator = check_integrator(integrator)
+    N, dt = check_horizon(N), check_dt(dt)
+    running_model = Integrator(FreeFwdDynamics(state, actuation, running, u_lb=u_lb,
+                                               u_ub=u_ub), dt)
+    terminal_model = Integrator(FreeFwdDynamics(state, actuation, terminal), dt)
+    return ShootingProblem(x0, [running_model] * N, terminal_model)
+
+
+def annotate(problem: ShootingProblem, robot: Robot, frame_id: int, target: np.ndarray,
+             weights: dict[str, float]) -> ShootingProblem:
+    """Attach what users and displays need to ``problem`` (see the builders' docstrings):
+    ``robot_model``, ``visual_model``, ``frame``, ``frame_id``, ``target``, ``dt`` and
+    ``weights``."""
+    problem.robot_model, problem.visual_model = robot.model, robot.visual_model
+    problem.frame, problem.frame_id = robot.model.frames[frame_id].name, frame_id
+    problem.target, problem.weights = target, weights
+    problem.dt = problem.running_models[0].dt
+    return problem
+
+
+def frame_position(problem: ShootingProblem, x) -> np.ndarray:
+    """World position (3,) of the problem's frame (``problem.frame``) at the state ``x``."""
+    model = problem.robot_model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.asarray(x, dtype=float)[:model.nq])
+    return np.array(data.oMf[problem.frame_id].translation)
+
+
+def distance_to_target(problem: ShootingProblem, x) -> float:
+    """Distance (m) from the problem's frame at the state ``x`` to ``problem.target``."""
+    return float(np.linalg.norm(frame_position(problem, x) - problem.target))

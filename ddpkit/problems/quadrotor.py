@@ -1,0 +1,97 @@
+"""The quadrotor problem of BENCHMARKS.md §2 (Crocoddyl's quadrotor example)."""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from ddpkit.actuation import ActuationThrusters, Thruster
+from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
+                          ResidualFramePlacement, ResidualState)
+from ddpkit.problem import ShootingProblem
+from ddpkit.problems._common import (annotate, check_frame, check_target, load_robot,
+                                     merge_weights, multibody_problem, quasi_static_controls)
+from ddpkit.state import StateMultibody
+
+#: The cost weights of BENCHMARKS.md §2.
+QUADROTOR_WEIGHTS = {"state": 1e-6, "control": 1e-6, "goal": 1e-2, "terminal_goal": 3.0}
+#: The state regularisation's activation weights: base position, base orientation, velocity.
+QUADROTOR_STATE_ACTIVATION = (0.1,) * 3 + (1000.0,) * 3 + (1000.0,) * 6
+#: The rotors' distance to the centre, their torque coefficient cm/cf, and thrust bounds.
+QUADROTOR_ARM = 0.1525
+QUADROTOR_CTORQUE = 1e-6 / 6.6e-5
+QUADROTOR_THRUST_BOUNDS = (0.1, 5.0)
+#: The rotors in the base frame: position direction and spin.
+QUADROTOR_ROTORS = (((1, 0, 0), "ccw"), ((0, 1, 0), "cw"), ((-1, 0, 0), "ccw"),
+                    ((0, -1, 0), "cw"))
+
+
+def quadrotor_thrusters(d: float = QUADROTOR_ARM,
+                        ctorque: float = QUADROTOR_CTORQUE) -> list[Thruster]:
+    """Hector's four rotors at distance ``d`` along ±x (CCW) and ±y (CW) of the base, thrust
+    along the base z axis, drag torque ``ctorque`` times the thrust."""
+    return [Thruster(pin.SE3(np.eye(3), d * np.array(axis, dtype=float)), ctorque, spin)
+            for axis, spin in QUADROTOR_ROTORS]
+
+
+def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float = 3e-2,
+              weights: Mapping[str, float] | None = None, bounded: bool = False,
+              integrator: str = "semi-implicit") -> ShootingProblem:
+    """Fly the hector quadrotor from rest at the origin to hover at ``target`` with the
+    identity orientation, in N steps of dt (BENCHMARKS.md §2 with the defaults).
+
+    The free-flyer base (nq = 7, nv = 6) is driven by four thrusters
+    (:func:`quadrotor_thrusters`), u = their thrusts (nu = 4). From x0 = state.zero(),
+    each running node costs ``dt * l``::
+
+        l = state · ½ rᵀ diag([0.1]*3 + [1000]*3 + [1000]*6) r   (r = x ⊖ zero)
+            + control · ½‖u‖² + goal · ½‖log6(M(q)⁻¹ M*)‖²
+
+    with M(q) the placement of ``base_link`` and M* = (identity, target); the terminal node
+    costs ``terminal_goal · ½‖log6(M(q)⁻¹ M*)‖²``.
+
+    Parameters
+    ----------
+    target: the base's goal position in the world (3,).
+    N, dt: the number of running nodes and their time step.
+    weights: a dict overriding some of :data:`QUADROTOR_WEIGHTS` ("state" 1e-6,
+        "control" 1e-6, "goal" 1e-2, "terminal_goal" 3).
+    bounded: add the box 0.1 <= u <= 5 on every thrust for the box solvers.
+    integrator: "semi-implicit" (Crocoddyl's Euler), "euler" or "rk4".
+
+    The returned problem also carries ``robot_model``, ``visual_model``, ``frame``
+    ("base_link"), ``frame_id``, ``target`` (3,), ``dt``, ``weights`` (the ones used) and
+    ``quasi_static``, the hover thrusts (m g / 4 each). Its ``default_us`` is zero thrust,
+    BENCHMARKS.md's guess for FDDP from ``xs = [x0]*(N+1)``. Single shooting (ILQR, DDP)
+    starts from the rollout of its controls, and the rollout of zero thrust falls 5 m:
+    from there ILQR ends in another local minimum (cost 0.00725 instead of 0.00521), which
+    reaches the goal pose by a huge pitch torque on the last node (the final velocity is
+    free). Start single shooting from ``quasi_static`` at every node instead.
+    """
+    weights = merge_weights(QUADROTOR_WEIGHTS, weights)
+    target = check_target(target)
+    robot = load_robot("hector")
+    model = robot.model
+    frame_id = check_frame(model, "base_link")
+    state = StateMultibody(model)
+    actuation = ActuationThrusters(state, quadrotor_thrusters())
+    nu = actuation.nu
+
+    goal = ResidualFramePlacement(state, frame_id, pin.SE3(np.eye(3), target), nu)
+    running = CostSum(state, nu)
+    running.add("state", ResidualState(state, state.zero(), nu), weights["state"],
+                ActivationWeightedQuad(QUADROTOR_STATE_ACTIVATION))
+    running.add("control", ResidualControl(state, nu), weights["control"])
+    running.add("goal", goal, weights["goal"])
+    terminal = CostSum(state, nu)
+    terminal.add("goal", goal, weights["terminal_goal"])
+
+    bounds = ((np.full(nu, QUADROTOR_THRUST_BOUNDS[0]), np.full(nu, QUADROTOR_THRUST_BOUNDS[1]))
+              if bounded else (None, None))
+    problem = multibody_problem(state, actuation, running, terminal, state.zero(), N, dt,
+                                integrator, *bounds)
+    problem.default_us = np.zeros((problem.N, nu))
+    problem.quasi_static = quasi_static_controls(actuation, state.zero()[:model.nq])
+    return annotate(problem, robot, frame_id, target, weights)
