@@ -48,8 +48,11 @@ class MPC:
     time_budget: wall-time budget per control step in seconds (None: no limit).
     tail: the control of the new last node after a shift: "repeat" the last control,
         "zero", or a callable ``policy(x) -> u`` evaluated at the last predicted state.
-    states: "shift" the predicted states along with the controls (the new last state
-        repeats the old one) or "rollout" the shifted controls from the measured state.
+    states: "shift" the predicted states along with the controls (multiple-shooting
+        solvers start from them, with the measured state first), or "rollout" the shifted
+        policy ``u_k + K_k (x ⊖ x_k)`` in closed loop from the measured state (always the
+        case for single-shooting solvers: an open-loop rollout of an unstable system from a
+        disturbed state would diverge).
     shift: False keeps the horizon in place (a static problem: each step iterates on the
         same problem, as a check of the real-time iteration's contraction).
     warm_start: False solves every step from the problem's default guess (cold start).
@@ -89,11 +92,14 @@ class MPC:
         self.shift, self.warm_start = bool(shift), bool(warm_start)
         self.xs = np.zeros((problem.N + 1, problem.nx))
         self.us = np.zeros((problem.N, problem.nu))
+        self.K = np.zeros((problem.N, problem.nu, problem.ndx))
         self._xs_next = np.zeros_like(self.xs)
         self._us_next = np.zeros_like(self.us)
+        self._no_k = np.zeros((problem.N, problem.nu))
         self._initialised = False
         self._measured = None  # the last measurement given to feedback()
-        self.stats: list[StepStats] = []
+        #: Statistics of the last control step (or preparation).
+        self.last_stats: StepStats | None = None
         #: Seconds spent in the last call of :meth:`feedback`.
         self.feedback_latency = 0.0
 
@@ -114,9 +120,10 @@ class MPC:
         """Advance the stored solution by one node (the warm start of the next step)."""
         if not self.shift:
             return
-        xs, us = self.xs, self.us
+        xs, us, K = self.xs, self.us, self.K
         us[:-1] = us[1:].copy()
         xs[:-1] = xs[1:].copy()
+        K[:-1] = K[1:].copy()
         if callable(self.tail):
             us[-1] = self.problem.check_us(np.reshape(self.tail(xs[-1]), (1, -1)), "tail")[0]
         elif self.tail == "zero":
@@ -129,32 +136,43 @@ class MPC:
         """Solve from the measured state ``x`` within the budget; return the control."""
         problem, solver = self.problem, self.solver
         problem.x0 = x
+        init_xs, init_us = None, None
         if self._initialised and self.warm_start:
             init_xs, init_us = self.xs, self.us
             if self.states == "rollout" or not solver.multiple_shooting:
-                init_xs = None
+                init_xs, init_us = self._closed_loop_guess()
             else:
                 self.xs[0] = problem.x0
-        else:
-            init_xs, init_us = None, None
         result = solver.solve(init_xs=init_xs, init_us=init_us, maxiter=self.maxiter,
                               time_limit=self.time_budget)
-        self.xs[:], self.us[:] = result.xs, result.us
+        self.xs[:], self.us[:], self.K[:] = result.xs, result.us, result.K
         self._initialised = True
-        self.stats.append(StepStats(result.iterations, result.solve_time, result.converged,
-                                    result.cost))
+        self.last_stats = StepStats(result.iterations, result.solve_time, result.converged,
+                                    result.cost)
         u = result.us[0] + result.K[0] @ problem.state.diff(result.xs[0], problem.x0)
         self._shift()
         return u
 
+    def _closed_loop_guess(self) -> tuple[np.ndarray, np.ndarray]:
+        """The shifted policy rolled out from problem.x0 (the shifted open-loop plan if that
+        rollout leaves the finite numbers)."""
+        cost = forward_pass(self.problem, self.xs, self.us, self._no_k, self.K, 0.0,
+                            self._xs_next, self._us_next, clamp=self.solver.box)
+        if np.isfinite(cost):
+            return self._xs_next, self._us_next
+        return None, self.us
+
     # -- real-time iteration ------------------------------------------------------------
 
-    def prepare(self) -> None:
+    def prepare(self, x_predicted=None) -> None:
         """The preparation phase of a real-time iteration, before the measurement: take the
         full step of the last policy from the last measurement, shift, linearise and run the
-        backward pass around the predicted state."""
+        backward pass around the predicted state. The first call solves the problem from
+        ``x_predicted`` (default: ``problem.x0``) to start from a converged solution."""
         problem, solver = self.problem, self.solver
         start = time.perf_counter()
+        if x_predicted is not None and not self._initialised:
+            problem.x0 = x_predicted
         if not self._initialised:
             result = solver.solve(maxiter=self.initial_maxiter)
             self.xs[:], self.us[:] = result.xs, result.us
@@ -165,8 +183,8 @@ class MPC:
             self._shift()
         problem.x0 = self.xs[0]
         ok = solver.linearize(self.xs, self.us)
-        self.stats.append(StepStats(1, time.perf_counter() - start, ok,
-                                    float(problem.costs.sum())))
+        self.last_stats = StepStats(1, time.perf_counter() - start, ok,
+                                    float(problem.costs.sum()))
 
     def _policy_step(self) -> None:
         """Move the stored trajectory to the rollout of the last policy from the measured
@@ -187,6 +205,8 @@ class MPC:
         problem, bp = self.problem, self.solver.backward
         x = problem.state.check(x, "x")
         u = self.us[0] + bp.k[0] + bp.K[0] @ problem.state.diff(self.xs[0], x)
+        if not np.isfinite(u).all():  # a failed preparation: fall back to the plan
+            u = self.us[0].copy()
         if self.solver.box:
             np.clip(u, problem.u_lb[0], problem.u_ub[0], out=u)
         self._measured = x

@@ -80,18 +80,18 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
     plant_data = plant.create_data()
     task, task_data = problem.running_models[0], problem.running_models[0].create_data()
     bar = _Progress(steps, steps >= 200 if progress is None else progress)
-    cost = 0.0
-    first_stat = len(mpc.stats)
+    cost, stats = 0.0, []
     for t in range(steps):
         measured = xs[t]
         if noise_std > 0:
             measured = state.integrate(xs[t], noise_std * rng.standard_normal(state.ndx))
         if rti:
-            mpc.prepare()
+            mpc.prepare(measured)
             u = mpc.feedback(measured)
             latencies[t] = mpc.feedback_latency
         else:
             u = mpc.step(measured)
+        stats.append(mpc.last_stats)
         us[t] = u
         applied = u if control_disturbance is None else u + control_disturbance(t)
         task.calc(task_data, xs[t], u)
@@ -103,7 +103,7 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
         bar.update(t + 1)
     problem.terminal_model.calc(task_data, xs[-1], None)
     cost += task_data.cost
-    return ClosedLoopResult(xs, us, float(cost), mpc.stats[first_stat:], latencies)
+    return ClosedLoopResult(xs, us, float(cost), stats, latencies)
 
 
 __all__ = ["ClosedLoopResult", "StepStats", "simulate_closed_loop"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import ddpkit as dk
-from ddpkit.solvers.boxqp import box_qp
+from ddpkit.solvers import kernels
 
 SEED_OPTIMUM = 25.65760487
 BOX10_OPTIMUM = 26.47506618  # Crocoddyl's BoxFDDP with |u| <= 10
@@ -135,12 +135,15 @@ def test_box_qp_matches_a_general_solver(rng):
         A = rng.standard_normal((n, n))
         H, g = A @ A.T + 0.1 * np.eye(n), 3 * rng.standard_normal(n)
         lb, ub = -rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-        qp = box_qp(H, g, lb, ub)
+        x, free = np.zeros(n), np.zeros(n, dtype=bool)
+        ok, _ = kernels.box_qp(H, g, lb, ub, x, free, np.zeros(n, dtype=np.int64),
+                               np.zeros((n, n)), np.zeros((n, n)), np.zeros((4, n)))
+        assert ok
         ref = minimize(lambda x: 0.5 * x @ H @ x + g @ x, np.zeros(n), jac=lambda x: H @ x + g,
                        bounds=Bounds(lb, ub), method="L-BFGS-B",
                        options={"ftol": 1e-15, "gtol": 1e-12})
-        value = 0.5 * qp.x @ H @ qp.x + g @ qp.x
+        value = 0.5 * x @ H @ x + g @ x
         assert value <= ref.fun + 1e-9
-        assert (qp.x >= lb).all() and (qp.x <= ub).all()
-        grad = H @ qp.x + g
-        assert np.abs(grad[qp.free]).max(initial=0.0) < 1e-8
+        assert (x >= lb).all() and (x <= ub).all()
+        grad = H @ x + g
+        assert np.abs(grad[free]).max(initial=0.0) < 1e-8

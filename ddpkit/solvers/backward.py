@@ -8,14 +8,19 @@ At each node, with V' the value function of the next node (seed §3.9.2):
     Vx  = Qx  + K' Quu k + K' Qu + Qux' k
     Vxx = Qxx + K' Quu K + K' Qux + Qux' K          (then symmetrised)
 
+The sweep itself is the compiled kernel :func:`ddpkit.solvers.kernels.backward_sweep`.
 Options select the members of the family:
-- ``hessian_terms``: a callback adding the dynamics' second-order terms lambda·fxx, lambda·fux,
-  lambda·fuu with lambda = Vx' (exact DDP); without it the sweep is Gauss-Newton (iLQR).
+
+- ``hessian_terms``: a callback giving the dynamics' second-order terms lambda·fxx,
+  lambda·fux, lambda·fuu with lambda = Vx' (exact DDP). They enter Q exactly as cost
+  Hessian terms do, so the sweep runs node by node with them added to Lxx, Lxu, Luu;
+  without them (Gauss-Newton) the whole horizon is one kernel call.
 - ``gaps``: multiple shooting (FDDP): Vx' is taken at the gap-corrected next state,
   Vx' + Vxx' gap_{k+1}.
 - ``bounds``: box-constrained controls (BoxDDP, BoxFDDP): k solves the projected-Newton box
-  QP of Tassa, Mansard and Todorov 2014 within [u_lb - u_bar, u_ub - u_bar], and K is
-  the feedback on its free subspace (zero rows for the clamped controls).
+  QP of Tassa, Mansard and Todorov 2014 within [u_lb - u_bar, u_ub - u_bar] warm-started
+  at the previous k, and K is the feedback on its free subspace (zero rows for the clamped
+  controls).
 - ``regularisation``: "state" puts mu on Vxx' in the gains (Tassa 2012: Quu + mu Fu'Fu,
   Qux + mu Fu'Fx), "control" puts mu on Quu. The value update uses the unregularised Q, so
   V is the value of the computed policy under the true quadratic model.
@@ -25,15 +30,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ddpkit.solvers.boxqp import box_qp
-from ddpkit.solvers.linalg import cho_solve
+from ddpkit.solvers import kernels
+
+_EMPTY = np.empty((0, 0))
 
 
 class BackwardPass:
     """Workspace and sweep for a problem of N nodes, state tangent ndx, control nu.
 
-    After :meth:`run`, ``k`` ``K`` ``Vx`` ``Vxx`` ``Qu`` ``Quu`` hold the sweep's results and
-    ``d1 = sum k'Qu``, ``d2 = sum k'Quu k`` the terms of the expected change of the cost.
+    After :meth:`run`, ``k`` ``K`` ``Vx`` ``Vxx`` ``Qu`` ``Quu`` hold the sweep's results,
+    ``d1 = sum k'Qu`` and ``d2 = sum k'Quu k`` the terms of the expected change of the cost,
+    and ``active`` the number of clamped controls.
     """
 
     def __init__(self, N: int, ndx: int, nu: int, regularisation: str = "state") -> None:
@@ -52,78 +59,60 @@ class BackwardPass:
         self.d2 = 0.0
         self.active = 0
         self.failed_node = -1
+        # One node's derivative blocks with the exact-Hessian terms added (DDP).
+        self._node = {name: np.zeros(shape) for name, shape in (
+            ("Lx", (2, ndx)), ("Lxx", (2, ndx, ndx)), ("Lxu", (1, ndx, nu)),
+            ("Luu", (1, nu, nu)))}
 
     def run(self, problem, mu: float, gaps: np.ndarray | None = None,
             hessian_terms=None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
         """Sweep over ``problem``'s stacked derivatives; False if some Quu is not positive
         definite (``failed_node`` says where), in which case the caller raises mu."""
-        Fx, Fu, Lx, Lu = problem.Fx, problem.Fu, problem.Lx, problem.Lu
-        Lxx, Lxu, Luu = problem.Lxx, problem.Lxu, problem.Luu
-        k, K, Vx, Vxx = self.k, self.K, self.Vx, self.Vxx
-        state_reg = self.regularisation == "state" and mu > 0
-        Vx[-1] = Lx[-1]
-        Vxx[-1] = Lxx[-1]
+        if hessian_terms is None:
+            ok, node, d1, d2, active = self._sweep(problem, slice(0, self.N), mu, gaps, bounds)
+        else:
+            ok, node, d1, d2, active = self._sweep_exact(problem, mu, gaps, bounds,
+                                                         hessian_terms)
+        self.failed_node = node
+        if ok:
+            self.d1, self.d2, self.active = d1, d2, active
+        return bool(ok)
+
+    def _sweep(self, problem, nodes: slice, mu, gaps, bounds, Lx=None, Lxx=None, Lxu=None,
+               Luu=None):
+        """The kernel over ``nodes`` (a window [a, b)) of the horizon; the window's cost
+        blocks may be replaced (the exact-Hessian path)."""
+        a, b = nodes.start, nodes.stop
+        s, s1 = slice(a, b), slice(a, b + 1)
+        with_gaps, with_box = gaps is not None, bounds is not None
+        ok, node, d1, d2, active = kernels.backward_sweep(
+            problem.Fx[s], problem.Fu[s], problem.Lx[s1] if Lx is None else Lx, problem.Lu[s],
+            problem.Lxx[s1] if Lxx is None else Lxx, problem.Lxu[s] if Lxu is None else Lxu,
+            problem.Luu[s] if Luu is None else Luu, float(mu),
+            self.regularisation == "control", gaps[s1] if with_gaps else _EMPTY, with_gaps,
+            bounds[0][s] if with_box else _EMPTY, bounds[1][s] if with_box else _EMPTY,
+            with_box, self.k[s], self.K[s], self.Vx[s1], self.Vxx[s1], self.Qu[s],
+            self.Quu[s])
+        return ok, (node + a if node >= 0 else -1), d1, d2, active
+
+    def _sweep_exact(self, problem, mu, gaps, bounds, hessian_terms):
+        """Node by node: each node's Lxx, Lxu, Luu get lambda·f_xx, lambda·f_ux' and
+        lambda·f_uu, and the window's terminal row carries the next node's V."""
+        w = self._node
+        self.Vx[-1], self.Vxx[-1] = problem.Lx[-1], problem.Lxx[-1]
         d1 = d2 = 0.0
-        self.active = 0
+        active = 0
         for t in range(self.N - 1, -1, -1):
-            Vx_next = Vx[t + 1] if gaps is None else Vx[t + 1] + Vxx[t + 1] @ gaps[t + 1]
-            FxT_Vxx = Fx[t].T @ Vxx[t + 1]
-            FuT_Vxx = Fu[t].T @ Vxx[t + 1]
-            Qx = Lx[t] + Fx[t].T @ Vx_next
-            Qu = Lu[t] + Fu[t].T @ Vx_next
-            Qxx = Lxx[t] + FxT_Vxx @ Fx[t]
-            Qux = Lxu[t].T + FuT_Vxx @ Fx[t]
-            Quu = Luu[t] + FuT_Vxx @ Fu[t]
-            if hessian_terms is not None:
-                Hxx, Hux, Huu = hessian_terms(t, Vx_next)
-                Qxx, Qux, Quu = Qxx + Hxx, Qux + Hux, Quu + Huu
-            Quu_reg, Qux_reg = Quu, Qux
-            if state_reg:
-                Quu_reg = Quu + mu * (Fu[t].T @ Fu[t])
-                Qux_reg = Qux + mu * (Fu[t].T @ Fx[t])
-            elif mu > 0:
-                Quu_reg = Quu + mu * np.eye(self.nu)
-            if bounds is None:
-                ok = self._free_gains(t, Quu_reg, Qu, Qux_reg)
-            else:
-                ok = self._box_gains(t, Quu_reg, Qu, Qux_reg, bounds[0][t], bounds[1][t])
+            lam = self.Vx[t + 1] if gaps is None else self.Vx[t + 1] + self.Vxx[t + 1] @ gaps[t + 1]
+            Hxx, Hux, Huu = hessian_terms(t, lam)
+            w["Lx"][0], w["Lx"][1] = problem.Lx[t], self.Vx[t + 1]
+            w["Lxx"][0] = problem.Lxx[t] + Hxx
+            w["Lxx"][1] = self.Vxx[t + 1]
+            w["Lxu"][0] = problem.Lxu[t] + Hux.T
+            w["Luu"][0] = problem.Luu[t] + Huu
+            ok, node, d1_t, d2_t, active_t = self._sweep(problem, slice(t, t + 1), mu, gaps,
+                                                         bounds, **w)
             if not ok:
-                self.failed_node = t
-                return False
-            Quu_k = Quu @ k[t]
-            Vx[t] = Qx + K[t].T @ (Quu_k + Qu) + Qux.T @ k[t]
-            KT_Quu = K[t].T @ Quu
-            Vxx_t = Qxx + KT_Quu @ K[t] + K[t].T @ Qux + Qux.T @ K[t]
-            Vxx[t] = 0.5 * (Vxx_t + Vxx_t.T)
-            self.Qu[t] = Qu
-            self.Quu[t] = Quu
-            d1 += k[t] @ Qu
-            d2 += k[t] @ Quu_k
-        self.d1, self.d2 = float(d1), float(d2)
-        self.failed_node = -1
-        return True
-
-    def _free_gains(self, t, Quu, Qu, Qux) -> bool:
-        """k = -Quu^-1 Qu, K = -Quu^-1 Qux by Cholesky; False if Quu is not PD."""
-        try:
-            L = np.linalg.cholesky(Quu)
-        except np.linalg.LinAlgError:
-            return False
-        gains = cho_solve(L, np.column_stack([Qu, Qux]))
-        if not np.isfinite(gains).all():
-            return False
-        self.k[t] = -gains[:, 0]
-        self.K[t] = -gains[:, 1:]
-        return True
-
-    def _box_gains(self, t, Quu, Qu, Qux, lower, upper) -> bool:
-        """k from the box QP warm-started at the previous k; K on the free subspace."""
-        qp = box_qp(Quu, Qu, lower, upper, x0=self.k[t])
-        if qp.L is None or not np.isfinite(qp.x).all():
-            return False
-        self.k[t] = qp.x
-        self.K[t] = 0.0
-        if qp.free.any():
-            self.K[t][qp.free] = -cho_solve(qp.L, Qux[qp.free])
-        self.active += int((~qp.free).sum())
-        return True
+                return False, node, d1, d2, active
+            d1, d2, active = d1 + d1_t, d2 + d2_t, active + active_t
+        return True, -1, d1, d2, active

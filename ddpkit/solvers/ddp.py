@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from ddpkit.problem import ShootingProblem
+from ddpkit.solvers import kernels
 from ddpkit.solvers.backward import BackwardPass
 from ddpkit.solvers.forward import forward_pass
 from ddpkit.solvers.result import History, SolverResult
@@ -143,16 +144,8 @@ class SolverDDPFamily:
         if gaps is None:
             return bp.d1, bp.d2
         p = self.problem
-        dx = gaps[0].copy()
-        d1 = d2 = 0.0
-        for t in range(p.N):
-            du = bp.k[t] + bp.K[t] @ dx
-            Lxx_dx = p.Lxx[t] @ dx
-            d1 += p.Lx[t] @ dx + p.Lu[t] @ du
-            d2 += dx @ Lxx_dx + 2 * dx @ (p.Lxu[t] @ du) + du @ (p.Luu[t] @ du)
-            dx = p.Fx[t] @ dx + p.Fu[t] @ du + gaps[t + 1]
-        d1 += p.Lx[-1] @ dx
-        d2 += dx @ (p.Lxx[-1] @ dx)
+        d1, d2 = kernels.expected_terms(p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu, bp.k,
+                                        bp.K, gaps)
         return float(d1), float(d2)
 
     def expected_change(self, alpha: float) -> float:

@@ -1,0 +1,531 @@
+"""Compiled (numba) kernels of the backward sweep and of FDDP's expected change.
+
+They compute what :meth:`ddpkit.solvers.backward.BackwardPass.run` (Gauss-Newton, no
+``hessian_terms``), :func:`ddpkit.solvers.boxqp.box_qp` and
+``SolverDDPFamily._expected_terms`` compute, with the same formulas, the same
+association of the products and the same discrete decisions (Cholesky failure, pinned
+set, Armijo test, stopping tests of the box QP), over the stacked derivative arrays
+
+    Fx (N, ndx, ndx)  Fu (N, ndx, nu)  Lx (N+1, ndx)  Lu (N, nu)
+    Lxx (N+1, ndx, ndx)  Lxu (N, ndx, nu)  Luu (N, nu, nu)
+
+and filling preallocated outputs in place. Results agree with the numpy code to rounding
+(the dot products sum in a different order than BLAS/LAPACK), not bit for bit.
+
+All arrays should be C-contiguous float64 and the scalars Python floats/bools (or numpy
+float64/bool_): other types compile another specialisation. Every kernel is
+``@njit(cache=True)``: the machine code is stored next to this file (``__pycache__``) and
+loaded by later processes; :func:`warm_up` triggers compilation or loading at a known
+time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
+
+# Constants of ddpkit.solvers.boxqp.box_qp (its defaults, as BackwardPass calls it).
+BOXQP_MAXITER = 100
+BOXQP_TOL = 1e-10
+BOXQP_ARMIJO = 0.1
+BOXQP_MIN_STEP = 1e-10
+BOXQP_MIN_IMPROVEMENT = 1e-15
+
+
+# -- small dense linear algebra ------------------------------------------------------------
+
+@njit(**_JIT)
+def cholesky(A, n, L):
+    """Lower Cholesky factor of the leading n x n block of A (read from its lower
+    triangle, as LAPACK potrf 'L') into L[:n, :n]; False if A is not positive definite
+    (a pivot <= 0 or NaN, LAPACK's test)."""
+    for j in range(n):
+        s = A[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(**_JIT)
+def cho_solve_inplace(L, n, B, m):
+    """Overwrite B[:n, :m] with (L L')^-1 B[:n, :m] (forward then back substitution,
+    all columns at once)."""
+    for i in range(n):
+        for p in range(i):
+            a = L[i, p]
+            for c in range(m):
+                B[i, c] -= a * B[p, c]
+        d = L[i, i]
+        for c in range(m):
+            B[i, c] = B[i, c] / d
+    for i in range(n - 1, -1, -1):
+        for p in range(i + 1, n):
+            a = L[p, i]
+            for c in range(m):
+                B[i, c] -= a * B[p, c]
+        d = L[i, i]
+        for c in range(m):
+            B[i, c] = B[i, c] / d
+
+
+@njit(**_JIT)
+def _half_quad(H, g, x, n):
+    """0.5 * x' H x + g' x, associated as numpy's ``0.5 * x @ H @ x + g @ x``."""
+    xHx = 0.0
+    for j in range(n):
+        s = 0.0
+        for i in range(n):
+            s += (0.5 * x[i]) * H[i, j]
+        xHx += s * x[j]
+    gx = 0.0
+    for i in range(n):
+        gx += g[i] * x[i]
+    return xHx + gx
+
+
+@njit(**_JIT)
+def _gradient(H, g, x, n, out):
+    """out = g + H x."""
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += H[i, j] * x[j]
+        out[i] = g[i] + s
+
+
+@njit(**_JIT)
+def _free_set(x, grad, lb, ub, n, free, idx):
+    """free = ~pinned (boxqp._pinned); idx[:nf] the free indices; returns nf."""
+    nf = 0
+    for i in range(n):
+        pinned = (x[i] <= lb[i] and grad[i] > 0.0) or (x[i] >= ub[i] and grad[i] < 0.0)
+        free[i] = not pinned
+        if not pinned:
+            idx[nf] = i
+            nf += 1
+    return nf
+
+
+@njit(**_JIT)
+def _factor_free(H, idx, nf, Hff, L):
+    """Cholesky factor of H on the free set into L[:nf, :nf]; False if not PD."""
+    for a in range(nf):
+        for b in range(nf):
+            Hff[a, b] = H[idx[a], idx[b]]
+    return cholesky(Hff, nf, L)
+
+
+@njit(**_JIT)
+def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
+    """Projected-Newton box QP of :func:`ddpkit.solvers.boxqp.box_qp`, warm-started at x.
+
+    ``x`` (n,) holds the warm start on entry and the solution on exit. Scratch: ``free``
+    (n,) bool, ``idx`` (n,) int64, ``L`` and ``work_mat`` (n, n), ``work_vec`` (4, n).
+    Returns (ok, nf): ok False when H on the free set is not positive definite (then L is
+    meaningless); on success ``free``/``idx[:nf]`` give the final free set and
+    ``L[:nf, :nf]`` the Cholesky factor of H on it.
+    """
+    n = g.shape[0]
+    grad, step, trial, rhs = work_vec[0], work_vec[1], work_vec[2], work_vec[3]
+    for i in range(n):
+        x[i] = min(max(x[i], lb[i]), ub[i])  # np.clip(x0, lb, ub)
+    value = _half_quad(H, g, x, n)
+    for _ in range(BOXQP_MAXITER):
+        _gradient(H, g, x, n, grad)
+        nf = _free_set(x, grad, lb, ub, n, free, idx)
+        if nf == 0:
+            break
+        if not _factor_free(H, idx, nf, work_mat, L):
+            return False, nf
+        gmax = 0.0  # np.abs(grad[free]).max(), NaN-propagating
+        for a in range(nf):
+            ga = abs(grad[idx[a]])
+            if ga > gmax or ga != ga:
+                gmax = ga
+                if ga != ga:
+                    break
+        if gmax <= BOXQP_TOL:
+            break
+        for a in range(nf):
+            rhs[a] = grad[idx[a]]
+        cho_solve_inplace(L, nf, rhs.reshape((n, 1)), 1)
+        for i in range(n):
+            step[i] = 0.0
+        for a in range(nf):
+            step[idx[a]] = -rhs[a]
+        alpha = 1.0
+        accepted = False
+        trial_value = 0.0
+        while alpha > BOXQP_MIN_STEP:  # projected Armijo backtracking
+            for i in range(n):
+                trial[i] = min(max(x[i] + alpha * step[i], lb[i]), ub[i])
+            trial_value = _half_quad(H, g, trial, n)
+            decrease = 0.0
+            for i in range(n):
+                decrease += grad[i] * (trial[i] - x[i])
+            if trial_value <= value + BOXQP_ARMIJO * decrease:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            break
+        improvement = value - trial_value
+        for i in range(n):
+            x[i] = trial[i]
+        value = trial_value
+        if improvement <= BOXQP_MIN_IMPROVEMENT * max(1.0, abs(value)):
+            break
+    _gradient(H, g, x, n, grad)
+    nf = _free_set(x, grad, lb, ub, n, free, idx)
+    if nf == 0:
+        return True, 0
+    return _factor_free(H, idx, nf, work_mat, L), nf
+
+
+# -- the backward sweep --------------------------------------------------------------------
+
+# Products with each entry summed over p in increasing order (as a plain dot product), the
+# loops arranged so that the innermost one runs along contiguous rows.
+
+@njit(**_JIT)
+def _ab(A, B, out):
+    """out = A B."""
+    n, m, q = A.shape[0], A.shape[1], B.shape[1]
+    for i in range(n):
+        for j in range(q):
+            out[i, j] = 0.0
+        for p in range(m):
+            a = A[i, p]
+            for j in range(q):
+                out[i, j] += a * B[p, j]
+
+
+@njit(**_JIT)
+def _atb(A, B, out):
+    """out = A' B."""
+    n, m, q = A.shape[1], A.shape[0], B.shape[1]
+    for i in range(n):
+        for j in range(q):
+            out[i, j] = 0.0
+        for p in range(m):
+            a = A[p, i]
+            for j in range(q):
+                out[i, j] += a * B[p, j]
+
+
+@njit(**_JIT)
+def _atv(A, v, out):
+    """out = A' v."""
+    m, n = A.shape[0], A.shape[1]
+    for i in range(n):
+        out[i] = 0.0
+    for p in range(m):
+        a = v[p]
+        for i in range(n):
+            out[i] += A[p, i] * a
+
+
+@njit(**_JIT)
+def _mv(A, v, out):
+    """out = A v."""
+    n, m = A.shape[0], A.shape[1]
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            s += A[i, j] * v[j]
+        out[i] = s
+
+@njit(**_JIT)
+def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gaps,
+                   lower, upper, use_box, k, K, Vx, Vxx, Qu, Quu):
+    """One Gauss-Newton backward pass, as ``BackwardPass.run(problem, mu, gaps, None,
+    bounds)``; returns ``(ok, failed_node, d1, d2, active)``.
+
+    mu >= 0 is the regularisation: ``control_reg`` False is Tassa's state regularisation
+    (gains from Quu + mu Fu'Fu and Qux + mu Fu'Fx), True is Quu + mu I; the value update
+    uses the unregularised Q. ``gaps`` (N+1, ndx) are used when ``use_gaps``; the step
+    bounds ``lower``/``upper`` (N, nu) when ``use_box``, in which case ``k`` holds the
+    warm start of each node's box QP on entry. Unused arrays may be any 2-D float64
+    arrays (e.g. ``np.empty((0, 0))``).
+
+    Outputs k (N, nu), K (N, nu, ndx), Vx (N+1, ndx), Vxx (N+1, ndx, ndx), Qu (N, nu),
+    Quu (N, nu, nu) are written in place. On failure (a Quu, or Quu on the free set, not
+    positive definite, or non-finite gains) ``ok`` is False, ``failed_node`` the node, the
+    outputs of the nodes above it are written and those at and below it are not;
+    d1, d2, active are then the partial sums over the nodes above it. On success
+    failed_node is -1.
+    """
+    N = Fx.shape[0]
+    ndx = Fx.shape[1]
+    nu = Fu.shape[2]
+    state_reg = (not control_reg) and mu > 0.0
+
+    Vx_next = np.empty(ndx)
+    FxT_Vxx = np.empty((ndx, ndx))
+    FuT_Vxx = np.empty((nu, ndx))
+    Qx = np.empty(ndx)
+    Qu_t = np.empty(nu)
+    Qxx = np.empty((ndx, ndx))
+    Qux = np.empty((nu, ndx))
+    Quu_t = np.empty((nu, nu))
+    Quu_reg = np.empty((nu, nu))
+    Qux_reg = np.empty((nu, ndx))
+    L = np.zeros((nu, nu))
+    B = np.empty((nu, ndx + 1))  # column_stack([Qu, Qux]), then the solution
+    Quu_k = np.empty(nu)
+    Qu_k = np.empty(nu)
+    Vx_a = np.empty(ndx)
+    Vx_b = np.empty(ndx)
+    KT_Quu = np.empty((ndx, nu))
+    Vxx_t = np.empty((ndx, ndx))
+    # box QP scratch
+    x_qp = np.empty(nu)
+    free = np.zeros(nu, dtype=np.bool_)
+    idx = np.zeros(nu, dtype=np.int64)
+    work_mat = np.empty((nu, nu))
+    work_vec = np.empty((4, nu))
+    Bf = np.empty((nu, ndx))
+
+    FuT_Fu = np.empty((nu, nu))
+    FuT_Fx = np.empty((nu, ndx))
+    Vxx_a = np.empty((ndx, ndx))
+    Vxx_b = np.empty((ndx, ndx))
+    Vxx_c = np.empty((ndx, ndx))
+
+    for i in range(ndx):
+        Vx[N, i] = Lx[N, i]
+        for j in range(ndx):
+            Vxx[N, i, j] = Lxx[N, i, j]
+    d1 = 0.0
+    d2 = 0.0
+    active = 0
+    for t in range(N - 1, -1, -1):
+        Fx_t, Fu_t, Vxx_next = Fx[t], Fu[t], Vxx[t + 1]
+        # Vx_next = Vx[t+1] (+ Vxx[t+1] @ gaps[t+1])
+        if use_gaps:
+            _mv(Vxx_next, gaps[t + 1], Vx_next)
+            for i in range(ndx):
+                Vx_next[i] = Vx[t + 1, i] + Vx_next[i]
+        else:
+            for i in range(ndx):
+                Vx_next[i] = Vx[t + 1, i]
+        _atb(Fx_t, Vxx_next, FxT_Vxx)  # Fx' Vxx'
+        _atb(Fu_t, Vxx_next, FuT_Vxx)  # Fu' Vxx'
+        # Qx = Lx + Fx' Vx_next, Qu = Lu + Fu' Vx_next
+        _atv(Fx_t, Vx_next, Qx)
+        _atv(Fu_t, Vx_next, Qu_t)
+        for i in range(ndx):
+            Qx[i] = Lx[t, i] + Qx[i]
+        for i in range(nu):
+            Qu_t[i] = Lu[t, i] + Qu_t[i]
+        # Qxx = Lxx + FxT_Vxx Fx, Qux = Lxu' + FuT_Vxx Fx, Quu = Luu + FuT_Vxx Fu
+        _ab(FxT_Vxx, Fx_t, Qxx)
+        _ab(FuT_Vxx, Fx_t, Qux)
+        _ab(FuT_Vxx, Fu_t, Quu_t)
+        for i in range(ndx):
+            for j in range(ndx):
+                Qxx[i, j] = Lxx[t, i, j] + Qxx[i, j]
+        for i in range(nu):
+            for j in range(ndx):
+                Qux[i, j] = Lxu[t, j, i] + Qux[i, j]
+            for j in range(nu):
+                Quu_t[i, j] = Luu[t, i, j] + Quu_t[i, j]
+        # regularisation of the gains
+        if state_reg:
+            _atb(Fu_t, Fu_t, FuT_Fu)
+            _atb(Fu_t, Fx_t, FuT_Fx)
+        for i in range(nu):
+            for j in range(nu):
+                v = Quu_t[i, j]
+                if state_reg:
+                    v = v + mu * FuT_Fu[i, j]
+                elif mu > 0.0 and i == j:
+                    v = v + mu
+                Quu_reg[i, j] = v
+            for j in range(ndx):
+                v = Qux[i, j]
+                if state_reg:
+                    v = v + mu * FuT_Fx[i, j]
+                Qux_reg[i, j] = v
+        # gains
+        if not use_box:
+            if not cholesky(Quu_reg, nu, L):
+                return False, t, d1, d2, active
+            for i in range(nu):
+                B[i, 0] = Qu_t[i]
+                for j in range(ndx):
+                    B[i, j + 1] = Qux_reg[i, j]
+            cho_solve_inplace(L, nu, B, ndx + 1)
+            for i in range(nu):
+                for j in range(ndx + 1):
+                    if not np.isfinite(B[i, j]):
+                        return False, t, d1, d2, active
+            for i in range(nu):
+                k[t, i] = -B[i, 0]
+                for j in range(ndx):
+                    K[t, i, j] = -B[i, j + 1]
+        else:
+            for i in range(nu):
+                x_qp[i] = k[t, i]
+            qp_ok, nf = box_qp(Quu_reg, Qu_t, lower[t], upper[t], x_qp, free, idx, L,
+                               work_mat, work_vec)
+            if not qp_ok:
+                return False, t, d1, d2, active
+            for i in range(nu):
+                if not np.isfinite(x_qp[i]):
+                    return False, t, d1, d2, active
+            for i in range(nu):
+                k[t, i] = x_qp[i]
+                for j in range(ndx):
+                    K[t, i, j] = 0.0
+            if nf > 0:
+                for a in range(nf):
+                    for j in range(ndx):
+                        Bf[a, j] = Qux_reg[idx[a], j]
+                cho_solve_inplace(L, nf, Bf, ndx)
+                for a in range(nf):
+                    for j in range(ndx):
+                        K[t, idx[a], j] = -Bf[a, j]
+            active += nu - nf
+        # value update with the unregularised Q
+        K_t = K[t]
+        _mv(Quu_t, k[t], Quu_k)
+        for i in range(nu):
+            Qu_k[i] = Quu_k[i] + Qu_t[i]
+        _atv(K_t, Qu_k, Vx_a)
+        _atv(Qux, k[t], Vx_b)
+        for i in range(ndx):
+            Vx[t, i] = Qx[i] + Vx_a[i] + Vx_b[i]
+        _atb(K_t, Quu_t, KT_Quu)
+        _ab(KT_Quu, K_t, Vxx_a)
+        _atb(K_t, Qux, Vxx_b)
+        _atb(Qux, K_t, Vxx_c)
+        for i in range(ndx):
+            for j in range(ndx):
+                Vxx_t[i, j] = Qxx[i, j] + Vxx_a[i, j] + Vxx_b[i, j] + Vxx_c[i, j]
+        for i in range(ndx):
+            for j in range(ndx):
+                Vxx[t, i, j] = 0.5 * (Vxx_t[i, j] + Vxx_t[j, i])
+        for i in range(nu):
+            Qu[t, i] = Qu_t[i]
+            for j in range(nu):
+                Quu[t, i, j] = Quu_t[i, j]
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(nu):
+            s1 += k[t, i] * Qu_t[i]
+            s2 += k[t, i] * Quu_k[i]
+        d1 += s1
+        d2 += s2
+    return True, -1, d1, d2, active
+
+
+# -- FDDP's expected change ----------------------------------------------------------------
+
+@njit(**_JIT)
+def expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps):
+    """(d1, d2) of the linearised rollout dx_{t+1} = Fx dx + Fu du + gap_{t+1},
+    du = k + K dx, dx_0 = gap_0, as ``SolverDDPFamily._expected_terms`` with gaps."""
+    N = Fx.shape[0]
+    ndx = Fx.shape[1]
+    nu = Fu.shape[2]
+    dx = np.empty(ndx)
+    dx_new = np.empty(ndx)
+    du = np.empty(nu)
+    Lxx_dx = np.empty(ndx)
+    for i in range(ndx):
+        dx[i] = gaps[0, i]
+    d1 = 0.0
+    d2 = 0.0
+    for t in range(N):
+        for i in range(nu):
+            s = 0.0
+            for j in range(ndx):
+                s += K[t, i, j] * dx[j]
+            du[i] = k[t, i] + s
+        for i in range(ndx):
+            s = 0.0
+            for j in range(ndx):
+                s += Lxx[t, i, j] * dx[j]
+            Lxx_dx[i] = s
+        a = 0.0
+        for i in range(ndx):
+            a += Lx[t, i] * dx[i]
+        b = 0.0
+        for i in range(nu):
+            b += Lu[t, i] * du[i]
+        d1 += a + b
+        q1 = 0.0
+        for i in range(ndx):
+            q1 += dx[i] * Lxx_dx[i]
+        q2 = 0.0
+        for i in range(ndx):
+            s = 0.0
+            for j in range(nu):
+                s += Lxu[t, i, j] * du[j]
+            q2 += dx[i] * s
+        q3 = 0.0
+        for i in range(nu):
+            s = 0.0
+            for j in range(nu):
+                s += Luu[t, i, j] * du[j]
+            q3 += du[i] * s
+        d2 += q1 + 2.0 * q2 + q3
+        for i in range(ndx):
+            s1 = 0.0
+            for j in range(ndx):
+                s1 += Fx[t, i, j] * dx[j]
+            s2 = 0.0
+            for j in range(nu):
+                s2 += Fu[t, i, j] * du[j]
+            dx_new[i] = s1 + s2 + gaps[t + 1, i]
+        for i in range(ndx):
+            dx[i] = dx_new[i]
+    a = 0.0
+    for i in range(ndx):
+        a += Lx[N, i] * dx[i]
+    d1 += a
+    q1 = 0.0
+    for i in range(ndx):
+        s = 0.0
+        for j in range(ndx):
+            s += Lxx[N, i, j] * dx[j]
+        q1 += dx[i] * s
+    d2 += q1
+    return d1, d2
+
+
+# -- compilation at a known time -----------------------------------------------------------
+
+def warm_up() -> None:
+    """Call each kernel once on tiny arrays of the production types (C-contiguous float64,
+    float mu, bool flags): compiles them, or loads them from the on-disk cache."""
+    N, ndx, nu = 2, 2, 1
+    Fx = np.tile(np.eye(ndx), (N, 1, 1))
+    Fu = np.ones((N, ndx, nu))
+    Lx = np.ones((N + 1, ndx))
+    Lu = np.ones((N, nu))
+    Lxx = np.tile(np.eye(ndx), (N + 1, 1, 1))
+    Lxu = np.zeros((N, ndx, nu))
+    Luu = np.tile(np.eye(nu), (N, 1, 1))
+    gaps = np.zeros((N + 1, ndx))
+    lower, upper = -np.ones((N, nu)), np.ones((N, nu))
+    k, K = np.zeros((N, nu)), np.zeros((N, nu, ndx))
+    Vx, Vxx = np.zeros((N + 1, ndx)), np.zeros((N + 1, ndx, ndx))
+    Qu, Quu = np.zeros((N, nu)), np.zeros((N, nu, nu))
+    backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, 0.0, False, gaps, True, lower, upper,
+                   True, k, K, Vx, Vxx, Qu, Quu)
+    expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps)

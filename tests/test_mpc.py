@@ -1,0 +1,145 @@
+"""MPC: receding horizon under a push and a model error, real-time iteration, budgets,
+moving references, flat memory."""
+
+import gc
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import ddpkit as dk
+from ddpkit.mpc import MPC
+from ddpkit.simulation import simulate_closed_loop
+
+X0 = [0.0, 0.05, 0.0, 0.0]  # near upright: a balance task
+
+
+def push(t, x):
+    """A push on the pole at step 20: +1 rad/s of angular velocity."""
+    return np.array([0.0, 0.0, 0.0, 1.0]) if t == 20 else np.zeros(4)
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return dk.CartPoleModel(dt=0.02, m=0.12)  # the pole is 20% heavier than modelled
+
+
+@pytest.mark.parametrize("solver", [dk.FDDP, dk.ILQR])
+@pytest.mark.parametrize("rti", [False, True])
+def test_mpc_keeps_the_pole_up_after_a_push_where_the_plan_falls(solver, rti, plant):
+    problem = dk.problems.cartpole_swingup(N=40, x0=X0)
+    mpc = MPC(problem, solver, maxiter=3)
+    run = simulate_closed_loop(mpc, plant, X0, 150, disturbance=push, rti=rti)
+    assert np.abs(run.xs[:, 1]).max() < 0.5
+    assert np.abs(run.xs[100:, 1]).max() < 0.05 and abs(run.xs[-1, 1]) < 0.01
+    assert np.isfinite(run.cost) and len(run.stats) == 150
+    if rti:
+        assert (run.latencies > 0).all()
+    # The open-loop plan of one 3 s solve, on the same plant with the same push, falls.
+    plan = dk.FDDP(dk.problems.cartpole_swingup(N=150, x0=X0)).solve()
+    data, x = plant.create_data(), np.array(X0)
+    for t in range(150):
+        plant.calc(data, x, plan.us[t])
+        x = data.xnext + push(t, x)
+    assert abs(x[1]) > 0.5
+
+
+def test_rti_on_a_static_problem_converges_to_the_full_solution():
+    problem = dk.problems.cartpole_swingup()
+    full = dk.FDDP(problem, tol_grad=1e-10, tol_cost=0.0).solve(maxiter=200)
+    start = dk.FDDP(problem).solve(maxiter=20)  # a rough start, far from converged
+    mpc = MPC(problem, dk.FDDP, shift=False)
+    mpc.reset(start.xs, start.us)
+    errors = []
+    for _ in range(45):
+        mpc.prepare()
+        u0 = mpc.feedback(problem.x0)
+        errors.append(abs(u0[0] - full.us[0, 0]))
+    assert errors[0] > 0.1
+    assert errors[-1] < 1e-7  # Gauss-Newton steps: linear, with a ratio of about 0.55
+    assert (np.array(errors[1:30]) < np.array(errors[:29])).all()  # a contraction
+
+
+def test_warm_start_needs_fewer_iterations_than_cold_start(plant):
+    runs = {}
+    for warm in (True, False):
+        problem = dk.problems.cartpole_swingup(N=40, x0=X0)
+        mpc = MPC(problem, dk.FDDP, maxiter=50, warm_start=warm)
+        runs[warm] = simulate_closed_loop(mpc, plant, X0, 40, disturbance=push)
+    assert runs[True].iterations.mean() < 0.7 * runs[False].iterations.mean()
+
+
+def test_budgets_and_moving_reference():
+    problem = dk.problems.cartpole_swingup(N=40, x0=X0)
+    plant = dk.CartPoleModel(dt=0.02)
+    mpc = MPC(problem, dk.FDDP, maxiter=2)
+    x = np.array(X0)
+    data = plant.create_data()
+    target = 0.5
+    problem.terminal_model.x_ref = np.array([target, 0.0, 0.0, 0.0])  # move the cart
+    for _ in range(150):
+        u = mpc.step(x)
+        assert mpc.last_stats.iterations <= 2
+        plant.calc(data, x, u)
+        x = data.xnext.copy()
+    assert abs(x[0] - target) < 0.05 and abs(x[1]) < 0.02
+    tight = MPC(problem, dk.FDDP, maxiter=50, time_budget=1e-9)
+    tight.step(x)
+    assert tight.last_stats.iterations == 0  # the wall-time budget stops before a step
+
+
+def test_memory_stays_flat_over_1000_steps():
+    """No per-step accumulation: the count of live Python objects and the traced heap do
+    not grow from step 100 to step 1000 (tracemalloc only around short windows: it slows
+    Python down several times)."""
+    problem = dk.problems.cartpole_swingup(N=10, x0=X0)
+    plant = dk.CartPoleModel(dt=0.02)
+    mpc = MPC(problem, dk.FDDP, maxiter=1)
+    data, x = plant.create_data(), np.array(X0)
+
+    def run(steps):
+        nonlocal x
+        for _ in range(steps):
+            plant.calc(data, x, mpc.step(x))
+            x = data.xnext.copy()
+
+    def traced_growth(steps):
+        gc.collect()
+        tracemalloc.start()
+        before = tracemalloc.get_traced_memory()[0]
+        run(steps)
+        gc.collect()
+        grown = tracemalloc.get_traced_memory()[0] - before
+        tracemalloc.stop()
+        return grown
+
+    run(100)
+    gc.collect()
+    objects = len(gc.get_objects())
+    first = traced_growth(50)
+    run(800)
+    last = traced_growth(50)
+    gc.collect()
+    print(len(gc.get_objects()) - objects, first, last)
+    assert len(gc.get_objects()) - objects < 50
+    assert max(first, last) < 5_000  # bytes over 50 steps
+
+
+def test_mpc_input_errors():
+    problem = dk.problems.cartpole_swingup(N=10)
+    with pytest.raises(ValueError, match="solver"):
+        MPC(problem, "fddp")
+    with pytest.raises(ValueError, match="solver"):
+        MPC(problem, dk.FDDP(dk.problems.cartpole_swingup(N=10)))
+    with pytest.raises(ValueError, match="maxiter"):
+        MPC(problem, maxiter=0)
+    with pytest.raises(ValueError, match="time_budget"):
+        MPC(problem, time_budget=-1.0)
+    with pytest.raises(ValueError, match="tail"):
+        MPC(problem, tail="last")
+    with pytest.raises(ValueError, match="states"):
+        MPC(problem, states="teleport")
+    with pytest.raises(ValueError, match="x0"):
+        MPC(problem).step([0.0, np.nan, 0.0, 0.0])
+    with pytest.raises(ValueError, match="plant"):
+        simulate_closed_loop(MPC(problem), "plant", X0, 10)
