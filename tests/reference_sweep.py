@@ -111,26 +111,21 @@ class NumpyBackwardPass:
         self.active = 0
         for t in range(self.N - 1, -1, -1):
             Vx_next = Vx[t + 1] if gaps is None else Vx[t + 1] + Vxx[t + 1] @ gaps[t + 1]
-            FxT_Vxx = Fx[t].T @ Vxx[t + 1]
-            FuT_Vxx = Fu[t].T @ Vxx[t + 1]
+            Vxx_next = Vxx[t + 1] + (mu * np.eye(self.ndx) if state_reg else 0.0)
             Qx = Lx[t] + Fx[t].T @ Vx_next
             Qu = Lu[t] + Fu[t].T @ Vx_next
-            Qxx = Lxx[t] + FxT_Vxx @ Fx[t]
-            Qux = Lxu[t].T + FuT_Vxx @ Fx[t]
-            Quu = Luu[t] + FuT_Vxx @ Fu[t]
+            Qxx = Lxx[t] + Fx[t].T @ Vxx_next @ Fx[t]
+            Qux = Lxu[t].T + Fu[t].T @ Vxx_next @ Fx[t]
+            Quu = Luu[t] + Fu[t].T @ Vxx_next @ Fu[t]
             if hessian_terms is not None:
                 Hxx, Hux, Huu = hessian_terms(t, Vx_next)
                 Qxx, Qux, Quu = Qxx + Hxx, Qux + Hux, Quu + Huu
-            Quu_reg, Qux_reg = Quu, Qux
-            if state_reg:
-                Quu_reg = Quu + mu * (Fu[t].T @ Fu[t])
-                Qux_reg = Qux + mu * (Fu[t].T @ Fx[t])
-            elif mu > 0:
-                Quu_reg = Quu + mu * np.eye(self.nu)
+            if self.regularisation == "control" and mu > 0:
+                Quu = Quu + mu * np.eye(self.nu)
             if bounds is None:
-                ok = self._free_gains(t, Quu_reg, Qu, Qux_reg)
+                ok = self._free_gains(t, Quu, Qu, Qux)
             else:
-                ok = self._box_gains(t, Quu_reg, Qu, Qux_reg, bounds[0][t], bounds[1][t])
+                ok = self._box_gains(t, Quu, Qu, Qux, bounds[0][t], bounds[1][t])
             if not ok:
                 self.failed_node = t
                 return False

@@ -85,9 +85,12 @@ def test_ddp_converges_quadratically_where_ilqr_is_linear():
         assert result.converged and result.history.qu_inf[-1] < 1e-10
         runs[solver.__name__] = np.array(result.history.qu_inf)
     assert len(runs["DDP"]) < len(runs["ILQR"])
-    tail = runs["DDP"][-4:-1]  # the last entry sits at the rounding floor (~1e-15)
+    e = runs["DDP"]
+    tail = e[(e < 1e-2) & (e > 1e-13)]  # the asymptotic regime, above the rounding floor
+    assert len(tail) >= 3
     assert (tail[1:] / tail[:-1] ** 2 < 1e3).all()       # quadratic: bounded ratio
-    assert (tail[1:] / tail[:-1] < 0.02).all()           # far faster than linear
+    linear = tail[1:] / tail[:-1]
+    assert (np.diff(linear) < 0).all() and linear[-1] < 1e-3  # the linear rate goes to 0
     ratios = runs["ILQR"][-10:][1:] / runs["ILQR"][-10:][:-1]
     assert np.ptp(ratios) < 0.05 and 0.5 < ratios.mean() < 0.8  # linear, constant rate
 

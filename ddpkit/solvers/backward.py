@@ -21,9 +21,10 @@ Options select the members of the family:
   QP of Tassa, Mansard and Todorov 2014 within [u_lb - u_bar, u_ub - u_bar] warm-started
   at the previous k, and K is the feedback on its free subspace (zero rows for the clamped
   controls).
-- ``regularisation``: "state" puts mu on Vxx' in the gains (Tassa 2012: Quu + mu Fu'Fu,
-  Qux + mu Fu'Fx), "control" puts mu on Quu. The value update uses the unregularised Q, so
-  V is the value of the computed policy under the true quadratic model.
+- ``regularisation``: "state" is Tassa's V'xx + mu I in Qxx, Qux and Quu (a trust region
+  on the next state: mu -> inf keeps K, unlike "control", which puts mu I on Quu). The
+  regularised Q gives both the gains and the value update, so that V'xx + mu I keeps the
+  sweep's curvature positive where exact DDP's second-order terms are not.
 """
 
 from __future__ import annotations
@@ -112,6 +113,10 @@ class BackwardPass:
             w["Luu"][0] = problem.Luu[t] + Huu
             ok, node, d1_t, d2_t, active_t = self._sweep(problem, slice(t, t + 1), mu, gaps,
                                                          bounds, **w)
+            if not ok:  # the curvature makes Quu indefinite here: Gauss-Newton at this node
+                w["Lxx"][0], w["Lxu"][0], w["Luu"][0] = problem.Lxx[t], problem.Lxu[t], problem.Luu[t]
+                ok, node, d1_t, d2_t, active_t = self._sweep(problem, slice(t, t + 1), mu,
+                                                             gaps, bounds, **w)
             if not ok:
                 return False, node, d1, d2, active
             d1, d2, active = d1 + d1_t, d2 + d2_t, active + active_t

@@ -45,12 +45,13 @@ class SolverDDPFamily:
 
     Keyword options (all configurable per solver instance):
 
-    - ``tol_grad`` (1e-6): converged when ||Qu||_inf (for box solvers, the projected
-      gradient ||u - clip(u - Qu)||_inf) falls below it, with the gaps below ``tol_gap``.
+    - ``tol_grad`` (1e-6) and ``tol_stop`` (1e-9): converged when both ||Qu||_inf (for
+      box solvers the projected gradient ||u - clip(u - Qu)||_inf) <= tol_grad and
+      ``stop`` <= tol_stop * max(1, |cost|), with the gaps closed. ``stop`` = |d1 + d2/2|
+      is the expected change of a full step (Crocoddyl's th_stop measure): it keeps
+      badly scaled problems (tiny weights, hence tiny gradients) from stopping early.
     - ``tol_cost`` (1e-12): converged when an accepted step changes the cost by less than
       ``tol_cost * max(1, |cost|)``; 0 disables this test.
-    - ``tol_stop`` (0, off): converged when ``stop`` (the expected change of a full step,
-      |d1 + d2/2|, Crocoddyl's th_stop measure) falls below it, gaps closed.
     - ``tol_gap`` (1e-9): the largest gap entry that counts as a closed gap.
     - ``regularisation`` ("state"): Tassa's V'xx + mu I, or "control" for Quu + mu I.
     - ``mu0`` (0), ``mu_min`` (1e-6), ``mu_max`` (1e10), ``Delta0`` (2): the quadratic
@@ -60,6 +61,8 @@ class SolverDDPFamily:
       expected decrease lies strictly between them. When the model predicts an increase
       (closing gaps may cost), a step is accepted if the actual increase is at most
       ``z_increase`` (2) times the predicted one.
+    - ``box_bounds`` ("active"): which controls the box solvers' backward pass bounds, see
+      :meth:`_bounds`.
     - ``verbose`` (False): print one row per iteration.
     """
 
@@ -68,10 +71,11 @@ class SolverDDPFamily:
     box = False
 
     def __init__(self, problem: ShootingProblem, *, tol_grad: float = 1e-6,
-                 tol_cost: float = 1e-12, tol_stop: float = 0.0, tol_gap: float = 1e-9,
+                 tol_cost: float = 1e-12, tol_stop: float = 1e-9, tol_gap: float = 1e-9,
                  regularisation: str = "state", mu0: float = 0.0, mu_min: float = 1e-6,
                  mu_max: float = 1e10, Delta0: float = 2.0, alphas=None, z_min: float = 0.1,
-                 z_max: float = 10.0, z_increase: float = 2.0, verbose: bool = False) -> None:
+                 z_max: float = 10.0, z_increase: float = 2.0, box_bounds: str = "active",
+                 verbose: bool = False) -> None:
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
         self.problem = problem
@@ -91,6 +95,9 @@ class SolverDDPFamily:
         if not 0 <= self.z_min < self.z_max:
             raise ValueError(f"z_min, z_max: expected 0 <= z_min < z_max, got {z_min}, {z_max}")
         self.z_increase = _number(z_increase, "z_increase")
+        if box_bounds not in ("active", "all"):
+            raise ValueError(f"box_bounds: expected 'active' or 'all', got {box_bounds!r}")
+        self.box_bounds = box_bounds
         self.verbose = bool(verbose)
         self.backward = BackwardPass(problem.N, problem.ndx, problem.nu, regularisation)
         self._xs_try = np.zeros((problem.N + 1, problem.nx))
@@ -126,10 +133,23 @@ class SolverDDPFamily:
         return terms
 
     def _bounds(self, us):
-        """Bounds of the control step, [u_lb - u, u_ub - u] (None without a box)."""
+        """Bounds of the control step in the backward pass (None without a box).
+
+        "all" (Tassa, Mansard, Todorov 2014; Crocoddyl): every step k_k lies in
+        [u_lb - u_k, u_ub - u_k]. "active" (default): only the controls that sit at a
+        bound are bounded; the others step freely and the forward pass clamps the control
+        actually applied, u + alpha k + K dx. Bounding k alone bounds the wrong thing away
+        from the bounds: the feedback K dx cancels much of k, so a box on k forbids steps
+        whose applied controls are well inside the limits.
+        """
         if not self.box:
             return None
-        return self.problem.u_lb - us, self.problem.u_ub - us
+        lower, upper = self.problem.u_lb - us, self.problem.u_ub - us
+        if self.box_bounds == "active":
+            at_bound = (lower >= 0.0) | (upper <= 0.0)
+            lower = np.where(at_bound, lower, -np.inf)
+            upper = np.where(at_bound, upper, np.inf)
+        return lower, upper
 
     def _expected_terms(self, xs, us, gaps) -> tuple[float, float]:
         """(d1, d2) with expected change alpha d1 + alpha^2 d2 / 2.
@@ -278,20 +298,42 @@ class SolverDDPFamily:
     def _backward(self, xs, us, gaps, mu, Delta) -> tuple[float, float, bool]:
         """Run the backward pass, raising mu until every Quu is positive definite."""
         hessian, bounds = self._hessian_terms(xs, us), self._bounds(us)
-        while not self.backward.run(self.problem, mu, gaps, hessian, bounds):
+        while not self._run_backward(us, mu, gaps, hessian, bounds):
             mu, Delta = self._raise_mu(mu, Delta)
             if mu > self.mu_max:
                 return mu, Delta, False
         return mu, Delta, True
 
+    def _run_backward(self, us, mu, gaps, hessian, bounds) -> bool:
+        """One backward pass; with "active" box bounds, repeated (at most nu N times, in
+        practice two or three) with the controls that the linearised closed-loop rollout
+        predicts past a bound added to the bounded set."""
+        bp, p = self.backward, self.problem
+        for _ in range(p.N * p.nu + 1):
+            if not bp.run(p, mu, gaps, hessian, bounds):
+                return False
+            if bounds is None or self.box_bounds != "active":
+                return True
+            dx = np.zeros(p.ndx) if gaps is None else gaps[0].copy()
+            new = np.zeros((p.N, p.nu), dtype=bool)
+            for t in range(p.N):
+                du = bp.k[t] + bp.K[t] @ dx
+                u = us[t] + du
+                new[t] = ((u < p.u_lb[t]) | (u > p.u_ub[t])) & ~np.isfinite(bounds[0][t])
+                dx = p.Fx[t] @ dx + p.Fu[t] @ du + (0.0 if gaps is None else gaps[t + 1])
+            if not new.any():
+                return True
+            bounds = (np.where(new, p.u_lb - us, bounds[0]), np.where(new, p.u_ub - us, bounds[1]))
+        return True
+
     def _stop_test(self, row: dict, stalled: bool, last: bool,
                    out_of_time: bool = False) -> tuple[str, bool]:
         """(status, converged); the status is empty while the solver should go on."""
         closed = row["gaps"] <= self.tol_gap
-        if closed and row["qu_inf"] <= self.tol_grad:
-            return f"converged: ||Qu||_inf = {row['qu_inf']:.2e} <= tol_grad", True
-        if closed and row["stop"] < self.tol_stop:
-            return f"converged: stop = {row['stop']:.2e} < tol_stop", True
+        if (closed and row["qu_inf"] <= self.tol_grad
+                and row["stop"] <= self.tol_stop * max(1.0, abs(row["cost"]))):
+            return (f"converged: ||Qu||_inf = {row['qu_inf']:.2e} <= tol_grad, "
+                    f"stop = {row['stop']:.2e}"), True
         if closed and stalled:
             return "converged: relative cost change below tol_cost", True
         if last:

@@ -1,16 +1,13 @@
 """Compiled (numba) kernels of the backward sweep and of FDDP's expected change.
 
-They compute what :meth:`ddpkit.solvers.backward.BackwardPass.run` (Gauss-Newton, no
-``hessian_terms``), :func:`ddpkit.solvers.boxqp.box_qp` and
-``SolverDDPFamily._expected_terms`` compute, with the same formulas, the same
-association of the products and the same discrete decisions (Cholesky failure, pinned
-set, Armijo test, stopping tests of the box QP), over the stacked derivative arrays
+They compute the backward pass of :mod:`ddpkit.solvers.backward`, the projected-Newton
+box QP of each node and FDDP's expected change (tests/reference_sweep.py holds plain
+numpy versions that the tests compare them with), over the stacked derivative arrays
 
     Fx (N, ndx, ndx)  Fu (N, ndx, nu)  Lx (N+1, ndx)  Lu (N, nu)
     Lxx (N+1, ndx, ndx)  Lxu (N, ndx, nu)  Luu (N, nu, nu)
 
-and filling preallocated outputs in place. Results agree with the numpy code to rounding
-(the dot products sum in a different order than BLAS/LAPACK), not bit for bit.
+and filling preallocated outputs in place.
 
 All arrays should be C-contiguous float64 and the scalars Python floats/bools (or numpy
 float64/bool_): other types compile another specialisation. Every kernel is
@@ -26,7 +23,7 @@ from numba import njit
 
 _JIT = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
 
-# Constants of ddpkit.solvers.boxqp.box_qp (its defaults, as BackwardPass calls it).
+# Constants of the box QP.
 BOXQP_MAXITER = 100
 BOXQP_TOL = 1e-10
 BOXQP_ARMIJO = 0.1
@@ -255,8 +252,8 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
     bounds)``; returns ``(ok, failed_node, d1, d2, active)``.
 
     mu >= 0 is the regularisation: ``control_reg`` False is Tassa's state regularisation
-    (gains from Quu + mu Fu'Fu and Qux + mu Fu'Fx), True is Quu + mu I; the value update
-    uses the unregularised Q. ``gaps`` (N+1, ndx) are used when ``use_gaps``; the step
+    V'xx + mu I (Qxx + mu Fx'Fx, Qux + mu Fu'Fx, Quu + mu Fu'Fu), True is Quu + mu I; the
+    regularised Q gives both the gains and the value update. ``gaps`` (N+1, ndx) are used when ``use_gaps``; the step
     bounds ``lower``/``upper`` (N, nu) when ``use_box``, in which case ``k`` holds the
     warm start of each node's box QP on entry. Unused arrays may be any 2-D float64
     arrays (e.g. ``np.empty((0, 0))``).
@@ -300,6 +297,7 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
     Bf = np.empty((nu, ndx))
 
     FuT_Fu = np.empty((nu, nu))
+    FxT_Fx = np.empty((ndx, ndx))
     FuT_Fx = np.empty((nu, ndx))
     Vxx_a = np.empty((ndx, ndx))
     Vxx_b = np.empty((ndx, ndx))
@@ -360,6 +358,18 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
                 if state_reg:
                     v = v + mu * FuT_Fx[i, j]
                 Qux_reg[i, j] = v
+        # The regularised Q serves the gains and the value update alike, so V' + mu I
+        # keeps its curvature positive along the sweep (seed §3.9.8).
+        if state_reg:
+            _atb(Fx_t, Fx_t, FxT_Fx)
+            for i in range(ndx):
+                for j in range(ndx):
+                    Qxx[i, j] = Qxx[i, j] + mu * FxT_Fx[i, j]
+        for i in range(nu):
+            for j in range(nu):
+                Quu_t[i, j] = Quu_reg[i, j]
+            for j in range(ndx):
+                Qux[i, j] = Qux_reg[i, j]
         # gains
         if not use_box:
             if not cholesky(Quu_reg, nu, L):
@@ -400,7 +410,7 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
                     for j in range(ndx):
                         K[t, idx[a], j] = -Bf[a, j]
             active += nu - nf
-        # value update with the unregularised Q
+        # value update
         K_t = K[t]
         _mv(Quu_t, k[t], Quu_k)
         for i in range(nu):
