@@ -143,6 +143,36 @@ class ActionModel:
         row = lam @ J_next
         return np.concatenate([row @ probe.Fx @ J_int, row @ probe.Fu])
 
+    def rollout_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray,
+                      k: np.ndarray, K: np.ndarray, alpha: float, xs_out: np.ndarray,
+                      us_out: np.ndarray, gaps: np.ndarray | None = None,
+                      bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
+        """The forward pass over the run of nodes of ``batch`` (seed §3.9.5):
+        ``u_i = us_i + alpha k_i + K_i (x_i ⊖ xs_i)`` (clamped into ``bounds``),
+        ``x_{i+1} = f(x_i, u_i)`` (⊕ (alpha - 1) gaps_i when gaps are being closed).
+
+        ``xs_out[0]`` holds the run's first state on entry; ``xs_out[1:]``, ``us_out``,
+        ``batch.xnext`` and ``batch.cost`` (what :meth:`calc` gives at each node) are
+        written. Returns False as soon as a state is not finite.
+        A model may override this with a compiled loop; this default calls :meth:`calc`
+        once per node.
+        """
+        state = self.state
+        for i, data in enumerate(batch.datas):
+            u = us[i] + alpha * k[i] + K[i] @ state.diff(xs[i], xs_out[i])
+            if bounds is not None:
+                np.clip(u, bounds[0][i], bounds[1][i], out=u)
+            us_out[i] = u
+            self.calc(data, xs_out[i], u)
+            batch.cost[i] = data.cost
+            if gaps is None:
+                xs_out[i + 1] = data.xnext
+            else:
+                xs_out[i + 1] = state.integrate(data.xnext, (alpha - 1.0) * gaps[i])
+            if not np.isfinite(xs_out[i + 1]).all():
+                return False
+        return True
+
     def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
         """:meth:`calc` on every node of ``batch``; writes ``batch.cost``."""
         for i, data in enumerate(batch.datas):

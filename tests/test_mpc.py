@@ -37,11 +37,12 @@ def test_mpc_keeps_the_pole_up_after_a_push_where_the_plan_falls(solver, rti, pl
         assert (run.latencies > 0).all()
     # The open-loop plan of one 3 s solve, on the same plant with the same push, falls.
     plan = dk.FDDP(dk.problems.cartpole_swingup(N=150, x0=X0)).solve()
-    data, x = plant.create_data(), np.array(X0)
+    data, x, thetas = plant.create_data(), np.array(X0), []
     for t in range(150):
         plant.calc(data, x, plan.us[t])
         x = data.xnext + push(t, x)
-    assert abs(x[1]) > 0.5
+        thetas.append(x[1])
+    assert np.abs(thetas).max() > np.pi / 2  # past horizontal: it fell
 
 
 def test_rti_on_a_static_problem_converges_to_the_full_solution():

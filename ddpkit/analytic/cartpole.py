@@ -14,7 +14,10 @@ Discretised by explicit Euler (q+ = q + dt v, v+ = v + dt a) or semi-implicit Eu
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from ddpkit.action import ActionBatch, ActionData, ActionModel
 from ddpkit.state import StateVector
@@ -150,6 +153,21 @@ class CartPoleModel(ActionModel):
         e = xs - self.x_ref
         return 0.5 * np.einsum("ki,ij,kj->k", e, self.Q, e)
 
+    def rollout_batch(self, batch, xs, us, k, K, alpha, xs_out, us_out, gaps=None,
+                      bounds=None) -> bool:
+        """The forward pass over this run of nodes as one compiled loop (the generic loop
+        when a subclass redefines :meth:`calc`)."""
+        if type(self).calc is not CartPoleModel.calc:
+            return super().rollout_batch(batch, xs, us, k, K, alpha, xs_out, us_out, gaps,
+                                         bounds)
+        none = np.empty((0, 0))
+        return _rollout(xs, us, k, K, float(alpha), xs_out, us_out, batch.xnext, batch.cost,
+                        none if gaps is None else gaps, gaps is not None,
+                        none if bounds is None else bounds[0],
+                        none if bounds is None else bounds[1], bounds is not None,
+                        self.dt, self.integrator == "semi-implicit", self.M, self.m, self.l,
+                        self.g, self.Q, self.R, self.x_ref)
+
     def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
         batch.xnext[:] = self._step(xs, us)
         batch.cost[:] = self._state_cost(xs) + 0.5 * self.R * us[:, 0] ** 2
@@ -176,3 +194,37 @@ class CartPoleModel(ActionModel):
             data.Lu[:] = self.R * u
             data.Lxu[:] = 0.0
             data.Luu[:] = self.R
+
+
+@njit(cache=True, error_model="numpy")
+def _rollout(xs, us, k, K, alpha, xs_out, us_out, xnext, cost, gaps, use_gaps, lb, ub,
+             use_bounds, dt, semi_implicit, M, m, l, g, Q, R, x_ref):
+    """CartPoleModel.rollout_batch compiled: the same equations as acceleration and
+    _step, node after node."""
+    for i in range(us.shape[0]):
+        x = xs_out[i]
+        u = us[i, 0] + alpha * k[i, 0]
+        for j in range(4):
+            u += K[i, 0, j] * (x[j] - xs[i, j])
+        if use_bounds:
+            u = min(max(u, lb[i, 0]), ub[i, 0])
+        us_out[i, 0] = u
+        c = 0.5 * R * u * u
+        for a in range(4):
+            for b in range(4):
+                c += 0.5 * (x[a] - x_ref[a]) * Q[a, b] * (x[b] - x_ref[b])
+        cost[i] = c
+        s, co = math.sin(x[1]), math.cos(x[1])
+        D = M + m * s * s
+        pdd = (u + m * s * (l * x[3] * x[3] - g * co)) / D
+        tdd = (-u * co - m * l * x[3] * x[3] * co * s + (M + m) * g * s) / (l * D)
+        v, w = x[2] + dt * pdd, x[3] + dt * tdd
+        f = xnext[i]
+        f[0] = x[0] + dt * (v if semi_implicit else x[2])
+        f[1] = x[1] + dt * (w if semi_implicit else x[3])
+        f[2], f[3] = v, w
+        for j in range(4):
+            xs_out[i + 1, j] = f[j] + (alpha - 1.0) * gaps[i, j] if use_gaps else f[j]
+            if not math.isfinite(xs_out[i + 1, j]):
+                return False
+    return True

@@ -26,23 +26,17 @@ def forward_pass(problem, xs: np.ndarray, us: np.ndarray, k: np.ndarray, K: np.n
 
 
 def _rollout(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp) -> float:
-    state = problem.state
     if gaps is None:
         xs_out[0] = problem.x0
     else:
-        xs_out[0] = state.integrate(xs[0], alpha * gaps[0])
-    for t, (model, data) in enumerate(zip(problem.running_models, problem.running_datas)):
-        u = us[t] + alpha * k[t] + K[t] @ state.diff(xs[t], xs_out[t])
-        if clamp:
-            np.clip(u, problem.u_lb[t], problem.u_ub[t], out=u)
-        us_out[t] = u
-        model.calc(data, xs_out[t], u)
-        problem.costs[t] = data.cost
-        if gaps is None or alpha == 1.0:
-            xs_out[t + 1] = data.xnext
-        else:
-            xs_out[t + 1] = state.integrate(data.xnext, (alpha - 1.0) * gaps[t + 1])
-        if not np.isfinite(xs_out[t + 1]).all():
+        xs_out[0] = problem.state.integrate(xs[0], alpha * gaps[0])
+    closing = gaps is not None and alpha != 1.0
+    for model, a, b, batch in problem.batches:
+        ok = model.rollout_batch(
+            batch, xs[a:b], us[a:b], k[a:b], K[a:b], alpha, xs_out[a:b + 1], us_out[a:b],
+            gaps[a + 1:b + 1] if closing else None,
+            (problem.u_lb[a:b], problem.u_ub[a:b]) if clamp else None)
+        if not ok:
             return np.inf
     problem.terminal_model.calc(problem.terminal_data, xs_out[-1], None)
     problem.costs[-1] = problem.terminal_data.cost
