@@ -1,42 +1,165 @@
-"""The ``ddpkit`` command."""
+"""The ``ddpkit`` command: solve a built-in problem, run the demo or the benchmark."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import textwrap
 
-from ddpkit import problems
+import numpy as np
 
-PROBLEMS = {"cartpole": "cart-pole swing-up from hanging (analytic model, BENCHMARKS §3)"}
+PROBLEMS = {
+    "cartpole": "cart-pole swing-up from hanging (analytic model, BENCHMARKS.md §3)",
+    "panda": "Panda arm reaching a point with its hand (BENCHMARKS.md §1)",
+    "quadrotor": "hector quadrotor flying to a goal placement (BENCHMARKS.md §2)",
+}
+SOLVERS = {
+    "ilqr": "iLQR: Gauss-Newton DDP, single shooting",
+    "ddp": "DDP with the exact Hessian (second-order dynamics terms), single shooting",
+    "fddp": "feasibility-driven DDP: Gauss-Newton, multiple shooting",
+    "boxddp": "Box-DDP: iLQR with control bounds (projected-Newton QP per node)",
+    "boxfddp": "Box-FDDP: FDDP with control bounds",
+}
+
+
+def _describe(table: dict) -> str:
+    return "\n".join(f"  {name:10} {text}" for name, text in table.items())
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ddpkit", description=(
-        "Trajectory optimisation with the DDP family on Pinocchio."))
+    parser = argparse.ArgumentParser(
+        prog="ddpkit", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Trajectory optimisation with the DDP family on Pinocchio.",
+        epilog="Run 'ddpkit COMMAND --help' for the options of a command.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    demo = sub.add_parser("demo", help="solve the cart-pole swing-up and print the outcome")
+    solve = sub.add_parser(
+        "solve", formatter_class=argparse.RawDescriptionHelpFormatter,
+        help="solve a built-in problem and print the iteration table and the outcome",
+        description="Solve a built-in problem from BENCHMARKS.md's initial guess.",
+        epilog=f"problems:\n{_describe(PROBLEMS)}\n\nsolvers:\n{_describe(SOLVERS)}\n\n"
+               "The box solvers solve the bounded variant of the problem (cart-pole "
+               "|u| <= 10, Panda's effort limits, quadrotor 0.1 <= u <= 5).")
+    solve.add_argument("problem", choices=sorted(PROBLEMS), help="the problem to solve")
+    solve.add_argument("--solver", choices=sorted(SOLVERS), default="fddp",
+                       help="the solver (default fddp)")
+    solve.add_argument("--maxiter", type=int, default=200, metavar="N",
+                       help="iteration limit (default 200)")
+    solve.add_argument("--viz", action="store_true",
+                       help="animate the solution in meshcat (a local server, 127.0.0.1)")
+    solve.add_argument("--html", metavar="FILE",
+                       help="write the animation as a standalone HTML file")
+    solve.add_argument("--plot", metavar="FILE", help="write the convergence plot (PNG)")
+    solve.add_argument("--json", metavar="FILE",
+                       help="write xs, us, K, k, cost, status and the history as JSON")
+    solve.add_argument("--quiet", action="store_true", help="no iteration table")
+    demo = sub.add_parser("demo", help="solve the cart-pole swing-up and check it in "
+                                       "closed loop (the README's demo)")
     demo.add_argument("--plot", metavar="FILE", help="write the convergence plot (PNG)")
-    demo.add_argument("--maxiter", type=int, default=300, help="iteration limit (300)")
+    demo.add_argument("--maxiter", type=int, default=300, metavar="N",
+                      help="iteration limit (default 300)")
     demo.add_argument("--weights", choices=["upright", "seed"], default="upright",
                       help="terminal weights: 'upright' reaches the top, 'seed' is §3's")
-    sub.add_parser("list", help="list the built-in problems")
+    sub.add_parser("bench", add_help=False,
+                   help="benchmark against Crocoddyl (see 'ddpkit bench --help')")
+    sub.add_parser("list", help="list the built-in problems and solvers")
     return parser
+
+
+def build_problem(name: str, bounded: bool):
+    """The built-in problem ``name`` as BENCHMARKS.md defines it (bounded variant for the
+    box solvers) and its initial guess (xs, us)."""
+    from ddpkit import problems
+
+    if name == "cartpole":
+        problem = problems.cartpole_swingup(weights="seed", u_bound=10.0 if bounded else None)
+    elif name == "panda":
+        problem = problems.panda_reaching(bounded=bounded)
+    else:
+        problem = problems.quadrotor(bounded=bounded)
+    return problem, np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
+
+
+def _solve(args) -> int:
+    import ddpkit as dk
+
+    if args.maxiter < 1:
+        return _error("solve", "--maxiter must be a positive integer")
+    solver_class = {"ilqr": dk.ILQR, "ddp": dk.DDP, "fddp": dk.FDDP, "boxddp": dk.BoxDDP,
+                    "boxfddp": dk.BoxFDDP}[args.solver]
+    problem, xs0, us0 = build_problem(args.problem, bounded=solver_class.box)
+    solver = solver_class(problem)
+    result = solver.solve(xs0, us0, maxiter=args.maxiter, verbose=not args.quiet)
+    _report(args, problem, result)
+    if args.json:
+        _write_json(args.json, result)
+    if args.plot:
+        from ddpkit.plot import plot_convergence
+
+        plot_convergence(result, args.plot, title=f"{args.problem}, {args.solver}")
+        print(f"  convergence plot written to {args.plot}")
+    if args.html or args.viz:
+        from ddpkit import viz
+
+        if args.html:
+            viz.export_html(problem, result.xs, args.html)
+            print(f"  animation written to {args.html}")
+        if args.viz:
+            viz.show(problem, result.xs)
+    return 0 if result.converged else 1
+
+
+def _report(args, problem, result) -> None:
+    per_iteration = result.solve_time / max(result.iterations, 1)
+    print(f"\n{args.problem} with {args.solver}: {result.status}")
+    print(f"  cost {result.cost:.10g} after {result.iterations} iterations, "
+          f"{1e3 * result.solve_time:.1f} ms ({1e3 * per_iteration:.3f} ms per iteration)")
+    if args.problem == "cartpole":
+        print(f"  final angle {result.xs[-1, 1]:+.5f} rad")
+    else:
+        from ddpkit.problems import distance_to_target
+
+        print(f"  {problem.frame} ends {1e3 * distance_to_target(problem, result.xs[-1]):.3f}"
+              f" mm from the target {problem.target.tolist()}")
+
+
+def _write_json(path: str, result) -> None:
+    data = {"cost": result.cost, "iterations": result.iterations,
+            "converged": result.converged, "status": result.status,
+            "xs": result.xs.tolist(), "us": result.us.tolist(), "K": result.K.tolist(),
+            "k": result.k.tolist(),
+            "history": {name: np.asarray(values).tolist()
+                        for name, values in result.history.as_arrays().items()}}
+    with open(path, "w") as f:
+        json.dump(data, f)
+    print(f"  solution written to {path}")
+
+
+def _error(command: str, message: str) -> int:
+    print(f"ddpkit {command}: error: {message}", file=sys.stderr)
+    return 2
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ddpkit`` command; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # the benchmark parses its own options
+        from ddpkit import bench
+
+        return bench.main(argv[1:])
     args = _parser().parse_args(argv)
+    if args.command == "solve":
+        return _solve(args)
     if args.command == "demo":
         from ddpkit.demo import cartpole_demo
 
         if args.maxiter < 1:
-            print("ddpkit demo: --maxiter must be a positive integer", file=sys.stderr)
-            return 2
+            return _error("demo", "--maxiter must be a positive integer")
         outcome = cartpole_demo(plot=args.plot, maxiter=args.maxiter, weights=args.weights)
         return 0 if outcome["result"].converged else 1
-    for name, text in PROBLEMS.items():
-        builder = getattr(problems, f"{name}_swingup", None) or getattr(problems, name)
-        print(f"{name:10} {text}  [ddpkit.problems.{builder.__name__}]")
+    print("problems:\n" + _describe(PROBLEMS) + "\n\nsolvers:\n" + _describe(SOLVERS))
+    print("\n" + textwrap.fill("Build them in Python with ddpkit.problems.cartpole_swingup(), "
+                               "panda_reaching() and quadrotor().", 88))
     return 0
 
 

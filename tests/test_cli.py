@@ -1,0 +1,73 @@
+"""The ddpkit command: list, solve with JSON and plot outputs, demo, errors, help."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ddpkit.cli import main
+
+
+def test_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for word in ("cartpole", "panda", "quadrotor", "ilqr", "ddp", "fddp", "boxddp", "boxfddp"):
+        assert word in out
+
+
+@pytest.mark.parametrize("solver", ["ilqr", "boxfddp"])
+def test_solve_cartpole_writes_json_and_plot(solver, tmp_path, capsys):
+    out_json, out_png = tmp_path / "solution.json", tmp_path / "convergence.png"
+    code = main(["solve", "cartpole", "--solver", solver, "--json", str(out_json),
+                 "--plot", str(out_png)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert printed.splitlines()[0].split()[:2] == ["iter", "cost"]
+    data = json.loads(out_json.read_text())
+    assert np.array(data["xs"]).shape == (101, 4) and np.array(data["us"]).shape == (100, 1)
+    assert np.array(data["K"]).shape == (100, 1, 4)
+    assert data["converged"] and len(data["history"]["cost"]) == data["iterations"] + 1
+    expected = 26.47506618 if solver == "boxfddp" else 25.65760487
+    assert data["cost"] == pytest.approx(expected, rel=1e-6)
+    if solver == "boxfddp":
+        assert np.abs(data["us"]).max() <= 10.0
+    assert out_png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_solve_quadrotor_quietly(capsys):
+    assert main(["solve", "quadrotor", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert not out.lstrip().startswith("iter") and "mm from the target" in out
+
+
+def test_demo(capsys):
+    assert main(["demo", "--weights", "seed"]) == 0
+    assert "final angle" in capsys.readouterr().out
+
+
+def test_bad_arguments(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["solve", "pendulum"])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'pendulum'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["solve", "panda", "--solver", "newton"])
+    assert "--solver" in capsys.readouterr().err
+    assert main(["solve", "panda", "--maxiter", "0"]) == 2
+    assert "--maxiter must be a positive integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([])
+
+
+def test_help_explains_each_command(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    for command in ("solve", "demo", "bench", "list"):
+        assert command in out
+    with pytest.raises(SystemExit):
+        main(["solve", "--help"])
+    out = capsys.readouterr().out
+    for option in ("--solver", "--maxiter", "--viz", "--html", "--plot", "--json"):
+        assert option in out
+    assert "feasibility-driven" in out and "BENCHMARKS.md §1" in out
