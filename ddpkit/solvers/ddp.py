@@ -34,6 +34,9 @@ def _number(value, name: str, allow_zero: bool = False) -> float:
     return float(value)
 
 
+_EMPTY = np.empty((0, 0))
+
+
 def _read_only(array: np.ndarray) -> np.ndarray:
     view = array.view()
     view.flags.writeable = False
@@ -309,21 +312,20 @@ class SolverDDPFamily:
         practice two or three) with the controls that the linearised closed-loop rollout
         predicts past a bound added to the bounded set."""
         bp, p = self.backward, self.problem
+        if bounds is not None and self.box_bounds == "active":
+            lower, upper = bounds[0].copy(), bounds[1].copy()
+            bounds, hit = (lower, upper), np.zeros((p.N, p.nu), dtype=bool)
         for _ in range(p.N * p.nu + 1):
             if not bp.run(p, mu, gaps, hessian, bounds):
                 return False
             if bounds is None or self.box_bounds != "active":
                 return True
-            dx = np.zeros(p.ndx) if gaps is None else gaps[0].copy()
-            new = np.zeros((p.N, p.nu), dtype=bool)
-            for t in range(p.N):
-                du = bp.k[t] + bp.K[t] @ dx
-                u = us[t] + du
-                new[t] = ((u < p.u_lb[t]) | (u > p.u_ub[t])) & ~np.isfinite(bounds[0][t])
-                dx = p.Fx[t] @ dx + p.Fu[t] @ du + (0.0 if gaps is None else gaps[t + 1])
-            if not new.any():
+            if not kernels.predicted_violations(
+                    p.Fx, p.Fu, bp.k, bp.K, _EMPTY if gaps is None else gaps,
+                    gaps is not None, us, p.u_lb, p.u_ub, lower, hit):
                 return True
-            bounds = (np.where(new, p.u_lb - us, bounds[0]), np.where(new, p.u_ub - us, bounds[1]))
+            lower[hit] = (p.u_lb - us)[hit]
+            upper[hit] = (p.u_ub - us)[hit]
         return True
 
     def _stop_test(self, row: dict, stalled: bool, last: bool,

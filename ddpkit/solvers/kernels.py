@@ -518,6 +518,46 @@ def expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps):
     return d1, d2
 
 
+@njit(**_JIT)
+def predicted_violations(Fx, Fu, k, K, gaps, use_gaps, us, u_lb, u_ub, lower, out):
+    """Mark in ``out`` (N, nu) the controls not yet bounded (``lower`` infinite) whose
+    value along the linearised closed-loop rollout, u + k + K dx with
+    dx_{t+1} = Fx dx + Fu du (+ gap_{t+1}), leaves [u_lb, u_ub]; return their count."""
+    N = Fx.shape[0]
+    ndx = Fx.shape[1]
+    nu = Fu.shape[2]
+    dx = np.zeros(ndx)
+    dx_new = np.empty(ndx)
+    du = np.empty(nu)
+    if use_gaps:
+        for i in range(ndx):
+            dx[i] = gaps[0, i]
+    count = 0
+    for t in range(N):
+        for i in range(nu):
+            s = k[t, i]
+            for j in range(ndx):
+                s += K[t, i, j] * dx[j]
+            du[i] = s
+            u = us[t, i] + s
+            # a margin of rounding size: a control predicted at its bound is no violation
+            margin = 1e-9 * (1.0 + abs(us[t, i]))
+            hit = ((u < u_lb[t, i] - margin or u > u_ub[t, i] + margin)
+                   and not np.isfinite(lower[t, i]))
+            out[t, i] = hit
+            count += hit
+        for i in range(ndx):
+            s = gaps[t + 1, i] if use_gaps else 0.0
+            for j in range(ndx):
+                s += Fx[t, i, j] * dx[j]
+            for j in range(nu):
+                s += Fu[t, i, j] * du[j]
+            dx_new[i] = s
+        for i in range(ndx):
+            dx[i] = dx_new[i]
+    return count
+
+
 # -- compilation at a known time -----------------------------------------------------------
 
 def warm_up() -> None:
@@ -539,3 +579,5 @@ def warm_up() -> None:
     backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, 0.0, False, gaps, True, lower, upper,
                    True, k, K, Vx, Vxx, Qu, Quu)
     expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps)
+    predicted_violations(Fx, Fu, k, K, gaps, True, k, lower, upper, lower,
+                         np.zeros((N, nu), dtype=np.bool_))
