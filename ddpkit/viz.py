@@ -1,9 +1,18 @@
-"""Display in meshcat: a trajectory of a Pinocchio model animated in the browser.
+"""Display in meshcat: a robot's trajectory, animated live in the browser or exported as a
+standalone HTML file that opens offline.
 
-meshcat and Pinocchio's visualizers are imported only when a function here is called.
-The meshcat server is started once per process, bound to 127.0.0.1 only (meshcat 0.3's
-own ``meshcat.Visualizer()`` binds its web server to every interface), and stopped when
-the process exits.
+:func:`show` and :func:`export_html` take a ddpkit problem (its ``robot_model``,
+``visual_model``, ``dt``, and the goals of its terminal frame costs as markers; the
+analytic cart-pole problem is drawn with models/cartpole.urdf, see
+:func:`cartpole_models`) or a pair ``(robot_model, visual_model)``.
+
+meshcat and Pinocchio's visualizer are imported only when a function here is called. The
+live display's meshcat server runs in a subprocess with every socket bound to 127.0.0.1
+(meshcat 0.3's own ``meshcat.Visualizer()`` binds its web server to every interface);
+:func:`stop_server` stops it, and so does the end of the process. :func:`export_html`
+needs no server: the scene is kept in memory by meshcat's server code, whose static HTML
+inlines the viewer's JavaScript, so the file loads nothing from the network. Both play
+the trajectory in a loop, with the camera placed to see all of it.
 """
 
 from __future__ import annotations
@@ -13,10 +22,25 @@ import contextlib
 import io
 import subprocess
 import sys
-from typing import Sequence
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 import pinocchio as pin
+
+from ddpkit.analytic import CartPoleModel
+from ddpkit.costs import ResidualFramePlacement, ResidualFrameTranslation
+from ddpkit.problem import ShootingProblem
+from ddpkit.problems._common import check_dt
+
+if TYPE_CHECKING:
+    from pinocchio.visualize import MeshcatVisualizer
+
+#: The cart-pole URDF, beside the package in the source tree (see :func:`cartpole_models`).
+CARTPOLE_URDF = Path(__file__).resolve().parents[1] / "models" / "cartpole.urdf"
 
 #: Started in a subprocess: meshcat's server with its web server bound to 127.0.0.1 (its
 #: ZeroMQ socket is already local; the web server's ``listen`` has no address by default).
@@ -33,60 +57,274 @@ main()
 _server: dict = {}
 
 
+@dataclass
+class _Scene:
+    """What a display draws: the models, the configurations, the time step, the markers
+    (placement, drawn as a frame rather than a sphere only)."""
+
+    model: pin.Model
+    visual_model: pin.GeometryModel
+    qs: np.ndarray
+    dt: float
+    markers: list[tuple[pin.SE3, bool]]
+
+
+def cartpole_models() -> tuple[pin.Model, pin.GeometryModel]:
+    """(robot_model, visual_model) of models/cartpole.urdf: joints ``cart_joint``
+    (prismatic x) and ``pole_joint`` (revolute y); its configuration [p, theta] is the
+    analytic cart-pole's x[:2]."""
+    if not CARTPOLE_URDF.is_file():
+        raise FileNotFoundError(f"{CARTPOLE_URDF} not found: the cart-pole URDF ships "
+                                "with ddpkit's source tree (install it editable)")
+    model, visual_model = pin.buildModelsFromUrdf(str(CARTPOLE_URDF),
+                                                  geometry_types=pin.GeometryType.VISUAL)
+    return model, visual_model
+
+
+def time_step(problem: ShootingProblem) -> float | None:
+    """The time step of ``problem``'s nodes: ``problem.dt`` (set by the multibody
+    builders) or its first running model's ``dt``; None if neither exists."""
+    return getattr(problem, "dt", None) or getattr(problem.running_models[0], "dt", None)
+
+
+def show(problem_or_models, xs, dt: float | None = None,
+         markers: Sequence | None = None) -> MeshcatVisualizer:
+    """Animate ``xs`` in this process's local meshcat server at one state per ``dt``
+    seconds, in a loop (the viewer's Animations panel pauses and scrubs it), and print
+    the viewer's URL.
+
+    ``problem_or_models``: a ddpkit problem or ``(robot_model, visual_model)``. ``xs``:
+    states (T, nq + nv) or configurations (T, nq). ``dt``: default the problem's time
+    step. ``markers``: world positions (3,) drawn as red spheres and ``pin.SE3``
+    placements drawn as frames; default the goals of the problem's terminal frame costs.
+    Returns Pinocchio's ``MeshcatVisualizer`` on the server's scene.
+    """
+    scene = _scene(problem_or_models, xs, dt, markers)
+    meshcat = _meshcat()
+    zmq_url, web_url = _start_server()
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL too
+        viewer = meshcat.Visualizer(zmq_url=zmq_url)
+    for node in ("pinocchio", "markers"):  # one trajectory per scene
+        viewer[node].delete()
+    viz = _draw(viewer, scene)
+    print(f"meshcat: open {web_url}")
+    return viz
+
+
+def export_html(problem_or_models, xs, path: str | Path, dt: float | None = None,
+                markers: Sequence | None = None) -> Path:
+    """Write the animation of :func:`show` (same arguments) to ``path`` as one HTML file
+    that a browser opens offline: the viewer's JavaScript and every mesh are inlined.
+    Starts no server; returns the path."""
+    scene = _scene(problem_or_models, xs, dt, markers)
+    viewer = _meshcat().Visualizer(window=_OfflineWindow())
+    _draw(viewer, scene)
+    path = Path(path)
+    path.write_text(viewer.static_html(), encoding="utf-8")
+    return path
+
+
+def stop_server() -> None:
+    """Stop the meshcat server of :func:`show` (no-op if none runs); the next ``show``
+    starts a new one."""
+    proc = _server.pop("proc", None)
+    _server.clear()
+    if proc is None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+atexit.register(stop_server)
+
+
+def _meshcat():
+    """The meshcat module, imported without the DeprecationWarning of its server module
+    (meshcat 0.3 imports pyzmq's deprecated ``zmq.eventloop.ioloop``)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import meshcat
+        import meshcat.servers.zmqserver  # noqa: F401  (the offline window's handler)
+
+    return meshcat
+
+
 def _start_server() -> tuple[str, str]:
     """(zmq_url, web_url) of this process's local meshcat server, started on first use."""
     if _server:
         return _server["zmq_url"], _server["web_url"]
     proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER], stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, start_new_session=True, text=True)
-    atexit.register(_stop_server, proc)
+    _server["proc"] = proc
     urls = {}
     while len(urls) < 2:
         line = proc.stdout.readline()
         if not line:
-            raise RuntimeError(f"the meshcat server exited with code {proc.wait()}")
+            stop_server()
+            raise RuntimeError(f"the meshcat server exited with code {proc.returncode}")
         key, _, value = line.strip().partition("=")
         if key in ("zmq_url", "web_url"):
             urls[key] = value
-    _server.update(urls, proc=proc)
+    _server.update(urls)
     return urls["zmq_url"], urls["web_url"]
 
 
-def _stop_server(proc: subprocess.Popen) -> None:
-    proc.terminate()
+class _OfflineWindow:
+    """A meshcat window without a server: it runs meshcat 0.3's server handler
+    (``ZMQWebSocketBridge.handle_zmq``, which needs ``tree``, ``zmq_socket.send`` and
+    ``forward_to_websockets``) in process, so it keeps the scene and writes its static
+    HTML exactly as the server would."""
+
+    def __init__(self) -> None:
+        from meshcat.servers.tree import SceneTree
+
+        self.tree = SceneTree()
+        self._replies: list[bytes] = []
+        self.zmq_socket = SimpleNamespace(send=self._replies.append)  # the handler's replies
+
+    def send(self, command) -> None:
+        import umsgpack
+
+        data = command.lower()
+        self._handle([data["type"].encode(), data["path"].encode(), umsgpack.packb(data)])
+
+    def get_scene(self) -> str:
+        return self._handle([b"get_scene"]).decode("utf-8")
+
+    def forward_to_websockets(self, frames) -> None:
+        """No browser is connected."""
+
+    def _handle(self, frames: list[bytes]) -> bytes:
+        _meshcat().servers.zmqserver.ZMQWebSocketBridge.handle_zmq(self, frames)
+        return self._replies.pop()
+
+
+def _scene(source, xs, dt, markers) -> _Scene:
+    """Check the arguments of :func:`show` and :func:`export_html`."""
+    if isinstance(source, ShootingProblem):
+        model, visual_model = _problem_models(source)
+        dt = time_step(source) if dt is None else dt
+        markers = _problem_markers(source) if markers is None else markers
+    elif isinstance(source, tuple) and len(source) == 2:
+        model, visual_model = source
+    else:
+        raise ValueError("problem_or_models: expected a ShootingProblem or "
+                         "(robot_model, visual_model), "
+                         f"got {type(source).__name__}")
+    if not isinstance(model, pin.Model):
+        raise ValueError(f"robot_model: expected a pin.Model, got {type(model).__name__}")
+    if not isinstance(visual_model, pin.GeometryModel):
+        raise ValueError("visual_model: expected a pin.GeometryModel to draw, got "
+                         f"{type(visual_model).__name__}")
+    if dt is None:
+        raise ValueError("dt: expected the time step between states, got None")
+    return _Scene(model, visual_model, _configurations(model, xs), check_dt(dt),
+                  [_marker(m, i) for i, m in enumerate(() if markers is None else markers)])
+
+
+def _problem_models(problem: ShootingProblem) -> tuple:
+    if hasattr(problem, "robot_model"):
+        return problem.robot_model, getattr(problem, "visual_model", None)
+    if isinstance(problem.terminal_model, CartPoleModel):
+        return cartpole_models()
+    raise ValueError("problem_or_models: this problem carries no robot_model to draw; "
+                     "pass (robot_model, visual_model)")
+
+
+def _problem_markers(problem: ShootingProblem) -> list:
+    """The references of the terminal node's frame costs: placements and positions."""
+    costs = getattr(getattr(problem.terminal_model, "differential", None), "costs", None)
+    markers = []
+    for term in costs.terms.values() if costs is not None else ():
+        if isinstance(term.residual, ResidualFramePlacement) and term.active:
+            markers.append(pin.SE3(term.residual.M_ref))
+        elif isinstance(term.residual, ResidualFrameTranslation) and term.active:
+            markers.append(np.array(term.residual.p_ref))
+    return markers
+
+
+def _configurations(model: pin.Model, xs) -> np.ndarray:
+    """The configurations (T, nq) of the states or configurations ``xs``."""
     try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+        qs = np.asarray(xs, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("xs: expected an array of states") from None
+    widths = (model.nq, model.nq + model.nv)
+    if qs.ndim != 2 or len(qs) == 0 or qs.shape[1] not in widths:
+        raise ValueError(f"xs: expected states (T, {widths[1]}) or configurations "
+                         f"(T, {widths[0]}) of the robot model, got shape {qs.shape}")
+    if not np.all(np.isfinite(qs)):
+        raise ValueError("xs: contains NaN or inf")
+    return qs[:, :model.nq]
 
 
-def show_trajectory(robot_model: pin.Model, visual_model: pin.GeometryModel, xs, dt: float,
-                    markers: Sequence[Sequence[float]] | None = None):
-    """Animate the states ``xs`` (each starts with the nq coordinates of a configuration of
-    ``robot_model``) in meshcat, one state every ``dt`` seconds, and print the viewer's URL.
+def _marker(marker, i: int) -> tuple[pin.SE3, bool]:
+    """(placement, is a frame) of a marker: a pin.SE3, or a position (3,)."""
+    if isinstance(marker, pin.SE3):
+        return marker, True
+    position = np.asarray(marker, dtype=float)
+    if position.shape != (3,) or not np.all(np.isfinite(position)):
+        raise ValueError(f"markers[{i}]: expected a position (3,) or a pin.SE3, "
+                         f"got {marker!r}")
+    return pin.SE3(np.eye(3), position), False
 
-    ``markers``: world positions (3,) drawn as small spheres (targets, waypoints).
-    Returns Pinocchio's ``MeshcatVisualizer``: ``viz.play(qs, dt)`` replays, and the server
-    lives until this process exits.
-    """
-    import meshcat
-    import meshcat.geometry as mg
-    import meshcat.transformations as mt
+
+def _draw(viewer, scene: _Scene) -> MeshcatVisualizer:
+    """Load the robot and the markers into the meshcat ``viewer``, aim the camera and set
+    the animation; returns Pinocchio's visualizer at the first configuration."""
+    from meshcat.animation import Animation
     from pinocchio.visualize import MeshcatVisualizer
 
-    zmq_url, web_url = _start_server()
-    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL too
-        viewer = meshcat.Visualizer(zmq_url=zmq_url)
-    for node in ("pinocchio", "markers"):  # one trajectory per scene
-        viewer[node].delete()
-    viz = MeshcatVisualizer(robot_model, None, visual_model)
+    viz = MeshcatVisualizer(scene.model, None, scene.visual_model)
     viz.initViewer(viewer=viewer)
     viz.loadViewerModel()
-    for i, position in enumerate(markers or ()):
-        node = viz.viewer[f"markers/{i}"]
-        node.set_object(mg.Sphere(0.02), mg.MeshLambertMaterial(color=0xFF0000, opacity=0.8))
-        node.set_transform(mt.translation_matrix(np.asarray(position, dtype=float)))
-    print(f"meshcat: open {web_url}")
-    qs = np.asarray(xs, dtype=float)[:, :robot_model.nq]
-    viz.play(qs, dt)
+    _draw_markers(viewer, scene.markers)
+    _aim_camera(viewer, scene)
+    animation = Animation(default_framerate=1.0 / scene.dt)
+    try:
+        for i, q in enumerate(scene.qs):
+            with animation.at_frame(viewer, i) as frame:
+                viz.viewer = frame  # display() writes frame i instead of the scene
+                viz.display(q)
+    finally:
+        viz.viewer = viewer
+    viz.display(scene.qs[0])
+    # The animation loops: played once, three.js may leave the robot at its pose before
+    # the animation when the browser's first frame comes after its end (a heavy scene).
+    viewer.set_animation(animation, repetitions=float("inf"))
     return viz
+
+
+def _draw_markers(viewer, markers: list[tuple[pin.SE3, bool]]) -> None:
+    import meshcat.geometry as mg
+
+    for i, (placement, is_frame) in enumerate(markers):
+        node = viewer[f"markers/{i}"]
+        node.set_transform(placement.homogeneous)
+        node["sphere"].set_object(mg.Sphere(0.03),
+                                  mg.MeshLambertMaterial(color=0xFF0000, opacity=0.8))
+        if is_frame:
+            node["frame"].set_object(mg.triad(0.3))
+
+
+def _aim_camera(viewer, scene: _Scene) -> None:
+    """Place the camera so that it sees the robot's frames and bodies' centres of mass over
+    the trajectory and the markers, across their narrower horizontal side, from a little
+    above (meshcat 0.3's camera always looks at the world's origin)."""
+    model, data = scene.model, scene.model.createData()
+    points = [placement.translation for placement, _ in scene.markers]
+    for q in scene.qs:
+        pin.framesForwardKinematics(model, data, q)
+        points.extend(np.array(oMf.translation) for oMf in data.oMf)
+        points.extend(oMi.act(inertia.lever) for oMi, inertia in zip(data.oMi, model.inertias))
+    extent = np.ptp(points, axis=0)
+    side = np.array([1.0, 0.0, 0.4] if extent[0] < extent[1] else [0.0, -1.0, 0.4])
+    reach = max(np.max(np.linalg.norm(points, axis=1)), 1.0)
+    eye = 1.8 * reach * side / np.linalg.norm(side)  # sees a ball of radius reach
+    # the camera's node is y-up: a world position (x, y, z) is (x, z, -y) there
+    viewer["/Cameras/default/rotated/<object>"].set_property("position",
+                                                             [eye[0], eye[2], -eye[1]])

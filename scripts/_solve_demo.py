@@ -24,8 +24,9 @@ SOLVERS = {"ilqr": dk.ILQR, "ddp": dk.DDP, "fddp": dk.FDDP, "boxddp": dk.BoxDDP,
 def main(build: Callable[..., dk.ShootingProblem], description: str,
          argv: list[str] | None = None) -> dk.SolverResult:
     """Parse the command line, build the problem with ``build(bounded=...)`` (bounded for
-    the box solvers), solve it, print the iteration table and the outcome, and with
-    ``--viz`` animate the solution in meshcat."""
+    the box solvers), solve it, print the iteration table and the outcome, with ``--viz``
+    animate the solution in meshcat, and with ``--html FILE`` write that animation to a
+    standalone HTML file."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--solver", choices=sorted(SOLVERS), default="fddp")
     parser.add_argument("--maxiter", type=int, default=500)
@@ -37,6 +38,8 @@ def main(build: Callable[..., dk.ShootingProblem], description: str,
                              "quasi-static ones at every node (better for single shooting "
                              "on the quadrotor)")
     parser.add_argument("--viz", action="store_true", help="animate the solution in meshcat")
+    parser.add_argument("--html", metavar="FILE", type=Path,
+                        help="write the animation to FILE, a standalone HTML page")
     args = parser.parse_args(argv)
 
     problem = build(bounded=args.solver.startswith("box"))
@@ -52,14 +55,14 @@ def main(build: Callable[..., dk.ShootingProblem], description: str,
           f"{1e3 * result.solve_time:.1f} ms ({1e3 * per_iteration:.2f} ms per iteration)")
     print(f"  {problem.frame} ends {1e3 * distance:.3f} mm from the target "
           f"{problem.target.tolist()}")
+    if args.html or args.viz:
+        from ddpkit import viz
+    if args.html:
+        print(f"  animation written to {viz.export_html(problem, result.xs, args.html)}")
     if args.viz:
-        from ddpkit.viz import show_trajectory
-
-        viz = show_trajectory(problem.robot_model, problem.visual_model, result.xs,
-                              problem.dt, markers=[problem.target])
+        viz.show(problem, result.xs)
         try:
-            while input("Enter replays, q then Enter quits: ").strip().lower() != "q":
-                viz.play(result.xs[:, :problem.robot_model.nq], problem.dt)
+            input("The animation loops in the viewer; Enter quits: ")
         except (EOFError, KeyboardInterrupt):
             pass
     return result

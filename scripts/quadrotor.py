@@ -2,6 +2,7 @@
 
     python scripts/quadrotor.py [--solver {boxddp,boxfddp,ddp,fddp,ilqr}] [--maxiter 500]
                                 [--tol-grad 1e-8] [--init-us {default,quasi-static}] [--viz]
+                                [--html FILE]
 
 The box solvers get the bounds 0.1 <= u <= 5. From BENCHMARKS.md's zero thrust, single
 shooting (ilqr) starts from a free fall and ends in another local minimum; give it
