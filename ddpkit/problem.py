@@ -36,6 +36,9 @@ class ShootingProblem:
         self._x0 = self.state.check(x0, "x0")
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
+        #: Default states of an initial guess for multiple-shooting solvers (None: the
+        #: rollout of the default controls). Builders may set it (BENCHMARKS: [x0]*(N+1)).
+        self.default_xs: np.ndarray | None = None
         self._allocate()
 
     def _allocate(self) -> None:
@@ -98,6 +101,12 @@ class ShootingProblem:
         if self.default_us is None:
             return np.zeros((self.N, self.nu))
         return np.array(self.default_us, dtype=float).reshape(self.N, self.nu)
+
+    def initial_xs(self, us) -> np.ndarray:
+        """The default states of an initial guess: ``default_xs`` or the rollout of ``us``."""
+        if self.default_xs is None:
+            return self.rollout(us)
+        return self.check_xs(self.default_xs, "default_xs").copy()
 
     def rollout(self, us) -> np.ndarray:
         """States (N+1, nx) from x0 under the controls ``us``; also evaluates the costs."""

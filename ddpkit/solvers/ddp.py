@@ -110,17 +110,20 @@ class SolverDDPFamily:
     # -- the pieces of one iteration that the configuration selects ---------------------
 
     def initial_guess(self, init_xs, init_us) -> tuple[np.ndarray, np.ndarray]:
-        """Checked copies of the guess. Controls default to ``problem.initial_us()``;
-        multiple shooting keeps ``init_xs`` as given (default: the rollout of the
-        controls), single shooting always starts from the rollout."""
+        """Checked copies of the guess. Controls default to ``problem.initial_us()``.
+        Multiple shooting keeps ``init_xs`` as given (default: ``problem.initial_xs``,
+        the builder's guess or the rollout of the controls); single shooting always starts
+        from the rollout of the controls."""
         problem = self.problem
         us = problem.initial_us() if init_us is None else problem.check_us(init_us, "init_us")
         if self.box:  # iterates never leave the box, the first included
             us = np.clip(us, problem.u_lb, problem.u_ub)
+        if self.multiple_shooting:
+            xs = (problem.initial_xs(us) if init_xs is None
+                  else problem.check_xs(init_xs, "init_xs").copy())
+            return xs, us.copy()
         if init_xs is not None:
-            xs = problem.check_xs(init_xs, "init_xs")
-            if self.multiple_shooting:
-                return xs.copy(), us.copy()
+            problem.check_xs(init_xs, "init_xs")
         return problem.rollout(us), us.copy()
 
     def _hessian_terms(self, xs, us):

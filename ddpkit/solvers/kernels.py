@@ -105,7 +105,8 @@ def _gradient(H, g, x, n, out):
 
 @njit(**_JIT)
 def _free_set(x, grad, lb, ub, n, free, idx):
-    """free = ~pinned (boxqp._pinned); idx[:nf] the free indices; returns nf."""
+    """free = not pinned (held at a bound by an outward gradient); idx[:nf] the free
+    indices; returns nf."""
     nf = 0
     for i in range(n):
         pinned = (x[i] <= lb[i] and grad[i] > 0.0) or (x[i] >= ub[i] and grad[i] < 0.0)
@@ -127,7 +128,10 @@ def _factor_free(H, idx, nf, Hff, L):
 
 @njit(**_JIT)
 def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
-    """Projected-Newton box QP of :func:`ddpkit.solvers.boxqp.box_qp`, warm-started at x.
+    """Projected-Newton box QP (Tassa, Mansard, Todorov 2014; Bertsekas 1982), warm-started
+    at x: min 1/2 x'Hx + g'x s.t. lb <= x <= ub. Each step clamps the variables pinned at
+    a bound by the gradient, takes a Newton step on the free ones and searches it, projected
+    into the box, by Armijo backtracking.
 
     ``x`` (n,) holds the warm start on entry and the solution on exit. Scratch: ``free``
     (n,) bool, ``idx`` (n,) int64, ``L`` and ``work_mat`` (n, n), ``work_vec`` (4, n).

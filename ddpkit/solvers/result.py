@@ -22,8 +22,8 @@ COLUMNS = (
 class History:
     """One row per backward pass, the last one at the returned iterate.
 
-    Row i holds the iterate's ``cost``, its ``stop`` (sum of ||Qu_k||^2, Crocoddyl's
-    stopping measure) and ``qu_inf`` (max |Qu|), the ``mu`` of its backward pass, the
+    Row i holds the iterate's ``cost``, its ``stop`` (|d1 + d2/2|, the expected change of
+    a full step, Crocoddyl's stopping measure) and ``qu_inf`` (max |Qu|), the ``mu`` of its backward pass, the
     largest ``gaps`` entry, the number of ``active`` bounds, and the step ``alpha``
     accepted from it (0 when the line search failed, and on the last row)."""
 
@@ -68,7 +68,8 @@ class SolverResult:
     ``xs`` (N+1, nx) and ``us`` (N, nu) are the best iterate; ``k`` (N, nu) and
     ``K`` (N, nu, ndx) the feedforward and feedback terms of the backward pass at that
     iterate, so that ``u = us[k] + K[k] @ (x ⊖ xs[k])`` is the local optimal policy;
-    ``cost`` its cost, ``iterations`` the number of forward passes, ``converged`` and
+    ``cost`` its cost, ``iterations`` the number of iterations (a backward pass and a line
+    search, accepted or not; the final backward pass does not count), ``converged`` and
     ``status`` why it stopped, ``history`` the per-iteration record, ``solve_time`` seconds.
     """
 
