@@ -98,6 +98,7 @@ class MPC:
         self._no_k = np.zeros((problem.N, problem.nu))
         self._initialised = False
         self._measured = None  # the last measurement given to feedback()
+        self._mu = self.solver.mu0  # the real-time iteration's regularisation
         #: Statistics of the last control step (or preparation).
         self.last_stats: StepStats | None = None
         #: Seconds spent in the last call of :meth:`feedback`.
@@ -143,8 +144,11 @@ class MPC:
                 init_xs, init_us = self._closed_loop_guess()
             else:
                 self.xs[0] = problem.x0
-        result = solver.solve(init_xs=init_xs, init_us=init_us, maxiter=self.maxiter,
-                              time_limit=self.time_budget)
+        try:
+            result = solver.solve(init_xs=init_xs, init_us=init_us, maxiter=self.maxiter,
+                                  time_limit=self.time_budget)
+        except ValueError:  # the warm start diverged from this state: start cold
+            result = solver.solve(maxiter=self.maxiter, time_limit=self.time_budget)
         self.xs[:], self.us[:], self.K[:] = result.xs, result.us, result.K
         self._initialised = True
         self.last_stats = StepStats(result.iterations, result.solve_time, result.converged,
@@ -182,21 +186,31 @@ class MPC:
             self._policy_step()
             self._shift()
         problem.x0 = self.xs[0]
-        ok = solver.linearize(self.xs, self.us)
+        self._mu = solver.linearize(self.xs, self.us, self._mu)
+        ok = bool(np.isfinite(self._mu))
+        if not ok:
+            self._mu = solver.mu0
         self.last_stats = StepStats(1, time.perf_counter() - start, ok,
                                     float(problem.costs.sum()))
 
     def _policy_step(self) -> None:
         """Move the stored trajectory to the rollout of the last policy from the measured
-        x0: the full step (alpha = 1) of the real-time iteration, halved only if the full
-        step leaves the finite numbers (then the previous trajectory is kept)."""
-        solver, bp = self.solver, self.solver.backward
-        for alpha in solver.alphas:
-            cost = forward_pass(self.problem, self.xs, self.us, bp.k, bp.K, alpha,
-                                self._xs_next, self._us_next, clamp=solver.box)
-            if np.isfinite(cost):
-                self.xs[:], self.us[:] = self._xs_next, self._us_next
+        x0: the full step (alpha = 1) of the real-time iteration. When the full step
+        diverges or raises the cost more than tenfold (a linearisation far from valid), the
+        solver's line search chooses the step instead; if that fails too, the previous
+        trajectory is kept."""
+        solver, bp, problem = self.solver, self.solver.backward, self.problem
+        before = problem.calc(self.xs, self.us)
+        full = forward_pass(problem, self.xs, self.us, bp.k, bp.K, 1.0, self._xs_next,
+                            self._us_next, clamp=solver.box)
+        if not (np.isfinite(full) and full <= 10.0 * max(before, 1e-12)):
+            gaps = problem.gaps(self.xs) if solver.multiple_shooting else None
+            alpha, _ = solver._line_search(self.xs, self.us, gaps, before)
+            if alpha == 0.0:  # keep the trajectory, prepare the next step more cautiously
+                self._mu = solver._raise_mu(self._mu, 1.0)[0]
                 return
+        self._mu = solver._lower_mu(self._mu, 1.0)[0]
+        self.xs[:], self.us[:] = self._xs_next, self._us_next
 
     def feedback(self, x) -> np.ndarray:
         """The feedback phase: ``u = u_bar_0 + k_0 + K_0 (x ⊖ x_bar_0)`` from the last

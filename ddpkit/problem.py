@@ -36,9 +36,9 @@ class ShootingProblem:
         self._x0 = self.state.check(x0, "x0")
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
-        #: Default states of an initial guess for multiple-shooting solvers (None: the
-        #: rollout of the default controls). Builders may set it (BENCHMARKS: [x0]*(N+1)).
-        self.default_xs: np.ndarray | None = None
+        #: Default states of a multiple-shooting guess: "rollout" (of the controls), "x0"
+        #: (x0 at every node, BENCHMARKS.md's guess) or an (N+1, nx) array.
+        self.default_xs: str | np.ndarray = "rollout"
         self._allocate()
 
     def _allocate(self) -> None:
@@ -103,20 +103,28 @@ class ShootingProblem:
         return np.array(self.default_us, dtype=float).reshape(self.N, self.nu)
 
     def initial_xs(self, us) -> np.ndarray:
-        """The default states of an initial guess: ``default_xs`` or the rollout of ``us``."""
-        if self.default_xs is None:
-            return self.rollout(us)
+        """The default states of an initial guess, as ``default_xs`` says."""
+        if isinstance(self.default_xs, str):
+            if self.default_xs == "x0":
+                return np.tile(self.x0, (self.N + 1, 1))
+            if self.default_xs == "rollout":
+                return self.rollout(us)
+            raise ValueError("default_xs: expected 'rollout', 'x0' or an (N+1, nx) array, "
+                             f"got {self.default_xs!r}")
         return self.check_xs(self.default_xs, "default_xs").copy()
 
     def rollout(self, us) -> np.ndarray:
         """States (N+1, nx) from x0 under the controls ``us``; also evaluates the costs."""
         us = self.check_us(us)
-        xs = np.empty((self.N + 1, self.nx))
+        xs = np.full((self.N + 1, self.nx), np.nan)  # NaN past a divergence
         xs[0] = self.x0
-        for k, (model, data) in enumerate(zip(self.running_models, self.running_datas)):
-            model.calc(data, xs[k], us[k])
-            self.costs[k] = data.cost
-            xs[k + 1] = data.xnext
+        no_k, no_K = np.zeros((self.N, self.nu)), np.zeros((self.N, self.nu, self.ndx))
+        applied = np.empty_like(us)
+        with np.errstate(all="ignore"):
+            for model, a, b, batch in self.batches:  # the forward pass without feedback
+                if not model.rollout_batch(batch, xs[a:b], us[a:b], no_k[a:b], no_K[a:b], 0.0,
+                                           xs[a:b + 1], applied[a:b]):
+                    break
         self.terminal_model.calc(self.terminal_data, xs[-1], None)
         self.costs[-1] = self.terminal_data.cost
         return xs

@@ -53,7 +53,7 @@ class _Progress:
 def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
                          rti: bool = False, disturbance=None, control_disturbance=None,
                          noise_std: float = 0.0, rng: np.random.Generator | None = None,
-                         progress: bool | None = None) -> ClosedLoopResult:
+                         progress: bool | None = None, before_step=None) -> ClosedLoopResult:
     """Run ``mpc`` for ``steps`` control steps on ``plant``.
 
     ``plant`` is an action model standing for the real system (for example the model with
@@ -62,7 +62,8 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
     ``control_disturbance(step)`` a force added to the applied control;
     ``noise_std`` the standard deviation of tangent-space sensor noise. ``rti=True`` uses
     :meth:`MPC.prepare`/:meth:`MPC.feedback` instead of :meth:`MPC.step`. ``progress``
-    shows a progress bar (default: for runs of 200 steps or more).
+    shows a progress bar (default: for runs of 200 steps or more). ``before_step(step,
+    mpc)``, if given, runs before each control step: the place to move references.
     """
     if not isinstance(plant, ActionModel):
         raise ValueError(f"plant: expected an ActionModel, got {type(plant).__name__}")
@@ -79,12 +80,15 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
     xs[0] = state.check(x0, "x0")
     plant_data = plant.create_data()
     task, task_data = problem.running_models[0], problem.running_models[0].create_data()
+    final_data = problem.terminal_model.create_data()
     bar = _Progress(steps, steps >= 200 if progress is None else progress)
     cost, stats = 0.0, []
     for t in range(steps):
         measured = xs[t]
         if noise_std > 0:
             measured = state.integrate(xs[t], noise_std * rng.standard_normal(state.ndx))
+        if before_step is not None:
+            before_step(t, mpc)
         if rti:
             mpc.prepare(measured)
             u = mpc.feedback(measured)
@@ -101,8 +105,8 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
         if disturbance is not None:
             xs[t + 1] = state.integrate(xs[t + 1], disturbance(t, xs[t + 1]))
         bar.update(t + 1)
-    problem.terminal_model.calc(task_data, xs[-1], None)
-    cost += task_data.cost
+    problem.terminal_model.calc(final_data, xs[-1], None)
+    cost += final_data.cost
     return ClosedLoopResult(xs, us, float(cost), stats, latencies)
 
 

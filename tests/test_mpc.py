@@ -62,12 +62,15 @@ def test_rti_on_a_static_problem_converges_to_the_full_solution():
 
 
 def test_warm_start_needs_fewer_iterations_than_cold_start(plant):
+    """The first 30 steps of a swing-up (0.6 s), 50 iterations allowed per step: the
+    shifted previous solution against the problem's default guess at every step."""
     runs = {}
     for warm in (True, False):
-        problem = dk.problems.cartpole_swingup(N=40, x0=X0)
+        problem = dk.problems.cartpole_swingup()
         mpc = MPC(problem, dk.FDDP, maxiter=50, warm_start=warm)
-        runs[warm] = simulate_closed_loop(mpc, plant, X0, 40, disturbance=push)
-    assert runs[True].iterations.mean() < 0.7 * runs[False].iterations.mean()
+        runs[warm] = simulate_closed_loop(mpc, plant, problem.x0, 30)
+    assert runs[True].iterations[0] == runs[False].iterations[0]  # the same first solve
+    assert runs[True].iterations.mean() < 0.5 * runs[False].iterations.mean()
 
 
 def test_budgets_and_moving_reference():

@@ -35,4 +35,6 @@ def cartpole_swingup(N: int = 100, dt: float = 0.02, weights: str = "upright",
     bounds = {} if u_bound is None else {"u_lb": [-u_bound], "u_ub": [u_bound]}
     running = CartPoleModel(dt=dt, integrator=integrator, R=R, **bounds)
     terminal = CartPoleModel(dt=dt, integrator=integrator, Q=Qf, R=0.0)
-    return ShootingProblem(np.asarray(x0, dtype=float), [running] * int(N), terminal)
+    problem = ShootingProblem(np.asarray(x0, dtype=float), [running] * int(N), terminal)
+    problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node, zero force
+    return problem

@@ -53,7 +53,7 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
     of its own), ``visual_model`` (the reduced ``pin.GeometryModel`` for display),
     ``frame`` (name) and ``frame_id``, ``target`` (3,), ``q0``, ``quasi_static`` (g(q0),
     the controls that hold the arm still at q0, also the control cost's reference), ``dt``
-    and ``weights`` (the ones used). ``default_xs`` is ``[x0]*(N+1)`` and ``default_us``
+    and ``weights`` (the ones used). ``default_xs`` is "x0" (x0 at every node) and ``default_us``
     is ``quasi_static`` at every node: the initial guess of BENCHMARKS.md.
     """
     weights = merge_weights(PANDA_WEIGHTS, weights)
@@ -82,6 +82,6 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
     problem = multibody_problem(state, actuation, running, terminal, x0, N, dt, integrator,
                                 *bounds)
     problem.default_us = np.tile(u_ref, (problem.N, 1))
-    problem.default_xs = np.tile(problem.x0, (problem.N + 1, 1))  # BENCHMARKS.md's guess
+    problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node
     problem.q0, problem.quasi_static = q0, u_ref
     return annotate(problem, robot, frame_id, target, weights)

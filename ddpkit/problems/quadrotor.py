@@ -64,7 +64,7 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
     The returned problem also carries ``robot_model``, ``visual_model``, ``frame``
     ("base_link"), ``frame_id``, ``target`` (3,), ``dt``, ``weights`` (the ones used) and
     ``quasi_static``, the hover thrusts (m g / 4 each). Its ``default_us`` (zero thrust)
-    and ``default_xs`` (``[x0]*(N+1)``) are BENCHMARKS.md's guess, which multiple-shooting
+    and ``default_xs`` ("x0": x0 at every node) are BENCHMARKS.md's guess, which multiple-shooting
     solvers (FDDP) start from by default. Single shooting (ILQR, DDP)
     starts from the rollout of its controls, and the rollout of zero thrust falls 5 m:
     from there ILQR ends in another local minimum (cost 0.00725 instead of 0.00521), which
@@ -94,6 +94,6 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
     problem = multibody_problem(state, actuation, running, terminal, state.zero(), N, dt,
                                 integrator, *bounds)
     problem.default_us = np.zeros((problem.N, nu))
-    problem.default_xs = np.tile(problem.x0, (problem.N + 1, 1))  # BENCHMARKS.md's guess
+    problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node
     problem.quasi_static = quasi_static_controls(actuation, state.zero()[:model.nq])
     return annotate(problem, robot, frame_id, target, weights)

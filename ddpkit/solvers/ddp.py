@@ -290,16 +290,21 @@ class SolverDDPFamily:
                             solve_time=time.perf_counter() - start,
                             gaps=float(np.abs(problem.gaps(xs)).max()))
 
-    def linearize(self, xs: np.ndarray, us: np.ndarray) -> bool:
-        """Derivatives and one backward pass at (xs, us), raising mu from ``mu0`` until it
-        succeeds: the preparation of a real-time iteration. The policy is then in
-        ``self.backward.k`` and ``self.backward.K``; False if mu passed mu_max."""
+    def linearize(self, xs: np.ndarray, us: np.ndarray, mu: float | None = None) -> float:
+        """Derivatives and one backward pass at (xs, us), raising mu (from ``mu``, default
+        ``mu0``) until it succeeds: the preparation of a real-time iteration. The policy is
+        then in ``self.backward.k`` and ``self.backward.K``. Returns the mu used (inf if it
+        passed mu_max)."""
         problem = self.problem
         problem.calc_diff(xs, us)
         gaps = problem.gaps(xs) if self.multiple_shooting else None
         if gaps is not None and not np.abs(gaps).max() > 0:
             gaps = None
-        return self._backward(xs, us, gaps, self.mu0, 1.0)[2]
+        mu, _, ok = self._backward(xs, us, gaps, self.mu0 if mu is None else mu, 1.0)
+        if not ok:
+            return np.inf
+        self._d1, self._d2 = self._expected_terms(xs, us, gaps)
+        return mu
 
     def _backward(self, xs, us, gaps, mu, Delta) -> tuple[float, float, bool]:
         """Run the backward pass, raising mu until every Quu is positive definite."""
