@@ -1,0 +1,130 @@
+"""MPC on the Panda: the hand tracks a target moving on a circle.
+
+Between control steps the target moves along a circle in the y-z plane in front of the
+robot; the MPC (horizon N = 30 nodes of 10 ms) sees it by the reassignment of the
+``p_ref`` of the "hand" cost terms (ResidualFrameTranslation) of the running and terminal
+models, and re-solves from each measured state. The whole horizon aims at the target's
+current position (no prediction of its motion), so the hand lags behind it; ``--lead``
+aims it at the target's position that many seconds ahead instead (the circle is known).
+
+    python scripts/mpc_panda.py [--steps 400] [--solver fddp] [--rti] [--plot FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: threads only cost
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+import ddpkit as dk  # noqa: E402
+from ddpkit.mpc import MPC  # noqa: E402
+from ddpkit.problems import frame_position  # noqa: E402
+
+SOLVERS = {"ilqr": dk.ILQR, "ddp": dk.DDP, "fddp": dk.FDDP, "boxddp": dk.BoxDDP,
+           "boxfddp": dk.BoxFDDP}
+CENTRE, RADIUS = np.array([0.45, 0.0, 0.45]), 0.15
+
+
+def circle(t: float, period: float) -> np.ndarray:
+    """The target at time t: on the circle of RADIUS around CENTRE in the y-z plane."""
+    phase = 2 * np.pi * t / period
+    return CENTRE + RADIUS * np.array([0.0, np.cos(phase), np.sin(phase)])
+
+
+def set_target(problem: dk.ShootingProblem, target: np.ndarray) -> None:
+    """Move the reference of every "hand" cost term of the problem's models to target."""
+    models = {id(m): m for m in [*problem.running_models, problem.terminal_model]}
+    for model in models.values():
+        model.differential.costs.terms["hand"].residual.p_ref = target
+    problem.target = target
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=400, help="control steps of 10 ms")
+    parser.add_argument("--solver", choices=sorted(SOLVERS), default="fddp")
+    parser.add_argument("--rti", action="store_true",
+                        help="real-time iteration (prepare/feedback) instead of step()")
+    parser.add_argument("--maxiter", type=int, default=2, help="iterations per step")
+    parser.add_argument("--horizon", type=int, default=30, help="nodes N of 10 ms")
+    parser.add_argument("--period", type=float, default=4.0, help="of the circle (s)")
+    parser.add_argument("--lead", type=float, default=0.0,
+                        help="aim at the target's position this many seconds ahead")
+    parser.add_argument("--plot", metavar="FILE", help="PNG of the tracking error")
+    args = parser.parse_args(argv)
+
+    problem = dk.problems.panda_reaching(target=circle(args.lead, args.period), N=args.horizon,
+                                         bounded=args.solver.startswith("box"))
+    dt = problem.dt
+    mpc = MPC(problem, SOLVERS[args.solver], maxiter=args.maxiter)
+    first = mpc.solver.solve(maxiter=100)  # start from a converged plan to the first target
+    mpc.reset(first.xs, first.us)
+    plant = problem.running_models[0]  # the exact model (its own data)
+    data = plant.create_data()
+    x = problem.x0.copy()
+    errors, hand, targets, times, latencies, iterations = [], [], [], [], [], []
+    for t in range(args.steps):
+        target = circle(t * dt, args.period)
+        set_target(problem, circle(t * dt + args.lead, args.period))
+        if args.rti:
+            mpc.prepare()
+            u = mpc.feedback(x)
+            latencies.append(mpc.feedback_latency)
+        else:
+            u = mpc.step(x)
+        times.append(mpc.last_stats.time)
+        iterations.append(mpc.last_stats.iterations)
+        p = frame_position(problem, x)
+        hand.append(p)
+        targets.append(target)
+        errors.append(np.linalg.norm(p - target))
+        plant.calc(data, x, u)
+        x = data.xnext.copy()
+    errors, times = 1e3 * np.array(errors), 1e3 * np.array(times)
+
+    mode = "RTI (1 iteration, prepare/feedback)" if args.rti else f"maxiter {args.maxiter}"
+    per_step = "per step (preparation)" if args.rti else "per step"
+    speed = 2 * np.pi * RADIUS / args.period
+    print(f"MPC Panda, {type(mpc.solver).__name__}, {mode}, horizon {args.horizon} x "
+          f"{1e3 * dt:g} ms; target on a circle of radius {RADIUS} m, period "
+          f"{args.period:g} s ({speed:.3f} m/s), aimed {args.lead:g} s ahead")
+    print("  time (s)  tracking error (mm)")
+    for t in range(0, args.steps, max(args.steps // 10, 1)):
+        print(f"  {t * dt:8.2f}  {errors[t]:8.1f}")
+    settled = errors[min(args.steps // 4, args.steps - 1):]
+    print(f"  after the first quarter: mean {settled.mean():.1f} mm, max {settled.max():.1f}"
+          f" mm (the target moves that far in {settled.mean() / speed:.0f} ms)")
+    print(f"  {per_step}: {np.mean(iterations):.2f} iterations, {np.median(times):.1f} ms "
+          f"median, {np.percentile(times, 95):.1f} ms 95th percentile"
+          + (f"; feedback {1e6 * np.median(latencies):.1f} us median" if args.rti else ""))
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        hand, targets = np.array(hand), np.array(targets)
+        fig, (ax_e, ax_p) = plt.subplots(1, 2, figsize=(9, 3.6))
+        ax_e.plot(dt * np.arange(args.steps), errors)
+        ax_e.set_xlabel("time (s)")
+        ax_e.set_ylabel("tracking error (mm)")
+        ax_e.grid(alpha=0.3)
+        ax_p.plot(targets[:, 1], targets[:, 2], "--", label="target")
+        ax_p.plot(hand[:, 1], hand[:, 2], label="hand")
+        ax_p.set_xlabel("y (m)")
+        ax_p.set_ylabel("z (m)")
+        ax_p.set_aspect("equal")
+        ax_p.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=100)
+        print(f"plot: {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
