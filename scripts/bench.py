@@ -1,0 +1,23 @@
+#!/usr/bin/env python
+"""ddpkit against Crocoddyl on the problems of shared BENCHMARKS.md: see ddpkit/bench.py.
+
+    python scripts/bench.py [--problems panda quadrotor cartpole] [--repeat 7]
+                            [--scaling | --no-scaling] [--quick] [--json FILE]
+
+Crocoddyl is optional; install it beside ddpkit with `pip install crocoddyl==3.2.1 pin==4.0.0`.
+"""
+
+import os
+import sys
+from pathlib import Path
+
+# One BLAS/OpenMP thread, set before numpy is imported (ddpkit imports it).
+for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ddpkit.bench import main  # noqa: E402
+
+if __name__ == "__main__":
+    sys.exit(main())
