@@ -71,3 +71,13 @@ def test_help_explains_each_command(capsys):
     for option in ("--solver", "--maxiter", "--viz", "--html", "--plot", "--json"):
         assert option in out
     assert "feasibility-driven" in out and "BENCHMARKS.md §1" in out
+
+
+def test_bench_runs_and_reports_the_targets(capsys):
+    """A smoke run of the benchmark (its numbers are read by people, not asserted here)."""
+    pytest.importorskip("crocoddyl", reason="the benchmark compares with Crocoddyl")
+    assert main(["bench", "--quick", "--problems", "cartpole", "--no-scaling",
+                 "--no-compile"]) == 0
+    out = capsys.readouterr().out
+    assert "time/iteration [ms]" in out and "same final cost" in out
+    assert "cart-pole FDDP time/iteration, ddpkit/Crocoddyl C++ URDF" in out
