@@ -103,6 +103,11 @@ class ActionModel:
         """Fill Fx Fu Lx Lu Lxx Lxu Luu (after :meth:`calc` at the same point)."""
         raise NotImplementedError
 
+    #: True when calc_diff gives the exact Hessian of the cost (quadratic or analytic
+    #: costs); False when it is an approximation (Gauss-Newton cost sums), whose dropped
+    #: curvature exact DDP then adds (:meth:`second_order_terms`).
+    exact_cost_hessian = False
+
     def dynamics_hessian(self, data: ActionData, x: np.ndarray, u: np.ndarray,
                          lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The dynamics' second-order terms of exact DDP, contracted with ``lam``:
@@ -113,35 +118,70 @@ class ActionModel:
         tangent space (2 (ndx + nu) calls of calc and calc_diff on a scratch data object);
         analytic models override it with the exact contraction.
         """
+        return self._hessian_by_differences(data, x, u, lam, with_cost=False)
+
+    def second_order_terms(self, data: ActionData, x: np.ndarray, u: np.ndarray | None,
+                           lam: np.ndarray | None
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What exact DDP adds to a node's Lxx, Lxu', Luu (after :meth:`calc_diff` there):
+        the dynamics' contraction lam·f_xx, lam·f_ux, lam·f_uu and, unless
+        ``exact_cost_hessian``, the curvature that the cost Hessian of calc_diff drops
+        (the exact Hessian of the cost minus the Gauss-Newton one). On the terminal node
+        (u and lam None) only the cost part, as (Hxx, None, None).
+
+        Without an exact cost Hessian, both parts come from one sweep of central differences
+        of the analytic gradient of ``l + lam' (f ⊖ f(x, u))``.
+        """
+        if self.exact_cost_hessian:
+            if u is None:
+                return np.zeros_like(data.Lxx), None, None
+            return self.dynamics_hessian(data, x, u, lam)
+        Hxx, Hux, Huu = self._hessian_by_differences(data, x, u, lam, with_cost=True)
+        if u is None:
+            return Hxx - data.Lxx, None, None
+        return Hxx - data.Lxx, Hux - data.Lxu.T, Huu - data.Luu
+
+    def _hessian_by_differences(self, data, x, u, lam, with_cost: bool):
+        """Hessian at zero of (dx, du) -> [l(x ⊕ dx, u + du) if with_cost] +
+        [lam' (f(x ⊕ dx, u + du) ⊖ f(x, u)) on running nodes], by central differences of
+        the analytic gradients, split into its (xx, ux, uu) blocks (None on a terminal)."""
         state, ndx = self.state, self.state.ndx
         probe = data.__dict__.get("hessian_probe")
         if probe is None:
             probe = data.hessian_probe = self.create_data()
         self.calc(probe, x, u)
-        f0 = probe.xnext.copy()
-        nz = ndx + self.nu
+        f0 = None if u is None else probe.xnext.copy()
+        nz = ndx + (0 if u is None else self.nu)
         h = 1e-6
         H = np.zeros((nz, nz))
         for i in range(nz):
-            grads = []
-            for sign in (1.0, -1.0):
-                dz = np.zeros(nz)
-                dz[i] = sign * h
-                grads.append(self._lambda_gradient(probe, x, u, dz, f0, lam))
-            H[i] = (grads[0] - grads[1]) / (2 * h)
+            dz = np.zeros(nz)
+            dz[i] = h
+            H[i] = (self._gradient_at(probe, x, u, dz, f0, lam, with_cost)
+                    - self._gradient_at(probe, x, u, -dz, f0, lam, with_cost)) / (2 * h)
         H = 0.5 * (H + H.T)
+        if u is None:
+            return H, None, None
         return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
 
-    def _lambda_gradient(self, probe, x, u, dz, f0, lam) -> np.ndarray:
-        """Gradient in (dx, du) of lam' (f(x ⊕ dx, u + du) ⊖ f0) at dz, from Fx and Fu."""
+    def _gradient_at(self, probe, x, u, dz, f0, lam, with_cost: bool) -> np.ndarray:
+        """Gradient in (dx, du) at dz of [l] + [lam' (f(x ⊕ dx, u + du) ⊖ f0)], from the
+        analytic first derivatives at the perturbed point."""
         state, ndx = self.state, self.state.ndx
-        xp, up = state.integrate(x, dz[:ndx]), u + dz[ndx:]
+        xp = state.integrate(x, dz[:ndx])
+        up = None if u is None else u + dz[ndx:]
         self.calc(probe, xp, up)
         self.calc_diff(probe, xp, up)
-        J_next = state.Jdiff(f0, probe.xnext)[1]
         J_int = state.Jintegrate(x, dz[:ndx])[1]
-        row = lam @ J_next
-        return np.concatenate([row @ probe.Fx @ J_int, row @ probe.Fu])
+        grad_x = probe.Lx @ J_int if with_cost else np.zeros(ndx)
+        if u is None:
+            return grad_x
+        grad_u = probe.Lu.copy() if with_cost else np.zeros(self.nu)
+        if lam is not None:
+            row = lam @ state.Jdiff(f0, probe.xnext)[1]
+            grad_x += row @ probe.Fx @ J_int
+            grad_u += row @ probe.Fu
+        return np.concatenate([grad_x, grad_u])
 
     def rollout_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray,
                       k: np.ndarray, K: np.ndarray, alpha: float, xs_out: np.ndarray,

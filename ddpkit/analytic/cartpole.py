@@ -33,6 +33,8 @@ class CartPoleModel(ActionModel):
     the physical constants ``M m l g``; optional bounds ``u_lb u_ub``.
     """
 
+    exact_cost_hessian = True  # quadratic costs
+
     def __init__(self, dt: float = 0.02, integrator: str = "semi-implicit", Q=None,
                  R: float = 0.01, x_ref=None, M: float = 1.0, m: float = 0.1,
                  l: float = 1.0, g: float = 9.81, u_lb=None, u_ub=None) -> None:

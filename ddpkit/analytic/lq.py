@@ -28,6 +28,8 @@ class LQModel(ActionModel):
     As a terminal model only ``Q`` and ``q`` matter: see :meth:`terminal`.
     """
 
+    exact_cost_hessian = True  # quadratic costs
+
     def __init__(self, A, B, Q=None, R=None, c=None, S=None, q=None, r=None,
                  u_lb=None, u_ub=None) -> None:
         A = np.atleast_2d(np.array(A, dtype=float))

@@ -11,10 +11,12 @@ At each node, with V' the value function of the next node (seed §3.9.2):
 The sweep itself is the compiled kernel :func:`ddpkit.solvers.kernels.backward_sweep`.
 Options select the members of the family:
 
-- ``hessian_terms``: a callback giving the dynamics' second-order terms lambda·fxx,
-  lambda·fux, lambda·fuu with lambda = Vx' (exact DDP). They enter Q exactly as cost
-  Hessian terms do, so the sweep runs node by node with them added to Lxx, Lxu, Luu;
-  without them (Gauss-Newton) the whole horizon is one kernel call.
+- ``hessian_terms``: a callback ``(t, lambda) -> (Hxx, Hux, Huu)`` giving what exact DDP
+  adds to node t's Hessian: the dynamics' second-order terms lambda·fxx, lambda·fux,
+  lambda·fuu with lambda = Vx', and the cost curvature a Gauss-Newton cost Hessian drops
+  (``ActionModel.second_order_terms``); ``(N, None)`` gives the terminal node's. They
+  enter Q exactly as cost Hessian terms do, so the sweep runs node by node with them added
+  to Lxx, Lxu, Luu; without them (Gauss-Newton) the whole horizon is one kernel call.
 - ``gaps``: multiple shooting (FDDP): Vx' is taken at the gap-corrected next state,
   Vx' + Vxx' gap_{k+1}.
 - ``bounds``: box-constrained controls (BoxDDP, BoxFDDP): k solves the projected-Newton box
@@ -100,7 +102,8 @@ class BackwardPass:
         """Node by node: each node's Lxx, Lxu, Luu get lambda·f_xx, lambda·f_ux' and
         lambda·f_uu, and the window's terminal row carries the next node's V."""
         w = self._node
-        self.Vx[-1], self.Vxx[-1] = problem.Lx[-1], problem.Lxx[-1]
+        self.Vx[-1] = problem.Lx[-1]
+        self.Vxx[-1] = problem.Lxx[-1] + hessian_terms(self.N, None)[0]
         d1 = d2 = 0.0
         active = 0
         for t in range(self.N - 1, -1, -1):

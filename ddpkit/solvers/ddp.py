@@ -133,8 +133,11 @@ class SolverDDPFamily:
         problem = self.problem
 
         def terms(t, lam):
+            if t == problem.N:
+                return problem.terminal_model.second_order_terms(problem.terminal_data,
+                                                                 xs[t], None, None)
             model, data = problem.running_models[t], problem.running_datas[t]
-            return model.dynamics_hessian(data, xs[t], us[t], lam)
+            return model.second_order_terms(data, xs[t], us[t], lam)
 
         return terms
 
@@ -184,7 +187,7 @@ class SolverDDPFamily:
         is accepted."""
         if not np.isfinite(dV):
             return False
-        noise = 1e-13 * max(1.0, abs(cost))
+        noise = 64 * np.finfo(float).eps * max(1.0, abs(cost))  # the sum's rounding
         if abs(dV_exp) <= noise:
             return dV <= noise
         if dV_exp > 0:
@@ -378,9 +381,11 @@ class ILQR(SolverDDPFamily):
 
 
 class DDP(SolverDDPFamily):
-    """DDP with the exact Hessian: Q adds lambda·f_xx, lambda·f_ux, lambda·f_uu with
-    lambda = V'x (each model's ``dynamics_hessian``), single shooting, free controls.
-    Quadratic convergence near a minimum, also where the residual does not vanish."""
+    """DDP with the exact Hessian, single shooting, free controls: Q adds the dynamics'
+    lambda·f_xx, lambda·f_ux, lambda·f_uu with lambda = V'x and, where a cost's Hessian is
+    Gauss-Newton, the curvature it drops (each model's ``second_order_terms``). Newton's
+    method on the controls: quadratic convergence near a minimum, also where the residual
+    does not vanish."""
 
     exact_hessian = True
 
