@@ -27,9 +27,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 PAGES = sorted(DOCS.rglob("*.md"))
 FILES = PAGES + [ROOT / "README.md"]
-#: Pages that colleagues write alongside these docs: a link to one that does not exist yet
-#: is not an error.
-PENDING = {DOCS / "convergence.md", DOCS / "box_solvers.md", DOCS / "mpc.md"}
 
 
 def code_blocks(path: Path) -> list[tuple[str, str, int]]:
@@ -180,7 +177,7 @@ def test_links_resolve_and_index_lists_every_page():
             if re.match(r"[a-z]+:", target):  # http:, https:, mailto:
                 continue
             resolved = (path.parent / target).resolve()
-            if not resolved.exists() and resolved not in PENDING:
+            if not resolved.exists():
                 broken.append(f"{path.relative_to(ROOT)} -> {target}")
     assert not broken, "broken links:\n" + "\n".join(broken)
     index = (DOCS / "index.md").read_text(encoding="utf-8")
