@@ -67,37 +67,28 @@ CARTPOLE_W_U = 0.01
 CARTPOLE_W_TERMINAL = np.array([100.0, 100.0, 10.0, 10.0])
 
 
-def _crocoddyl():
+def _require(module: str, needed_by: str):
+    """Import ``module`` or raise an ImportError that says how to install it."""
+    import importlib
+
+    hint = ("pip install example-robot-data" if module == "example_robot_data"
+            else _INSTALL_HINT)
     try:
-        import crocoddyl
+        return importlib.import_module(module)
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "ddpkit.peers.crocoddyl_problems needs Crocoddyl 3.2.1 and Pinocchio 4.0.0: "
-            f"`{_INSTALL_HINT}` ({exc})"
-        ) from exc
-    return crocoddyl
+        raise ImportError(f"{needed_by} needs {module}: `{hint}` ({exc})") from exc
+
+
+def _crocoddyl():
+    return _require("crocoddyl", "ddpkit.peers.crocoddyl_problems")
 
 
 def _pinocchio():
-    try:
-        import pinocchio
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "ddpkit.peers.crocoddyl_problems needs Pinocchio 4.0.0 (and Crocoddyl 3.2.1): "
-            f"`{_INSTALL_HINT}` ({exc})"
-        ) from exc
-    return pinocchio
+    return _require("pinocchio", "ddpkit.peers.crocoddyl_problems")
 
 
 def _example_robot_data():
-    try:
-        import example_robot_data
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "the Panda and quadrotor problems need example-robot-data: "
-            f"`pip install example-robot-data` ({exc})"
-        ) from exc
-    return example_robot_data
+    return _require("example_robot_data", "the Panda and quadrotor problems")
 
 
 def _set_control_bounds(model, lb, ub):
