@@ -59,6 +59,28 @@ class ActuationModel:
         """Fill ``data.dtau_du`` and ``data.dtau_dx`` (after :meth:`calc`)."""
         raise NotImplementedError
 
+    # -- a run of nodes at once ------------------------------------------------------------
+
+    #: ``S`` when ``dtau_du`` is the constant matrix S and ``dtau_dx`` is zero (then the
+    #: batched dynamics chain the actuation with one product), else None.
+    constant_dtau_du: np.ndarray | None = None
+
+    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
+                   us: np.ndarray) -> None:
+        """:meth:`calc` on a run of nodes: ``taus`` (n, nv) receives every node's tau.
+
+        The nodes' ``datas[i].tau`` may be views of ``taus[i]``; this default calls
+        :meth:`calc` per node and copies its result in.
+        """
+        for i, data in enumerate(datas):
+            self.calc(data, xs[i], us[i])
+            taus[i] = data.tau  # a no-op copy when data.tau is a view of taus[i]
+
+    def calc_diff_batch(self, datas: list, xs: np.ndarray, us: np.ndarray) -> None:
+        """:meth:`calc_diff` on a run of nodes (after :meth:`calc_batch`)."""
+        for i, data in enumerate(datas):
+            self.calc_diff(data, xs[i], us[i])
+
 
 class LinearActuation(ActuationModel):
     """Constant linear actuation ``tau = S u`` with a fixed (nv, nu) matrix S.
@@ -88,6 +110,23 @@ class LinearActuation(ActuationModel):
     def calc_diff(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
         pass  # dtau_du = S and dtau_dx = 0 were written by create_data
 
+    @property
+    def constant_dtau_du(self) -> np.ndarray | None:
+        # A subclass with its own calc_diff may have Jacobians that vary.
+        return self.S if type(self).calc_diff is LinearActuation.calc_diff else None
+
+    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
+                   us: np.ndarray) -> None:
+        if type(self).calc is not LinearActuation.calc:
+            return super().calc_batch(datas, taus, xs, us)
+        S = self.S
+        for u, tau in zip(us, taus):  # np.dot node by node: the per-node path's rounding
+            np.dot(S, u, out=tau)
+
+    def calc_diff_batch(self, datas: list, xs: np.ndarray, us: np.ndarray) -> None:
+        if type(self).calc_diff is not LinearActuation.calc_diff:
+            super().calc_diff_batch(datas, xs, us)
+
 
 class ActuationFull(LinearActuation):
     """Every velocity dof driven: ``tau = u`` (nu = nv)."""
@@ -98,6 +137,12 @@ class ActuationFull(LinearActuation):
 
     def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
         data.tau[:] = u
+
+    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
+                   us: np.ndarray) -> None:
+        if type(self).calc is not ActuationFull.calc:
+            return super().calc_batch(datas, taus, xs, us)
+        taus[:] = us
 
 
 class ActuationFloatingBase(LinearActuation):
@@ -111,6 +156,13 @@ class ActuationFloatingBase(LinearActuation):
     def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
         data.tau[:6] = 0.0
         data.tau[6:] = u
+
+    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
+                   us: np.ndarray) -> None:
+        if type(self).calc is not ActuationFloatingBase.calc:
+            return super().calc_batch(datas, taus, xs, us)
+        taus[:, :6] = 0.0
+        taus[:, 6:] = us
 
 
 @dataclass(frozen=True)
@@ -191,6 +243,13 @@ class ActuationSelect(LinearActuation):
     def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
         data.tau[:] = 0.0
         data.tau[self.dofs] = u
+
+    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
+                   us: np.ndarray) -> None:
+        if type(self).calc is not ActuationSelect.calc:
+            return super().calc_batch(datas, taus, xs, us)
+        taus[:] = 0.0
+        taus[:, self.dofs] = us
 
 
 def _require_multibody(state, owner: str) -> None:

@@ -8,14 +8,28 @@ so its Jacobians come from one chain rule shared by all of them::
 Costs: a running node costs ``dt * l(x, u)`` (the left rectangle rule, for every
 integrator, RK4 included) and the terminal node ``l(x)`` unscaled. Each node may have its
 own dt: build one integrator per distinct step, sharing the differential model.
+
+Runs of nodes (DESIGN.md's batched path): the Euler integrators evaluate a run of nodes
+that share one model at once. ``calc_batch`` / ``calc_diff_batch`` let the differential
+model make its Pinocchio calls node by node and do the rest on stacks, then apply the
+chain rule above and the dt scaling to all nodes in one compiled kernel (on a Euclidean
+state Jintegrate is the identity and is skipped; on a configuration Lie group only
+``pin.dIntegrate``'s q block is computed, once per node). ``rollout_batch`` (the forward
+pass) keeps in its sequential loop only the Pinocchio calls of each node's dynamics and
+kinematics between two compiled calls, and evaluates the costs of the whole run after the
+loop. Every node's data hold views into the stacks, so the per-node methods and the
+batched ones can follow each other in any order. RK4 keeps the per-node loop.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
+from numba import njit
 
-from ddpkit.action import ActionData, ActionModel
+from ddpkit.action import ActionBatch, ActionData, ActionModel
 from ddpkit.multibody import DifferentialActionData, DifferentialActionModel
+from ddpkit.state import StateMultibody, bind_rows
 
 #: RK4 stage times as fractions of dt, and the weights of the stage slopes.
 RK4_C = (0.0, 0.5, 0.5, 1.0)
@@ -37,6 +51,7 @@ class IntegratedActionModel(ActionModel):
         super().__init__(diff_model.state, diff_model.nu, diff_model.u_lb, diff_model.u_ub)
         self.nv = diff_model.nv
         self.dt = dt
+        self._euclidean = self.state.euclidean  # x ⊕ dx = x + dx: Jintegrate = (I, I)
 
     # The bounds live on the differential model, so both always agree.
     @property
@@ -80,11 +95,23 @@ class IntegratedActionModel(ActionModel):
 
     def _step(self, data: ActionData, x: np.ndarray) -> None:
         """xnext = x ⊕ data.dx."""
-        data.xnext[:] = self.state.integrate(x, data.dx)
+        self.state.integrate_into(x, data.dx, data.xnext)
 
     def _step_diff(self, data: ActionData, x: np.ndarray) -> None:
         """Fx, Fu of xnext = x ⊕ dx from ddx/dx (data.Dx) and ddx/du (data.Du)."""
-        Jx, Jdx = self.state.Jintegrate(x, data.dx)
+        state = self.state
+        if isinstance(state, StateMultibody) and state._own("Jintegrate"):
+            # Jintegrate = (diag(Jq, I), diag(Jdq, I)) with (Jq, Jdq) = pin.dIntegrate(q, dq)
+            nq, nv, Dx, Du, Fx, Fu = state.nq, self.nv, data.Dx, data.Du, data.Fx, data.Fu
+            Jq, Jdq = pin.dIntegrate(state.pin_model, x[:nq], data.dx[:nv])
+            np.matmul(Jdq, Dx[:nv], out=Fx[:nv])
+            Fx[:nv, :nv] += Jq
+            Fx[nv:] = Dx[nv:]
+            np.einsum("ii->i", Fx[nv:, nv:])[:] += 1.0
+            np.matmul(Jdq, Du[:nv], out=Fu[:nv])
+            Fu[nv:] = Du[nv:]
+            return
+        Jx, Jdx = state.Jintegrate(x, data.dx)
         np.matmul(Jdx, data.Dx, out=data.Fx)
         data.Fx += Jx
         np.matmul(Jdx, data.Du, out=data.Fu)
@@ -104,6 +131,31 @@ class IntegratedActionModel(ActionModel):
         np.multiply(ddata.Lxx, dt, out=data.Lxx)
         np.multiply(ddata.Lxu, dt, out=data.Lxu)
         np.multiply(ddata.Luu, dt, out=data.Luu)
+
+
+class _EulerBatch:
+    """Scratch of an Euler integrator over a run of nodes (kept in ``ActionBatch.extra``):
+    the differential model's batch ``diff`` and the stacks ``dx`` (n, ndx), ``Dx``
+    (n, ndx, ndx), ``Du`` (n, ndx, nu) of which the nodes' data hold views."""
+
+    def __init__(self, model: "_Euler", batch: ActionBatch) -> None:
+        self.model = model
+        self.datas = batch.datas
+        n, ndx, nu, nv = len(batch.datas), model.state.ndx, model.nu, model.nv
+        self.diff = model.differential.create_batch([d.differential for d in batch.datas])
+        self.dx, self.Dx, self.Du = np.zeros((n, ndx)), np.zeros((n, ndx, ndx)), \
+            np.zeros((n, ndx, nu))
+        for name in ("dx", "Dx", "Du"):
+            bind_rows(batch.datas, name, getattr(self, name))
+        self.vdiag = np.arange(nv)  # the diagonal of the blocks (q, v) and (v, v)
+        state = model.state
+        self.euclidean = state.euclidean
+        self.configuration_chain = (not self.euclidean and isinstance(state, StateMultibody)
+                                    and state._own("Jintegrate"))
+        if self.configuration_chain:
+            self.Jq, self.Jdq = np.zeros((n, nv, nv)), np.zeros((n, nv, nv))
+        elif not self.euclidean:
+            self.Jx, self.Jdx = np.zeros((n, ndx, ndx)), np.zeros((n, ndx, ndx))
 
 
 class _Euler(IntegratedActionModel):
@@ -140,18 +192,266 @@ class _Euler(IntegratedActionModel):
         if u is None:
             self._cost_diff(data, ddata, terminal=True)
             return
-        nv, dt, Dx, Du = self.nv, self._dt, data.Dx, data.Du
-        np.multiply(ddata.Fx, dt, out=Dx[nv:])
-        np.multiply(ddata.Fu, dt, out=Du[nv:])
-        if self.semi_implicit:                    # d(dt v+) = dt (dv + dt da)
-            np.multiply(Dx[nv:], dt, out=Dx[:nv])
-            np.multiply(Du[nv:], dt, out=Du[:nv])
+        # Dx = d(dx)/dx and Du = d(dx)/du of the step dx = dt [w; a]: velocity rows dt da,
+        # position rows dt da dt (semi-implicit: d(dt v+) = dt (dv + dt da)) or 0, plus
+        # d(dt v)/dv = dt I; then Fx, Fu by the chain rule of x ⊕ dx (on a Euclidean state
+        # Fx = I + Dx, Fu = Du, written by the kernel) and dt times the cost derivatives.
+        euclidean = self._euclidean
+        _euler_chain(ddata.Fx[None], ddata.Fu[None], self._dt, self.semi_implicit, euclidean,
+                     data.Dx[None], data.Du[None], data.Fx[None], data.Fu[None],
+                     ddata.Lx[None], ddata.Lu[None], ddata.Lxx[None], ddata.Lxu[None],
+                     ddata.Luu[None], data.Lx[None], data.Lu[None], data.Lxx[None],
+                     data.Lxu[None], data.Luu[None])
+        if not euclidean:
+            self._step_diff(data, x)
+
+    # -- a run of nodes at once: the same equations on stacks ------------------------------
+
+    def rollout_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray,
+                      k: np.ndarray, K: np.ndarray, alpha: float, xs_out: np.ndarray,
+                      us_out: np.ndarray, gaps: np.ndarray | None = None,
+                      bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
+        """The forward pass over this run of nodes (see ActionModel.rollout_batch).
+
+        The sequential loop makes, per node, one compiled call for the control
+        ``u = us + alpha k + K (x ⊖ xs)``, the Pinocchio calls of the node's dynamics and
+        the kinematics of its costs, and one compiled call for the Euler step (Pinocchio's
+        integrate and difference on a configuration Lie group); the costs of all nodes
+        follow at once. The policy's product K (x ⊖ xs) is summed in order, so u may differ
+        from the per-node path's BLAS product in the last bit.
+        """
+        diff, state = self.differential, self.state
+        step = None
+        if (type(self).calc is _Euler.calc and hasattr(diff, "rollout_step")
+                and isinstance(state, StateMultibody) and state._own("diff", "integrate")):
+            scratch = self._batch_scratch(batch)
+            step = diff.rollout_step(scratch.diff)
+        if step is None:
+            return super().rollout_batch(batch, xs, us, k, K, alpha, xs_out, us_out, gaps,
+                                         bounds)
+        n, nq, nv = us.shape[0], state.nq, self.nv
+        euclidean = state.configuration_euclidean
+        model, difference, integrate = state.pin_model, pin.difference, pin.integrate
+        A, dxs, xnext = scratch.diff.xout, scratch.dx, batch.xnext
+        base = us + alpha * k  # u_i = (us_i + alpha k_i) + K_i (x_i ⊖ xs_i)
+        closing = gaps is not None
+        shift = (alpha - 1.0) * gaps if closing else _EMPTY2
+        lb, ub = (_EMPTY2, _EMPTY2) if bounds is None else bounds
+        clamp = bounds is not None
+        d = np.zeros(state.ndx)
+        dt, semi = self._dt, self.semi_implicit
+        if n == 0:
+            return True
+        if euclidean:  # one compiled call per node: node i's step, node i + 1's control
+            if not _policy(0, xs_out, xs, d, 0, K, base, us_out, lb, ub, clamp):
+                return False
+            for i in range(n):
+                a = step(i, xs_out[i], us_out[i])
+                if not _step_and_policy(i, a, xs_out, A, dxs, xnext, dt, semi, shift, closing,
+                                        xs, d, K, base, us_out, lb, ub, clamp):
+                    return False
+        else:  # Pinocchio's difference and integrate on q
+            # xs may be xs_out itself (a rollout without feedback): read xs_q[i] only after
+            # xs_out[i] is written.
+            xs_q, out_q, dx_q = list(xs[:n, :nq]), list(xs_out[:n + 1, :nq]), list(dxs[:, :nv])
+            shift_q = list(shift[:, :nv]) if closing else None
+            q_next = q_out = out_q[0]
+            for i in range(n):
+                dq = difference(model, xs_q[i], q_out)
+                # stores node i - 1's f(x, u) configuration, then node i's control
+                if not _lie_policy(i, q_next, dq, xs_out, xnext, xs, d, K, base, us_out, lb, ub,
+                                   clamp):
+                    return False
+                x = xs_out[i]
+                a = step(i, x, us_out[i])
+                _euler_step(i, a, xs_out, A, dxs, xnext, dt, semi, False, shift, closing)
+                q_next = integrate(model, x[:nq], dx_q[i])
+                q_out = out_q[i + 1]
+                q_out[:] = integrate(model, q_next, shift_q[i]) if closing else q_next
+            xnext[n - 1, :nq] = q_next
+            if not np.isfinite(xs_out[n]).all():
+                return False
+        diff.rollout_finish(scratch.diff, step, xs_out[:n], us_out)
+        np.multiply(scratch.diff.cost, dt, out=batch.cost)
+        for data, cost in zip(batch.datas, batch.cost.tolist()):
+            data.cost = cost
+        return True
+
+    def _batch_scratch(self, batch: ActionBatch) -> _EulerBatch:
+        scratch = batch.extra.get("euler")
+        if scratch is None or scratch.model is not self or scratch.datas is not batch.datas:
+            scratch = batch.extra["euler"] = _EulerBatch(self, batch)
+        return scratch
+
+    def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        if type(self).calc is not _Euler.calc:  # a subclass's own calc: node by node
+            return super().calc_batch(batch, xs, us)
+        scratch = self._batch_scratch(batch)
+        diff = scratch.diff
+        self.differential.calc_batch(diff, xs, us)
+        nv, dt, dx = self.nv, self._dt, scratch.dx
+        vs = xs[:, xs.shape[1] - nv:]
+        np.multiply(diff.xout, dt, out=dx[:, nv:])  # dt a
+        if self.semi_implicit:
+            np.add(vs, dx[:, nv:], out=dx[:, :nv])  # v+ = v + dt a
+            dx[:, :nv] *= dt
         else:
-            Dx[:nv] = 0.0
-            Du[:nv] = 0.0
-        Dx[:nv, nv:][np.diag_indices(nv)] += dt   # d(dt v)/dv
-        self._step_diff(data, x)
-        self._cost_diff(data, ddata, terminal=False)
+            np.multiply(vs, dt, out=dx[:, :nv])
+        self.state.integrate_batch(xs, dx, batch.xnext)
+        np.multiply(diff.cost, dt, out=batch.cost)
+        for data, cost in zip(batch.datas, batch.cost.tolist()):
+            data.cost = cost
+
+    def calc_diff_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        if type(self).calc_diff is not _Euler.calc_diff:
+            return super().calc_diff_batch(batch, xs, us)
+        scratch = self._batch_scratch(batch)
+        diff = scratch.diff
+        self.differential.calc_diff_batch(diff, xs, us)
+        nv, dt, Dx, Du, Fx, Fu = self.nv, self._dt, scratch.Dx, scratch.Du, batch.Fx, batch.Fu
+        # Dx, Du (and Fx = I + Dx, Fu = Du on a Euclidean state), dt times the costs'
+        # derivatives: the per-node equations of calc_diff, element by element.
+        _euler_chain(diff.Fx, diff.Fu, dt, self.semi_implicit, scratch.euclidean, Dx, Du, Fx,
+                     Fu, diff.Lx, diff.Lu, diff.Lxx, diff.Lxu, diff.Luu, batch.Lx, batch.Lu,
+                     batch.Lxx, batch.Lxu, batch.Luu)
+        if scratch.euclidean:
+            return
+        diag = scratch.vdiag
+        if scratch.configuration_chain:             # Jintegrate = diag(dIntegrate, I)
+            Jq, Jdq = scratch.Jq, scratch.Jdq
+            self.state.dintegrate_batch(xs, scratch.dx, Jq, Jdq)
+            np.matmul(Jdq, Dx[:, :nv], out=Fx[:, :nv])
+            Fx[:, :nv, :nv] += Jq
+            Fx[:, nv:] = Dx[:, nv:]
+            Fx[:, nv + diag, nv + diag] += 1.0
+            np.matmul(Jdq, Du[:, :nv], out=Fu[:, :nv])
+            Fu[:, nv:] = Du[:, nv:]
+        else:
+            Jx, Jdx = scratch.Jx, scratch.Jdx
+            self.state.Jintegrate_batch(xs, scratch.dx, Jx, Jdx)
+            np.matmul(Jdx, Dx, out=Fx)
+            Fx += Jx
+            np.matmul(Jdx, Du, out=Fu)
+
+
+_EMPTY2 = np.zeros((0, 0))
+
+
+@njit(cache=True, error_model="numpy")
+def _policy(i, xs_out, xs, d, d_start, K, base, us_out, lb, ub, clamp):
+    """us_out[i] = base[i] + K[i] (xs_out[i] ⊖ xs[i]), clipped into [lb[i], ub[i]] when
+    clamp. d holds x ⊖ xs: its entries from d_start on (the velocity part, or all of it on
+    a Euclidean state) are computed here as differences of the states' last entries.
+    Returns False (computing nothing) when xs_out[i] is not finite."""
+    ndx = d.shape[0]
+    nx = xs.shape[1]
+    for j in range(nx):
+        if not np.isfinite(xs_out[i, j]):
+            return False
+    offset = nx - ndx  # nq - nv
+    for j in range(d_start, ndx):
+        d[j] = xs_out[i, j + offset] - xs[i, j + offset]
+    for r in range(us_out.shape[1]):
+        s = 0.0
+        for c in range(ndx):
+            s += K[i, r, c] * d[c]
+        u = base[i, r] + s
+        if clamp:
+            u = min(max(u, lb[i, r]), ub[i, r])
+        us_out[i, r] = u
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _lie_policy(i, q_next, dq, xs_out, xnext, xs, d, K, base, us_out, lb, ub, clamp):
+    """On a configuration Lie group: store node i - 1's f(x, u) configuration q_next (from
+    Pinocchio's integrate) into xnext[i - 1], then _policy of node i with dq = q_i ⊖ qs_i
+    (Pinocchio's difference) as the first part of d."""
+    nv = dq.shape[0]
+    if i > 0:
+        for j in range(q_next.shape[0]):
+            xnext[i - 1, j] = q_next[j]
+    for j in range(nv):
+        d[j] = dq[j]
+    return _policy(i, xs_out, xs, d, nv, K, base, us_out, lb, ub, clamp)
+
+
+@njit(cache=True, error_model="numpy")
+def _euler_step(i, a, xs_out, A, dxs, xnext, dt, semi_implicit, euclidean, shift, closing):
+    """The Euler step of node i from its state xs_out[i] and acceleration a (stored into
+    A[i]): dxs[i] = dt [w; a] (w = v + dt a or v), the velocity part of xnext[i] = x ⊕ dx
+    and, when the configuration is Euclidean, all of xnext[i]; xs_out[i + 1] = xnext[i]
+    (⊕ shift[i] when closing gaps), again only its velocity part on a Lie group (Pinocchio
+    does the rest). The same operations as the per-node calc and state.integrate."""
+    nv = A.shape[1]
+    nx = xs_out.shape[1]
+    vq = nx - nv  # where v starts in x (nq)
+    for j in range(nv):
+        A[i, j] = a[j]
+        da = a[j] * dt
+        dxs[i, nv + j] = da
+        v = xs_out[i, vq + j]
+        dxs[i, j] = (v + da) * dt if semi_implicit else v * dt
+        xnext[i, vq + j] = v + da
+    if euclidean:
+        for j in range(nv):
+            xnext[i, j] = xs_out[i, j] + dxs[i, j]
+    first = 0 if euclidean else vq
+    ds = 0 if euclidean else nv - vq  # shift (ndx) index of x index j: j + ds
+    for j in range(first, nx):
+        xs_out[i + 1, j] = xnext[i, j] + shift[i, j + ds] if closing else xnext[i, j]
+
+
+@njit(cache=True, error_model="numpy")
+def _step_and_policy(i, a, xs_out, A, dxs, xnext, dt, semi_implicit, shift, closing, xs, d, K,
+                     base, us_out, lb, ub, clamp):
+    """On a Euclidean state: _euler_step of node i, then _policy of node i + 1 (if any);
+    False when the new state is not finite."""
+    _euler_step(i, a, xs_out, A, dxs, xnext, dt, semi_implicit, True, shift, closing)
+    if i + 1 < us_out.shape[0]:
+        return _policy(i + 1, xs_out, xs, d, 0, K, base, us_out, lb, ub, clamp)
+    for j in range(xs_out.shape[1]):  # the last state, which no control reads
+        if not np.isfinite(xs_out[i + 1, j]):
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _euler_chain(ax, au, dt, semi_implicit, euclidean, Dx, Du, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu,
+                 Lx_out, Lu_out, Lxx_out, Lxu_out, Luu_out):
+    """_Euler.calc_diff's chain on n nodes, from the accelerations' Jacobians ax (n, nv, ndx)
+    and au (n, nv, nu): Dx = d(dx)/dx, Du = d(dx)/du, with the step dx = dt [w; a]
+    (w = v + dt a or v); on a Euclidean state Fx = I + Dx and Fu = Du. L*_out = dt L*.
+    The same floating-point operations as the per-node numpy code, in the same order."""
+    n, nv, ndx = ax.shape
+    nu = au.shape[2]
+    for i in range(n):
+        for r in range(nv):
+            for c in range(ndx):
+                a = ax[i, r, c] * dt
+                Dx[i, nv + r, c] = a
+                Dx[i, r, c] = a * dt if semi_implicit else 0.0
+            for c in range(nu):
+                a = au[i, r, c] * dt
+                Du[i, nv + r, c] = a
+                Du[i, r, c] = a * dt if semi_implicit else 0.0
+            Dx[i, r, nv + r] += dt
+        if euclidean:
+            for r in range(ndx):
+                for c in range(ndx):
+                    Fx[i, r, c] = Dx[i, r, c] + 1.0 if r == c else Dx[i, r, c]
+                for c in range(nu):
+                    Fu[i, r, c] = Du[i, r, c]
+        for r in range(ndx):
+            Lx_out[i, r] = Lx[i, r] * dt
+            for c in range(ndx):
+                Lxx_out[i, r, c] = Lxx[i, r, c] * dt
+            for c in range(nu):
+                Lxu_out[i, r, c] = Lxu[i, r, c] * dt
+        for r in range(nu):
+            Lu_out[i, r] = Lu[i, r] * dt
+            for c in range(nu):
+                Luu_out[i, r, c] = Luu[i, r, c] * dt
 
 
 class IntegratedEuler(_Euler):

@@ -21,6 +21,13 @@ leaves it); with "com", ``data.Jcom`` as ``pin.jacobianCenterOfMass(model, data,
 On a running node ``pin.computeABADerivatives`` (and, with armature,
 ``pin.computeRNEADerivatives``) already fill ``data.J`` and the velocity derivatives, so
 nothing more is called for those needs (tests/test_multibody.py checks it).
+
+A run of running nodes sharing one model is evaluated by :meth:`FreeFwdDynamics.calc_batch`
+and :meth:`FreeFwdDynamics.calc_diff_batch` on a :class:`FreeFwdDynamicsBatch`: the same
+Pinocchio calls node by node (``aba`` and the frame placements, ``computeABADerivatives``),
+collected into stacks (n, ...), the actuation chain ``Fu = Minv S`` as one batched product
+(a copy for the identity) and the costs by :meth:`ddpkit.costs.CostSum.calc_diff_batch`.
+The nodes' own data are views into those stacks.
 """
 
 from __future__ import annotations
@@ -29,8 +36,8 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_bounds, as_vector
-from ddpkit.actuation import ActuationModel
-from ddpkit.state import State, StateMultibody
+from ddpkit.actuation import ActuationFull, ActuationModel, LinearActuation
+from ddpkit.state import State, StateMultibody, bind_rows
 
 #: The kinematic quantities a cost may ask its node for (``costs.needs``).
 NEEDS = frozenset({"frames", "jacobians", "velocity_derivatives", "com"})
@@ -43,7 +50,7 @@ class DifferentialActionData:
     def __init__(self, model: "DifferentialActionModel") -> None:
         nv, ndx, nu = model.nv, model.state.ndx, model.nu
         self.xout = np.zeros(nv)
-        self.cost = 0.0
+        self._cost = np.zeros(1)  # ``cost``, in an array a batch may rebind to its stack
         self.Fx = np.zeros((nv, ndx))
         self.Fu = np.zeros((nv, nu))
         self.Lx = np.zeros(ndx)
@@ -51,6 +58,44 @@ class DifferentialActionData:
         self.Lxx = np.zeros((ndx, ndx))
         self.Lxu = np.zeros((ndx, nu))
         self.Luu = np.zeros((nu, nu))
+
+    @property
+    def cost(self) -> float:
+        return float(self._cost[0])
+
+    @cost.setter
+    def cost(self, value: float) -> None:
+        self._cost[0] = value
+
+
+#: The arrays of a DifferentialActionData that a batch stacks, with their shapes.
+_STACKED = ("xout", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
+
+
+class DifferentialBatch:
+    """The stacked results of a run of n nodes sharing one differential model, made by
+    :meth:`DifferentialActionModel.create_batch`: ``xout`` (n, nv), ``cost`` (n,),
+    ``Fx`` (n, nv, ndx), ``Fu`` (n, nv, nu), ``Lx`` ... ``Luu`` (n, ...). The nodes' data
+    ``datas`` hold views into them (``datas[i].xout is`` a view of ``xout[i]``...).
+    """
+
+    def __init__(self, model: "DifferentialActionModel", datas: list, stacks=None) -> None:
+        self.datas = list(datas)
+        n, nv, ndx, nu = len(self.datas), model.nv, model.state.ndx, model.nu
+        self.n = n
+        shapes = dict(xout=(nv,), Fx=(nv, ndx), Fu=(nv, nu), Lx=(ndx,), Lu=(nu,),
+                      Lxx=(ndx, ndx), Lxu=(ndx, nu), Luu=(nu, nu))
+        stacks = {} if stacks is None else stacks
+        for name in _STACKED:
+            stack = stacks.get(name)
+            if stack is None:
+                stack = np.zeros((n,) + shapes[name])
+            setattr(self, name, stack)
+        self.cost = stacks.get("cost", np.zeros(n))
+        for name in _STACKED:
+            bind_rows(self.datas, name, getattr(self, name))
+        if all(hasattr(data, "_cost") for data in self.datas):
+            bind_rows(self.datas, "_cost", self.cost.reshape(n, 1))
 
 
 class DifferentialActionModel:
@@ -93,6 +138,29 @@ class DifferentialActionModel:
                   u: np.ndarray | None = None, with_cost: bool = True) -> None:
         """Fill Fx Fu (running nodes) and the cost derivatives, after :meth:`calc`."""
         raise NotImplementedError
+
+    # -- a run of running nodes at once ----------------------------------------------------
+
+    def create_batch(self, datas: list) -> DifferentialBatch:
+        """Stacks for the running nodes whose data are ``datas`` (rebound to views)."""
+        return DifferentialBatch(self, datas)
+
+    def calc_batch(self, batch: DifferentialBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        """:meth:`calc` on every node of ``batch``, at states ``xs`` (n, nx) and controls
+        ``us`` (n, nu): fills ``batch.xout`` and ``batch.cost``. This default loops."""
+        for i, data in enumerate(batch.datas):
+            self.calc(data, xs[i], us[i])
+            batch.xout[i] = data.xout  # no-op copies while the data write in place
+            batch.cost[i] = data.cost
+
+    def calc_diff_batch(self, batch: DifferentialBatch, xs: np.ndarray,
+                        us: np.ndarray) -> None:
+        """:meth:`calc_diff` on every node of ``batch`` (after :meth:`calc_batch`): fills
+        Fx Fu Lx Lu Lxx Lxu Luu of the batch. This default loops."""
+        for i, data in enumerate(batch.datas):
+            self.calc_diff(data, xs[i], us[i])
+            for name in _STACKED[1:]:
+                getattr(batch, name)[i] = getattr(data, name)
 
 
 class FreeFwdDynamicsData(DifferentialActionData):
@@ -176,12 +244,7 @@ class FreeFwdDynamics(DifferentialActionModel):
                 if costs is not None:
                     pin.updateGlobalPlacements(model, pdata)
             else:
-                pin.nonLinearEffects(model, pdata, q, v)        # b, liMi, local v
-                pin.crba(model, pdata, q, pin.Convention.WORLD)  # M (both triangles), oMi
-                pdata.M[self._diagonal, self._diagonal] += self._armature
-                pin.cholesky.decompose(model, pdata)             # calc_diff reuses the factor
-                np.subtract(tau, pdata.nle, out=data.drift)
-                data.xout[:] = pin.cholesky.solve(model, pdata, data.drift)
+                self._armature_dynamics(data, pdata, q, v, tau)
         elif costs is not None:
             pin.forwardKinematics(model, pdata, q, v)
         if costs is None:
@@ -222,16 +285,169 @@ class FreeFwdDynamics(DifferentialActionModel):
             data.Lxu[:] = cdata.Lxu
             data.Luu[:] = cdata.Luu
 
+    # -- a run of running nodes at once ----------------------------------------------------
+
+    def create_batch(self, datas: list) -> FreeFwdDynamicsBatch:
+        return FreeFwdDynamicsBatch(self, datas)
+
+    def calc_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        """:meth:`calc` on every node: one Pinocchio call per node for the dynamics and the
+        kinematics of the costs, then the costs of all nodes together."""
+        if type(self).calc is not FreeFwdDynamics.calc:  # a subclass's own calc
+            return super().calc_batch(batch, xs, us)
+        model, nq, costs = self.pin_model, self.state.nq, self.costs
+        qs, vs = xs[:, :nq], xs[:, nq:]
+        self.actuation.calc_batch(batch.adatas, batch.tau, xs, us)
+        frames = costs is not None
+        com = frames and "com" in costs.needs
+        if not self._with_armature:
+            aba = pin.aba
+            batch.xout[:] = [aba(model, pdata, q, v, tau)
+                             for pdata, q, v, tau in zip(batch.pdatas, qs, vs, batch.tau)]
+            if frames:
+                global_placements, frame_placements = (pin.updateGlobalPlacements,
+                                                       pin.updateFramePlacements)
+                for pdata in batch.pdatas:
+                    global_placements(model, pdata)
+                    frame_placements(model, pdata)
+            if com:
+                for pdata, q, v in zip(batch.pdatas, qs, vs):
+                    pin.centerOfMass(model, pdata, q, v)
+        else:
+            for data, pdata, q, v, tau in zip(batch.datas, batch.pdatas, qs, vs, batch.tau):
+                self._armature_dynamics(data, pdata, q, v, tau)
+                if frames:
+                    pin.updateFramePlacements(model, pdata)
+                if com:
+                    pin.centerOfMass(model, pdata, q, v)
+        self._costs_batch(batch, xs, us)
+
+    def _costs_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray, us: np.ndarray) -> None:
+        """The costs of every node of ``batch`` (their kinematics computed): batch.cost."""
+        costs = self.costs
+        if costs is None:
+            batch.cost[:] = 0.0
+        elif batch.costs is not None:
+            costs.calc_batch(batch.costs, xs, us)
+        else:
+            for i, data in enumerate(batch.datas):
+                costs.calc(data.costs, xs[i], us[i])
+                batch.cost[i] = data.costs.cost
+
+    def rollout_step(self, batch: FreeFwdDynamicsBatch):
+        """For a sequential rollout over the nodes of ``batch`` (a forward pass): a function
+        ``step(i, x, u)`` that returns node i's acceleration (the caller stores it in
+        ``batch.xout[i]``) and leaves in node i's pinocchio data the kinematics its costs
+        read; :meth:`rollout_finish` then evaluates the costs of all nodes at once. None
+        when this model (armature, a subclass's own calc) takes the per-node path."""
+        if self._with_armature or type(self).calc is not FreeFwdDynamics.calc:
+            return None
+        model, nq, costs = self.pin_model, self.state.nq, self.costs
+        frames = costs is not None
+        com = frames and "com" in costs.needs
+        aba, global_placements, frame_placements = (pin.aba, pin.updateGlobalPlacements,
+                                                    pin.updateFramePlacements)
+        pdatas, taus, S = batch.pdatas, batch.tau, batch.S
+        actuation, adatas = self.actuation, batch.adatas
+        identity = batch.identity and type(actuation).calc is ActuationFull.calc
+        linear = S is not None and type(actuation).calc is LinearActuation.calc
+
+        def step(i: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            pdata = pdatas[i]
+            if identity:
+                tau = u  # batch.tau is filled by rollout_finish
+            elif linear:
+                tau = taus[i]
+                np.dot(S, u, out=tau)
+            else:
+                actuation.calc(adatas[i], x, u)
+                tau = taus[i]
+            a = aba(model, pdata, x[:nq], x[nq:], tau)  # a new array: the caller stores it
+            if frames:
+                global_placements(model, pdata)
+                frame_placements(model, pdata)
+            if com:
+                pin.centerOfMass(model, pdata, x[:nq], x[nq:])
+            return a
+
+        step.identity = identity
+        return step
+
+    def rollout_finish(self, batch: FreeFwdDynamicsBatch, step, xs: np.ndarray,
+                       us: np.ndarray) -> None:
+        """After a rollout by ``step = rollout_step(batch)`` through states ``xs`` (n, nx)
+        under controls ``us`` (n, nu): the actuation's tau and the costs of every node."""
+        if step.identity:
+            batch.tau[:] = us
+        self._costs_batch(batch, xs, us)
+
+    def calc_diff_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray,
+                        us: np.ndarray) -> None:
+        """:meth:`calc_diff` on every node: ABA derivatives node by node, the actuation
+        chain and the costs' Gauss-Newton products on the stacks."""
+        if type(self).calc_diff is not FreeFwdDynamics.calc_diff:
+            return super().calc_diff_batch(batch, xs, us)
+        model, nq, nv, costs = self.pin_model, self.state.nq, self.nv, self.costs
+        actuation = self.actuation
+        qs, vs = xs[:, :nq], xs[:, nq:]
+        actuation.calc_diff_batch(batch.adatas, xs, us)
+        com = costs is not None and "com" in costs.needs
+        S = batch.S
+        if not self._with_armature:
+            derivatives, Fx, Minv = pin.computeABADerivatives, batch.Fx, batch.Minv
+            # It returns copies of data.ddq_dq, data.ddq_dv and data.Minv (symmetric),
+            # stacked here in one call: (n, 3, nv, nv).
+            result = np.array([derivatives(model, pdata, q, v, tau)
+                               for pdata, q, v, tau in zip(batch.pdatas, qs, vs, batch.tau)])
+            Fx[:, :, :nv] = result[:, 0]
+            Fx[:, :, nv:] = result[:, 1]
+            Minv[:] = result[:, 2]
+            if com:
+                for pdata, q in zip(batch.pdatas, qs):
+                    pin.jacobianCenterOfMass(model, pdata, q)
+            if S is None:
+                for i, data in enumerate(batch.datas):
+                    adata = data.actuation
+                    if actuation.depends_on_x:
+                        Fx[i] += Minv[i] @ adata.dtau_dx
+                    np.matmul(Minv[i], adata.dtau_du, out=batch.Fu[i])
+            elif not batch.identity:  # Fu = Minv S; with S = I it is Minv, written above
+                np.matmul(Minv, S, out=batch.Fu)
+        else:
+            for i, data in enumerate(batch.datas):
+                self._dynamics_diff(data, xs[i], us[i], qs[i], vs[i])
+                if com:
+                    pin.jacobianCenterOfMass(model, batch.pdatas[i], qs[i])
+        if costs is None:
+            return
+        if batch.costs is not None:
+            costs.calc_diff_batch(batch.costs, xs, us)
+            return
+        for i, data in enumerate(batch.datas):
+            cdata = data.costs
+            costs.calc_diff(cdata, xs[i], us[i])
+            data.Lx[:], data.Lu[:] = cdata.Lx, cdata.Lu
+            data.Lxx[:], data.Lxu[:], data.Luu[:] = cdata.Lxx, cdata.Lxu, cdata.Luu
+
+    def _armature_dynamics(self, data: FreeFwdDynamicsData, pdata, q, v, tau) -> None:
+        """a of ``(M + diag(armature)) a = tau - b``, M factorised for calc_diff."""
+        model = self.pin_model
+        pin.nonLinearEffects(model, pdata, q, v)        # b, liMi, local v
+        pin.crba(model, pdata, q, pin.Convention.WORLD)  # M (both triangles), oMi
+        pdata.M[self._diagonal, self._diagonal] += self._armature
+        pin.cholesky.decompose(model, pdata)             # calc_diff reuses the factor
+        np.subtract(tau, pdata.nle, out=data.drift)
+        data.xout[:] = pin.cholesky.solve(model, pdata, data.drift)
+
     def _dynamics_diff(self, data: FreeFwdDynamicsData, x, u, q, v) -> None:
         """Fx = da/dx and Fu = da/du of a running node, chained with the actuation."""
         model, pdata, nv = self.pin_model, data.pinocchio, self.nv
         actuation, adata = self.actuation, data.actuation
         actuation.calc_diff(adata, x, u)
         if not self._with_armature:
-            pin.computeABADerivatives(model, pdata, q, v, adata.tau)
-            data.Fx[:, :nv] = pdata.ddq_dq
-            data.Fx[:, nv:] = pdata.ddq_dv
-            Minv = pdata.Minv  # filled symmetric by computeABADerivatives
+            # It returns copies of pdata.ddq_dq, pdata.ddq_dv and pdata.Minv (symmetric).
+            data.Fx[:, :nv], data.Fx[:, nv:], Minv = pin.computeABADerivatives(
+                model, pdata, q, v, adata.tau)
             if actuation.depends_on_x:
                 data.Fx += Minv @ adata.dtau_dx
         else:
@@ -246,6 +462,32 @@ class FreeFwdDynamics(DifferentialActionModel):
                 dtau_dx += adata.dtau_dx
             np.matmul(Minv, dtau_dx, out=data.Fx)
         np.matmul(Minv, adata.dtau_du, out=data.Fu)
+
+
+class FreeFwdDynamicsBatch(DifferentialBatch):
+    """:class:`DifferentialBatch` of :class:`FreeFwdDynamics`, with the nodes' ``pdatas``
+    (pinocchio data), ``tau`` (n, nv) (each node's ``actuation.tau`` is a view), ``Minv``
+    (n, nv, nv) (the very stack ``Fu`` when the actuation is the identity) and ``costs``,
+    the CostSumBatch of the nodes' cost data (None without costs or for costs that do not
+    offer ``create_batch``; those run node by node)."""
+
+    def __init__(self, model: "FreeFwdDynamics", datas: list) -> None:
+        datas = list(datas)
+        n, nv = len(datas), model.nv
+        costs, stacks = model.costs, {}
+        self.costs = None
+        if costs is not None and hasattr(costs, "create_batch"):
+            self.costs = cb = costs.create_batch([d.costs for d in datas])
+            stacks = dict(cost=cb.cost, Lx=cb.Lx, Lu=cb.Lu, Lxx=cb.Lxx, Lxu=cb.Lxu, Luu=cb.Luu)
+        super().__init__(model, datas, stacks)
+        self.pdatas = [d.pinocchio for d in datas]
+        self.adatas = [d.actuation for d in datas]
+        self.tau = np.zeros((n, nv))
+        bind_rows(self.adatas, "tau", self.tau)
+        S = model.actuation.constant_dtau_du
+        self.S = S
+        self.identity = S is not None and S.shape == (nv, nv) and np.array_equal(S, np.eye(nv))
+        self.Minv = self.Fu if self.identity else np.zeros((n, nv, nv))
 
 
 def _check_costs(costs, state: State, nu: int):

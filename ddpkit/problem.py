@@ -13,7 +13,6 @@ import numpy as np
 
 from ddpkit._checks import as_trajectory
 from ddpkit.action import ActionBatch, ActionData, ActionModel
-from ddpkit.state import StateVector
 
 
 class ShootingProblem:
@@ -151,11 +150,7 @@ class ShootingProblem:
         ``x0 ⊖ xs[0]``."""
         gaps = np.empty((self.N + 1, self.ndx))
         gaps[0] = self.state.diff(xs[0], self.x0)
-        if isinstance(self.state, StateVector):  # a plain difference: all nodes at once
-            np.subtract(self.xnext, xs[1:], out=gaps[1:])
-            return gaps
-        for k in range(self.N):
-            gaps[k + 1] = self.state.diff(xs[k + 1], self.xnext[k])
+        self.state.diff_batch(xs[1:], self.xnext, gaps[1:])
         return gaps
 
 

@@ -13,6 +13,30 @@ import pinocchio as pin
 from ddpkit._checks import as_vector
 
 
+def bind_rows(owners, name: str, stack: np.ndarray) -> None:
+    """Copy the arrays ``owner.<name>`` of ``owners`` into the rows of ``stack`` (one row
+    per owner along its first axis) and rebind each to the view of its row, so that writes
+    in place through either are seen by both. The batched paths lay a run of nodes' data
+    out in stacks with it."""
+    if not owners:
+        return
+    stack[...] = np.array([getattr(owner, name) for owner in owners])
+    for owner, row in zip(owners, stack):
+        setattr(owner, name, row)
+
+
+def _vector_space(model: pin.Model) -> bool:
+    """True when Pinocchio's integrate and difference on the configurations of ``model``
+    are exactly q + dq and q1 - q0 (checked at a few points; nq = nv is assumed)."""
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        q, dq = rng.uniform(-1.0, 1.0, model.nq), rng.uniform(-1.0, 1.0, model.nv)
+        if not (np.array_equal(pin.integrate(model, q, dq), q + dq)
+                and np.array_equal(pin.difference(model, q, q + dq), (q + dq) - q)):
+            return False
+    return True
+
+
 class State:
     """Abstract state manifold of dimension ``nx`` with tangent dimension ``ndx``."""
 
@@ -48,6 +72,43 @@ class State:
         """Return ``x`` as a float vector of size nx on the manifold, or raise ValueError."""
         return as_vector(x, self.nx, name)
 
+    # -- batched helpers: a run of n points as (n, nx) / (n, ndx) arrays ------------------
+    #
+    # The defaults loop over the per-point methods, so a subclass that overrides those
+    # stays consistent; the library's states replace them by vectorised code that gives
+    # the same numbers.
+
+    #: True when ⊕ and ⊖ are plain + and - (then Jdiff and Jintegrate are ± identities).
+    euclidean = False
+
+    def diff_batch(self, x0s: np.ndarray, x1s: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``out[i] = x1s[i] ⊖ x0s[i]``; x0s may also be one point (nx,). Returns out."""
+        x0s = np.broadcast_to(x0s, x1s.shape)
+        for i in range(x1s.shape[0]):
+            out[i] = self.diff(x0s[i], x1s[i])
+        return out
+
+    def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``out[i] = xs[i] ⊕ dxs[i]``. Returns out."""
+        for i in range(xs.shape[0]):
+            out[i] = self.integrate(xs[i], dxs[i])
+        return out
+
+    def Jintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray, Jx: np.ndarray,
+                         Jdx: np.ndarray) -> None:
+        """``(Jx[i], Jdx[i]) = Jintegrate(xs[i], dxs[i])``, stacks of shape (n, ndx, ndx)."""
+        for i in range(xs.shape[0]):
+            Jx[i], Jdx[i] = self.Jintegrate(xs[i], dxs[i])
+
+    def diff_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
+        """``out[:] = x1 ⊖ x0`` without a temporary where the state allows it."""
+        out[:] = self.diff(x0, x1)
+
+    def integrate_into(self, x: np.ndarray, dx: np.ndarray, out: np.ndarray) -> None:
+        """``out[:] = x ⊕ dx`` without a temporary where the state allows it (out may be x
+        itself, not dx)."""
+        out[:] = self.integrate(x, dx)
+
 
 class StateVector(State):
     """Euclidean state of dimension n: ⊖ and ⊕ are plain subtraction and addition."""
@@ -78,6 +139,40 @@ class StateVector(State):
         eye = np.eye(self.ndx)
         return eye, eye.copy()
 
+    @property
+    def euclidean(self) -> bool:
+        # A subclass that redefines the operations is not known to be Euclidean.
+        cls = type(self)
+        return (cls.diff is StateVector.diff and cls.integrate is StateVector.integrate
+                and cls.Jdiff is StateVector.Jdiff and cls.Jintegrate is StateVector.Jintegrate)
+
+    def diff_batch(self, x0s: np.ndarray, x1s: np.ndarray, out: np.ndarray) -> np.ndarray:
+        if type(self).diff is not StateVector.diff:
+            return super().diff_batch(x0s, x1s, out)
+        return np.subtract(x1s, x0s, out=out)
+
+    def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray, out: np.ndarray) -> np.ndarray:
+        if type(self).integrate is not StateVector.integrate:
+            return super().integrate_batch(xs, dxs, out)
+        return np.add(xs, dxs, out=out)
+
+    def Jintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray, Jx: np.ndarray,
+                         Jdx: np.ndarray) -> None:
+        if type(self).Jintegrate is not StateVector.Jintegrate:
+            return super().Jintegrate_batch(xs, dxs, Jx, Jdx)
+        Jx[:] = np.eye(self.ndx)
+        Jdx[:] = np.eye(self.ndx)
+
+    def diff_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
+        if type(self).diff is not StateVector.diff:
+            return super().diff_into(x0, x1, out)
+        np.subtract(x1, x0, out=out)
+
+    def integrate_into(self, x: np.ndarray, dx: np.ndarray, out: np.ndarray) -> None:
+        if type(self).integrate is not StateVector.integrate:
+            return super().integrate_into(x, dx, out)
+        np.add(x, dx, out=out)
+
 
 class StateMultibody(State):
     """State ``x = [q, v]`` of a Pinocchio model: q on the configuration Lie group, v in R^nv.
@@ -100,6 +195,19 @@ class StateMultibody(State):
         # Joints whose limits are absurdly wide (free flyers, continuous joints) draw in [-pi, pi].
         wide = (self._upper - self._lower) > 1e3
         self._lower[wide], self._upper[wide] = -np.pi, np.pi
+        #: True when every joint's configuration is a vector space (nq = nv for each joint:
+        #: revolute, prismatic, ...), so that pin.integrate is q + dq, pin.difference is
+        #: q1 - q0, and their Jacobians are identities. Free flyers, spherical and
+        #: continuous (unit complex) joints make it False.
+        self.configuration_euclidean = (
+            all(pin_model.joints[j].nq == pin_model.joints[j].nv
+                for j in range(1, pin_model.njoints)) and _vector_space(pin_model))
+        # Which operations are StateMultibody's own (a subclass may redefine them): the
+        # batched helpers take their fast paths only for those.
+        cls = type(self)
+        self._own_ops = frozenset(name for name in ("diff", "integrate", "Jdiff", "Jintegrate")
+                                  if getattr(cls, name) is getattr(StateMultibody, name))
+        self._own_diff, self._own_integrate = "diff" in self._own_ops, "integrate" in self._own_ops
 
     def zero(self) -> np.ndarray:
         return np.concatenate([pin.neutral(self.pin_model), np.zeros(self.nv)])
@@ -142,6 +250,86 @@ class StateMultibody(State):
         Jx[nv:, nv:] = np.eye(nv)
         Jdx[nv:, nv:] = np.eye(nv)
         return Jx, Jdx
+
+    # -- batched helpers ------------------------------------------------------------------
+
+    @property
+    def euclidean(self) -> bool:
+        return self.configuration_euclidean and self._own("diff", "integrate", "Jdiff",
+                                                          "Jintegrate")
+
+    def _own(self, *names: str) -> bool:
+        """True when the methods ``names`` are StateMultibody's own (not redefined)."""
+        return self._own_ops.issuperset(names)
+
+    def diff_batch(self, x0s: np.ndarray, x1s: np.ndarray, out: np.ndarray) -> np.ndarray:
+        if not self._own("diff"):
+            return super().diff_batch(x0s, x1s, out)
+        nq, nv = self.nq, self.nv
+        if self.configuration_euclidean:
+            return np.subtract(x1s, x0s, out=out)
+        x0s = np.broadcast_to(x0s, x1s.shape)
+        model, difference = self.pin_model, pin.difference
+        out[:, :nv] = np.array([difference(model, q0, q1)
+                                for q0, q1 in zip(x0s[:, :nq], x1s[:, :nq])])
+        np.subtract(x1s[:, nq:], x0s[:, nq:], out=out[:, nv:])
+        return out
+
+    def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray, out: np.ndarray) -> np.ndarray:
+        if not self._own("integrate"):
+            return super().integrate_batch(xs, dxs, out)
+        nq, nv = self.nq, self.nv
+        if self.configuration_euclidean:
+            return np.add(xs, dxs, out=out)
+        model, integrate = self.pin_model, pin.integrate
+        out[:, :nq] = np.array([integrate(model, q, dq)
+                                for q, dq in zip(xs[:, :nq], dxs[:, :nv])])
+        np.add(xs[:, nq:], dxs[:, nv:], out=out[:, nq:])
+        return out
+
+    def Jintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray, Jx: np.ndarray,
+                         Jdx: np.ndarray) -> None:
+        if not self._own("Jintegrate"):
+            return super().Jintegrate_batch(xs, dxs, Jx, Jdx)
+        nv = self.nv
+        Jx[:], Jdx[:] = 0.0, 0.0
+        diag = np.arange(nv, 2 * nv)
+        Jx[:, diag, diag] = 1.0
+        Jdx[:, diag, diag] = 1.0
+        self.dintegrate_batch(xs, dxs, Jx[:, :nv, :nv], Jdx[:, :nv, :nv])
+
+    def diff_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
+        if not self._own_diff:
+            return super().diff_into(x0, x1, out)
+        if self.configuration_euclidean:
+            np.subtract(x1, x0, out=out)
+            return
+        nq, nv = self.nq, self.nv
+        out[:nv] = pin.difference(self.pin_model, x0[:nq], x1[:nq])
+        np.subtract(x1[nq:], x0[nq:], out=out[nv:])
+
+    def integrate_into(self, x: np.ndarray, dx: np.ndarray, out: np.ndarray) -> None:
+        if not self._own_integrate:
+            return super().integrate_into(x, dx, out)
+        if self.configuration_euclidean:
+            np.add(x, dx, out=out)
+            return
+        nq, nv = self.nq, self.nv
+        out[:nq] = pin.integrate(self.pin_model, x[:nq], dx[:nv])
+        np.add(x[nq:], dx[nv:], out=out[nq:])
+
+    def dintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray, Jq: np.ndarray,
+                         Jdq: np.ndarray) -> None:
+        """The configuration blocks of :meth:`Jintegrate` (``pin.dIntegrate`` of
+        ``q ⊕ dq``): ``Jq[i]`` (nv, nv) with respect to q_i, ``Jdq[i]`` to dq_i, for the
+        points ``xs[i]`` (only their q is read) and steps ``dxs[i]`` (only dq)."""
+        nq, nv = self.nq, self.nv
+        if self.configuration_euclidean:
+            Jq[:], Jdq[:] = np.eye(nv), np.eye(nv)
+            return
+        model, dintegrate = self.pin_model, pin.dIntegrate
+        J = np.array([dintegrate(model, q, dq) for q, dq in zip(xs[:, :nq], dxs[:, :nv])])
+        Jq[:], Jdq[:] = J[:, 0], J[:, 1]
 
     def check(self, x, name: str = "x") -> np.ndarray:
         x = as_vector(x, self.nx, name)

@@ -106,6 +106,26 @@ class ResidualFramePlacement(_FrameResidual):
         J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id, pin.LOCAL)
         rdata.Rx[:, :self.state.nv] = pin.Jlog6(rdata.rMf) @ J
 
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        if type(self).calc is not ResidualFramePlacement.calc:
+            return super().calc_batch(rdatas, xs, us, r)
+        fid, act_inv, log6 = self.frame_id, self._M_ref.actInv, pin.log6
+        for rdata in rdatas:
+            rdata.rMf = act_inv(rdata.pinocchio.oMf[fid])
+        r[:] = np.array([log6(rdata.rMf).vector for rdata in rdatas])
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        if type(self).calc_diff is not ResidualFramePlacement.calc_diff:
+            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+        nv = self.state.nv
+        model, fid, jacobian, jlog6, local = (self.pin_model, self.frame_id,
+                                              pin.getFrameJacobian, pin.Jlog6, pin.LOCAL)
+        J = np.array([jacobian(model, rdata.pinocchio, fid, local) for rdata in rdatas])
+        Jlog = np.array([jlog6(rdata.rMf) for rdata in rdatas])
+        np.matmul(Jlog, J, out=Rx[:, :, :nv])
+
 
 class ResidualFrameTranslation(_FrameResidual):
     """r = p_f - p_ref (3, world frame); Rx = [linear rows of the LOCAL_WORLD_ALIGNED J, 0]."""
@@ -132,6 +152,24 @@ class ResidualFrameTranslation(_FrameResidual):
         J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id,
                                  pin.LOCAL_WORLD_ALIGNED)
         rdata.Rx[:, :self.state.nv] = J[:3]
+
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        if type(self).calc is not ResidualFrameTranslation.calc:
+            return super().calc_batch(rdatas, xs, us, r)
+        fid = self.frame_id
+        p = np.array([rdata.pinocchio.oMf[fid].translation for rdata in rdatas])
+        np.subtract(p, self._p_ref, out=r)
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        if type(self).calc_diff is not ResidualFrameTranslation.calc_diff:
+            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+        nv = self.state.nv
+        model, fid, jacobian, lwa = (self.pin_model, self.frame_id, pin.getFrameJacobian,
+                                     pin.LOCAL_WORLD_ALIGNED)
+        J = np.array([jacobian(model, rdata.pinocchio, fid, lwa) for rdata in rdatas])
+        Rx[:, :, :nv] = J[:, :3]
 
 
 class ResidualFrameRotation(_FrameResidual):
@@ -164,6 +202,17 @@ class ResidualFrameRotation(_FrameResidual):
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
         J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id, pin.LOCAL)
         rdata.Rx[:, :self.state.nv] = pin.Jlog3(rdata.rRf) @ J[3:]
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        if type(self).calc_diff is not ResidualFrameRotation.calc_diff:
+            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+        nv = self.state.nv
+        model, fid, jacobian, jlog3, local = (self.pin_model, self.frame_id,
+                                              pin.getFrameJacobian, pin.Jlog3, pin.LOCAL)
+        J = np.array([jacobian(model, rdata.pinocchio, fid, local) for rdata in rdatas])
+        Jlog = np.array([jlog3(rdata.rRf) for rdata in rdatas])
+        np.matmul(Jlog, J[:, 3:], out=Rx[:, :, :nv])
 
 
 class ResidualFrameVelocity(_FrameResidual):

@@ -85,6 +85,29 @@ class Residual:
         """Fill ``rdata.Rx`` and ``rdata.Ru`` (after :meth:`calc` at the same point)."""
         raise NotImplementedError
 
+    # -- a run of nodes at once ------------------------------------------------------------
+
+    #: True when Rx and Ru never change after create_data (calc_diff writes nothing).
+    constant_jacobians = False
+
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        """:meth:`calc` on n nodes: ``xs`` (n, nx), ``us`` (n, nu) or None (terminal
+        nodes), ``r`` (n, nr) receives the residuals. A CostSum binds each node's
+        ``rdatas[i].r`` to ``r[i]``; this default calls :meth:`calc` per node."""
+        for i, rdata in enumerate(rdatas):
+            self.calc(rdata, xs[i], None if us is None else us[i])
+            r[i] = rdata.r  # a no-op copy when rdata.r is a view of r[i]
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        """:meth:`calc_diff` on n nodes into ``Rx`` (n, nr, ndx) and ``Ru`` (n, nr, nu)
+        (of which the nodes' Rx and Ru are views); this default calls it per node."""
+        for i, rdata in enumerate(rdatas):
+            self.calc_diff(rdata, xs[i], None if us is None else us[i])
+            Rx[i] = rdata.Rx
+            Ru[i] = rdata.Ru
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(nr={self.nr}, nu={self.nu})"
 
@@ -118,6 +141,12 @@ class ResidualState(Residual):
         # State.Jdiff returns both Jacobians; for a plain StateMultibody only the q block of the
         # second one varies, and pin.dDifference can give it alone at a third of the cost.
         self._multibody = type(state) is StateMultibody
+        # On a Euclidean state x ⊖ x_ref = x - x_ref: Rx = I, written once by create_data.
+        self._euclidean = state.euclidean
+
+    @property
+    def constant_jacobians(self) -> bool:
+        return self._euclidean and type(self).calc_diff is ResidualState.calc_diff
 
     @property
     def x_ref(self) -> np.ndarray:
@@ -130,21 +159,42 @@ class ResidualState(Residual):
 
     def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
         rdata = ResidualData(self, pin_data)
-        if self._multibody:
+        if self._euclidean:
+            rdata.Rx[:] = np.eye(self.state.ndx)
+        elif self._multibody:
             nv = self.state.nv
             rdata.Rx[nv:, nv:] = np.eye(nv)
         return rdata
 
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        rdata.r[:] = self.state.diff(self._x_ref, x)
+        self.state.diff_into(self._x_ref, x, rdata.r)  # = state.diff(x_ref, x), in place
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        if self._euclidean:
+            return  # Rx = I was written by create_data
         if self._multibody:
             nq, nv = self.state.nq, self.state.nv
             rdata.Rx[:nv, :nv] = pin.dDifference(self.state.pin_model, self._x_ref[:nq],
                                                  x[:nq], pin.ARG1)
         else:
             rdata.Rx[:] = self.state.Jdiff(self._x_ref, x)[1]
+
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        if type(self).calc is not ResidualState.calc:
+            return super().calc_batch(rdatas, xs, us, r)
+        self.state.diff_batch(self._x_ref, xs, r)
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        if type(self).calc_diff is not ResidualState.calc_diff or not self._multibody:
+            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+        if self._euclidean:
+            return
+        nq, nv = self.state.nq, self.state.nv
+        model, q_ref, ddifference, arg1 = self.state.pin_model, self._x_ref[:nq], \
+            pin.dDifference, pin.ARG1
+        Rx[:, :nv, :nv] = np.array([ddifference(model, q_ref, q, arg1) for q in xs[:, :nq]])
 
 
 class ResidualControl(Residual):
@@ -175,3 +225,20 @@ class ResidualControl(Residual):
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
         require_u(self, u)
         # Rx = 0 and Ru = I were written by create_data.
+
+    @property
+    def constant_jacobians(self) -> bool:
+        return type(self).calc_diff is ResidualControl.calc_diff
+
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        if type(self).calc is not ResidualControl.calc:
+            return super().calc_batch(rdatas, xs, us, r)
+        require_u(self, us)
+        np.subtract(us, self._u_ref, out=r)
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        if type(self).calc_diff is not ResidualControl.calc_diff:
+            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+        require_u(self, us)
