@@ -193,7 +193,8 @@ class StateMultibody(State):
         self._upper = np.where(np.isfinite(pin_model.upperPositionLimit),
                                pin_model.upperPositionLimit, np.pi)
         # Joints whose limits are absurdly wide (free flyers, continuous joints) draw in [-pi, pi].
-        wide = (self._upper - self._lower) > 1e3
+        with np.errstate(over="ignore"):  # limits of +-DBL_MAX overflow the difference
+            wide = (self._upper - self._lower) > 1e3
         self._lower[wide], self._upper[wide] = -np.pi, np.pi
         #: True when every joint's configuration is a vector space (nq = nv for each joint:
         #: revolute, prismatic, ...), so that pin.integrate is q + dq, pin.difference is

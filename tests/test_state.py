@@ -76,3 +76,16 @@ def test_multibody_state_checks_its_manifold():
         dk.StateMultibody("hector")
     with pytest.raises(ValueError, match="n:"):
         dk.StateVector(0)
+
+
+def test_unbounded_joint_limits_raise_no_warning():
+    """Limits of +-DBL_MAX (Pinocchio's sample humanoid) must not overflow in rand's setup."""
+    import warnings
+
+    import pinocchio as pin
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        state = dk.StateMultibody(pin.buildSampleModelHumanoid())
+    x = state.rand(np.random.default_rng(0))
+    assert np.isfinite(x).all() and state.check(x).shape == (state.nx,)

@@ -535,8 +535,8 @@ def solve(
     """Solve ``problem`` with one of Crocoddyl's DDP-family solvers.
 
     ``solver`` is one of "fddp", "ddp", "boxfddp", "boxddp"; ``th_stop``
-    overrides the solver's default tolerance (Crocoddyl 3.2.1: 1e-9 for all
-    four).  Returns a dict with ``solver``, ``converged``, ``iterations``
+    overrides the solver's default tolerance (Crocoddyl 3.2.1: 1e-9 for FDDP and
+    DDP, 5e-5 for BoxFDDP and BoxDDP).  Returns a dict with ``solver``, ``converged``, ``iterations``
     (passes run, i.e. ``solver.iter + 1`` when it stopped inside its loop),
     ``crocoddyl_iter`` (the raw ``solver.iter``), ``cost``, ``stop``, ``xs``, ``us``,
     ``solve_time`` (s, wall clock around ``solve``), ``time_per_iteration``,
