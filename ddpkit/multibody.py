@@ -35,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ddpkit._slots import ScalarSlot
 from ddpkit._checks import as_bounds, as_vector
 from ddpkit.actuation import ActuationFull, ActuationModel, LinearActuation
 from ddpkit.state import State, StateMultibody, bind_rows
@@ -59,13 +60,7 @@ class DifferentialActionData:
         self.Lxu = np.zeros((ndx, nu))
         self.Luu = np.zeros((nu, nu))
 
-    @property
-    def cost(self) -> float:
-        return float(self._cost[0])
-
-    @cost.setter
-    def cost(self, value: float) -> None:
-        self._cost[0] = value
+    cost = ScalarSlot()
 
 
 #: The arrays of a DifferentialActionData that a batch stacks, with their shapes.

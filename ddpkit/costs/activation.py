@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ddpkit._slots import ScalarSlot
 from ddpkit._checks import as_vector
 from ddpkit.costs.residual import check_count
 
@@ -25,13 +26,7 @@ class ActivationData:
         self.Ar = np.zeros(activation.nr)
         self.Arr = np.zeros((activation.nr, activation.nr))
 
-    @property
-    def a(self) -> float:
-        return float(self._a[0])
-
-    @a.setter
-    def a(self, value: float) -> None:
-        self._a[0] = value
+    a = ScalarSlot()
 
 
 class Activation:

@@ -17,6 +17,7 @@ from types import MappingProxyType
 import numpy as np
 import pinocchio as pin
 
+from ddpkit._slots import ScalarSlot
 from ddpkit.costs.activation import Activation, ActivationData, ActivationQuad
 from ddpkit.costs.residual import KINEMATICS, Residual, ResidualData, check_count, check_state
 from ddpkit.state import State, bind_rows
@@ -59,13 +60,7 @@ class CostTermData:
         self.activation: ActivationData = term.activation.create_data()
         self._cost = np.zeros(1)
 
-    @property
-    def cost(self) -> float:
-        return float(self._cost[0])
-
-    @cost.setter
-    def cost(self, value: float) -> None:
-        self._cost[0] = value
+    cost = ScalarSlot()
 
 
 class CostSumData:
@@ -93,13 +88,7 @@ class CostSumData:
         self.r, self.Ar, self.w = np.zeros(0), np.zeros(0), np.zeros(0)
         self.Rx, self.Ru, self.Arr = np.zeros((0, ndx)), np.zeros((0, nu)), np.zeros((0, 0))
 
-    @property
-    def cost(self) -> float:
-        return float(self._cost[0])
-
-    @cost.setter
-    def cost(self, value: float) -> None:
-        self._cost[0] = value
+    cost = ScalarSlot()
 
 
 class CostSumBatch:
