@@ -52,6 +52,12 @@ def _parser() -> argparse.ArgumentParser:
     solve.add_argument("--plot", metavar="FILE", help="write the convergence plot (PNG)")
     solve.add_argument("--json", metavar="FILE",
                        help="write xs, us, K, k, cost, status and the history as JSON")
+    solve.add_argument("--tol-grad", type=float, default=None, metavar="TOL",
+                       help="stop when ||Qu||_inf <= TOL (default: the solver's, 1e-6)")
+    solve.add_argument("--init-us", choices=["default", "quasi-static"], default="default",
+                       help="initial controls: BENCHMARKS.md's (default) or the quasi-static "
+                            "ones at every node (Panda, quadrotor: hover thrust, better for "
+                            "single shooting)")
     solve.add_argument("--quiet", action="store_true", help="no iteration table")
     demo = sub.add_parser("demo", help="solve the cart-pole swing-up and check it in "
                                        "closed loop (the README's demo)")
@@ -85,10 +91,15 @@ def _solve(args) -> int:
 
     if args.maxiter < 1:
         return _error("solve", "--maxiter must be a positive integer")
-    solver_class = {"ilqr": dk.ILQR, "ddp": dk.DDP, "fddp": dk.FDDP, "boxddp": dk.BoxDDP,
-                    "boxfddp": dk.BoxFDDP}[args.solver]
+    solver_class = getattr(dk, {"ilqr": "ILQR", "ddp": "DDP", "fddp": "FDDP",
+                                "boxddp": "BoxDDP", "boxfddp": "BoxFDDP"}[args.solver])
     problem, xs0, us0 = build_problem(args.problem, bounded=solver_class.box)
-    solver = solver_class(problem)
+    if args.init_us == "quasi-static":
+        if not hasattr(problem, "quasi_static"):
+            return _error("solve", f"--init-us quasi-static: {args.problem} has none")
+        us0 = np.tile(problem.quasi_static, (problem.N, 1))
+    options = {} if args.tol_grad is None else {"tol_grad": args.tol_grad}
+    solver = solver_class(problem, **options)
     result = solver.solve(xs0, us0, maxiter=args.maxiter, verbose=not args.quiet)
     _report(args, problem, result)
     if args.json:
@@ -106,6 +117,10 @@ def _solve(args) -> int:
             print(f"  animation written to {args.html}")
         if args.viz:
             viz.show(problem, result.xs)
+            try:  # the server ends with the process: keep it up while the user watches
+                input("The animation loops in the viewer; Enter quits: ")
+            except (EOFError, KeyboardInterrupt):
+                pass
     return 0 if result.converged else 1
 
 

@@ -3,12 +3,13 @@
     python scripts/panda_reaching.py [--solver {boxddp,boxfddp,ddp,fddp,ilqr}]
                                      [--maxiter 500] [--tol-grad 1e-8] [--viz] [--html FILE]
 
-The box solvers get the bounds |u| <= effortLimit.
+The same as ``ddpkit solve panda`` with a tighter default tolerance (1e-8) and 500
+iterations; the box solvers get the bounds |u| <= effortLimit.
 """
+
+import sys
 
 from _solve_demo import main
 
-from ddpkit.problems import panda_reaching
-
 if __name__ == "__main__":
-    main(panda_reaching, "Panda reaching")
+    sys.exit(main("panda", sys.argv[1:]))

@@ -81,3 +81,12 @@ def test_bench_runs_and_reports_the_targets(capsys):
     out = capsys.readouterr().out
     assert "time/iteration [ms]" in out and "same final cost" in out
     assert "cart-pole FDDP time/iteration, ddpkit/Crocoddyl C++ URDF" in out
+
+
+def test_solve_options_tolerance_and_quasi_static_guess(capsys):
+    """ILQR on the quadrotor from hover thrust reaches the benchmark's optimum."""
+    assert main(["solve", "quadrotor", "--solver", "ilqr", "--init-us", "quasi-static",
+                 "--tol-grad", "1e-8", "--quiet"]) == 0
+    assert "cost 0.0052086" in capsys.readouterr().out
+    assert main(["solve", "cartpole", "--init-us", "quasi-static"]) == 2
+    assert "has none" in capsys.readouterr().err
