@@ -29,6 +29,7 @@ import pinocchio as pin  # noqa: E402
 
 import ddpkit as dk  # noqa: E402
 from ddpkit.mpc import MPC  # noqa: E402
+from ddpkit.simulation import simulate_closed_loop  # noqa: E402
 
 SOLVERS = {"ilqr": dk.ILQR, "ddp": dk.DDP, "fddp": dk.FDDP, "boxddp": dk.BoxDDP,
            "boxfddp": dk.BoxFDDP}
@@ -49,30 +50,6 @@ def gust(force_world: np.ndarray, start: int, length: int, dt: float, mass: floa
         return dx.copy()
 
     return disturbance
-
-
-def closed_loop(mpc: MPC, x0: np.ndarray, steps: int, rti: bool, disturbance):
-    """The closed loop on the exact model (the horizon's running model, its own data):
-    states (steps+1, nx), per-step stats and feedback latencies (s). Like
-    ddpkit.simulation.simulate_closed_loop without its task cost (which evaluates the
-    terminal model with the running model's data: it raises on this problem)."""
-    problem = mpc.problem
-    plant = problem.running_models[0]
-    data = plant.create_data()
-    xs = np.empty((steps + 1, problem.nx))
-    xs[0] = x0
-    stats, latencies = [], []
-    for t in range(steps):
-        if rti:
-            mpc.prepare()
-            u = mpc.feedback(xs[t])
-            latencies.append(mpc.feedback_latency)
-        else:
-            u = mpc.step(xs[t])
-        stats.append(mpc.last_stats)
-        plant.calc(data, xs[t], u)
-        xs[t + 1] = problem.state.integrate(data.xnext, disturbance(t, data.xnext))
-    return xs, stats, np.array(latencies)
 
 
 def main(argv=None) -> None:
@@ -107,8 +84,10 @@ def main(argv=None) -> None:
     first = mpc.solver.solve([x0] * (N + 1), [problem.quasi_static] * N, maxiter=100)
     mpc.reset(first.xs, first.us)  # start from the converged hover
     force = np.array([0.0, args.force, 0.0])
-    xs, stats, latencies = closed_loop(mpc, x0, args.steps, args.rti,
-                                       gust(force, args.gust_start, args.gust_steps, dt, mass))
+    run = simulate_closed_loop(mpc, problem.running_models[0], x0, args.steps, rti=args.rti,
+                               disturbance=gust(force, args.gust_start, args.gust_steps, dt,
+                                                mass), progress=False)
+    xs, stats, latencies = run.xs, run.stats, run.latencies
     position = xs[:, :3] - np.array(TARGET)
     error = 1e3 * np.linalg.norm(position, axis=1)
     times = 1e3 * np.array([s.time for s in stats])
