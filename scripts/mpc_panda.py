@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 import ddpkit as dk  # noqa: E402
 from ddpkit.mpc import MPC  # noqa: E402
 from ddpkit.problems import frame_position  # noqa: E402
+from ddpkit.simulation import simulate_closed_loop  # noqa: E402
 
 SOLVERS = {"ilqr": dk.ILQR, "ddp": dk.DDP, "fddp": dk.FDDP, "boxddp": dk.BoxDDP,
            "boxfddp": dk.BoxFDDP}
@@ -65,28 +66,14 @@ def main(argv=None) -> None:
     mpc = MPC(problem, SOLVERS[args.solver], maxiter=args.maxiter)
     first = mpc.solver.solve(maxiter=100)  # start from a converged plan to the first target
     mpc.reset(first.xs, first.us)
-    plant = problem.running_models[0]  # the exact model (its own data)
-    data = plant.create_data()
-    x = problem.x0.copy()
-    errors, hand, targets, times, latencies, iterations = [], [], [], [], [], []
-    for t in range(args.steps):
-        target = circle(t * dt, args.period)
-        set_target(problem, circle(t * dt + args.lead, args.period))
-        if args.rti:
-            mpc.prepare()
-            u = mpc.feedback(x)
-            latencies.append(mpc.feedback_latency)
-        else:
-            u = mpc.step(x)
-        times.append(mpc.last_stats.time)
-        iterations.append(mpc.last_stats.iterations)
-        p = frame_position(problem, x)
-        hand.append(p)
-        targets.append(target)
-        errors.append(np.linalg.norm(p - target))
-        plant.calc(data, x, u)
-        x = data.xnext.copy()
-    errors, times = 1e3 * np.array(errors), 1e3 * np.array(times)
+    run = simulate_closed_loop(
+        mpc, problem.running_models[0], problem.x0, args.steps, rti=args.rti, progress=False,
+        before_step=lambda t, mpc: set_target(problem, circle(t * dt + args.lead, args.period)))
+    targets = np.array([circle(t * dt, args.period) for t in range(args.steps)])
+    hand = np.array([frame_position(problem, x) for x in run.xs[:-1]])
+    errors = np.linalg.norm(hand - targets, axis=1)
+    times, iterations, latencies = run.solve_times, run.iterations, run.latencies
+    errors, times = 1e3 * errors, 1e3 * times
 
     mode = "RTI (1 iteration, prepare/feedback)" if args.rti else f"maxiter {args.maxiter}"
     per_step = "per step (preparation)" if args.rti else "per step"
