@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from ddpkit.state import State, StateMultibody
 
@@ -82,6 +83,23 @@ class ActuationModel:
             self.calc_diff(data, xs[i], us[i])
 
 
+@njit(cache=True, error_model="numpy", nogil=True)
+def linear_torque(S, u, tau):
+    """tau = S u, each entry summed over u in order: the one product of every path (per
+    node, batched, the compiled forward pass), so that they agree to the last bit."""
+    for r in range(S.shape[0]):
+        s = 0.0
+        for c in range(S.shape[1]):
+            s += S[r, c] * u[c]
+        tau[r] = s
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _linear_torques(S, us, taus):
+    for i in range(us.shape[0]):
+        linear_torque(S, us[i], taus[i])
+
+
 class LinearActuation(ActuationModel):
     """Constant linear actuation ``tau = S u`` with a fixed (nv, nu) matrix S.
 
@@ -105,7 +123,7 @@ class LinearActuation(ActuationModel):
         return data
 
     def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
-        np.dot(self.S, u, out=data.tau)
+        linear_torque(self.S, u, data.tau)
 
     def calc_diff(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
         pass  # dtau_du = S and dtau_dx = 0 were written by create_data
@@ -119,9 +137,7 @@ class LinearActuation(ActuationModel):
                    us: np.ndarray) -> None:
         if type(self).calc is not LinearActuation.calc:
             return super().calc_batch(datas, taus, xs, us)
-        S = self.S
-        for u, tau in zip(us, taus):  # np.dot node by node: the per-node path's rounding
-            np.dot(S, u, out=tau)
+        _linear_torques(self.S, us, taus)
 
     def calc_diff_batch(self, datas: list, xs: np.ndarray, us: np.ndarray) -> None:
         if type(self).calc_diff is not LinearActuation.calc_diff:

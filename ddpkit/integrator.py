@@ -28,7 +28,9 @@ import pinocchio as pin
 from numba import njit
 
 from ddpkit.action import ActionBatch, ActionData, ActionModel
-from ddpkit.multibody import DifferentialActionData, DifferentialActionModel
+from ddpkit.actuation import linear_torque
+from ddpkit.multibody import (DifferentialActionData, DifferentialActionModel,
+                              affine_acceleration)
 from ddpkit.state import StateMultibody, bind_rows
 
 #: RK4 stage times as fractions of dt, and the weights of the stage slopes.
@@ -213,66 +215,67 @@ class _Euler(IntegratedActionModel):
                       bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
         """The forward pass over this run of nodes (see ActionModel.rollout_batch).
 
-        The sequential loop makes, per node, one compiled call for the control
-        ``u = us + alpha k + K (x ⊖ xs)``, the Pinocchio calls of the node's dynamics and
-        the kinematics of its costs, and one compiled call for the Euler step (Pinocchio's
-        integrate and difference on a configuration Lie group); the costs of all nodes
-        follow at once. The policy's product K (x ⊖ xs) is summed in order, so u may differ
-        from the per-node path's BLAS product in the last bit.
+        When the differential model offers the control-affine form M a = S u - b of its
+        nodes (``rollout_plan``), the sequential loop makes per node the Pinocchio calls of
+        its dynamics and kinematics (``plan.kinematics``) and one compiled call for the
+        control ``u = us + alpha k + K (x ⊖ xs)``, the acceleration and the Euler step;
+        on a configuration Lie group Pinocchio's difference and integrate do the
+        configuration's part. The costs of all nodes follow at once. The policy's
+        product K (x ⊖ xs) is summed in order, so u may differ from the per-node path's
+        BLAS product in the last bit.
         """
         diff, state = self.differential, self.state
-        step = None
-        if (type(self).calc is _Euler.calc and hasattr(diff, "rollout_step")
+        plan = None
+        if (type(self).calc is _Euler.calc and hasattr(diff, "rollout_plan")
                 and isinstance(state, StateMultibody) and state._own("diff", "integrate")):
             scratch = self._batch_scratch(batch)
-            step = diff.rollout_step(scratch.diff)
-        if step is None:
+            plan = diff.rollout_plan(scratch.diff)
+        if plan is None:
             return super().rollout_batch(batch, xs, us, k, K, alpha, xs_out, us_out, gaps,
                                          bounds)
         n, nq, nv = us.shape[0], state.nq, self.nv
-        euclidean = state.configuration_euclidean
-        model, difference, integrate = state.pin_model, pin.difference, pin.integrate
-        A, dxs, xnext = scratch.diff.xout, scratch.dx, batch.xnext
+        if n == 0:
+            return True
         base = us + alpha * k  # u_i = (us_i + alpha k_i) + K_i (x_i ⊖ xs_i)
         closing = gaps is not None
         shift = (alpha - 1.0) * gaps if closing else _EMPTY2
-        lb, ub = (_EMPTY2, _EMPTY2) if bounds is None else bounds
-        clamp = bounds is not None
+        box = _EMPTY3 if bounds is None else np.stack(bounds)
+        flags = np.array([self._dt, self.semi_implicit, bounds is not None, closing])
         d = np.zeros(state.ndx)
-        dt, semi = self._dt, self.semi_implicit
-        if n == 0:
-            return True
-        if euclidean:  # one compiled call per node: node i's step, node i + 1's control
-            if not _policy(0, xs_out, xs, d, 0, K, base, us_out, lb, ub, clamp):
-                return False
+        node, kinematics, Ms, bs = _affine_node, plan.kinematics, plan.M, plan.b
+        S, arm, taus, Ls, A = plan.S, plan.armature, plan.tau, list(plan.chol), plan.acceleration
+        dxs, xnext = scratch.dx, batch.xnext
+        if state.configuration_euclidean:
+            qs_out, vs_out = list(xs_out[:n, :nq]), list(xs_out[:n, nq:])
             for i in range(n):
-                a = step(i, xs_out[i], us_out[i])
-                if not _step_and_policy(i, a, xs_out, A, dxs, xnext, dt, semi, shift, closing,
-                                        xs, d, K, base, us_out, lb, ub, clamp):
+                kinematics(i, qs_out[i], vs_out[i])
+                if not node(i, Ms[i], bs[i], _EMPTY1, _EMPTY1, _EMPTY1, S, arm, Ls[i], taus,
+                            xs_out, xs, d, K, base, us_out, box, A, dxs, xnext, shift, flags):
                     return False
         else:  # Pinocchio's difference and integrate on q
-            # xs may be xs_out itself (a rollout without feedback): read xs_q[i] only after
-            # xs_out[i] is written.
-            xs_q, out_q, dx_q = list(xs[:n, :nq]), list(xs_out[:n + 1, :nq]), list(dxs[:, :nv])
+            model, difference, integrate = state.pin_model, pin.difference, pin.integrate
+            # xs may be xs_out itself (a rollout without feedback): then q ⊖ qs = 0
+            aliased = np.shares_memory(xs, xs_out)
+            xs_q, vs_out, dx_q = list(xs[:n, :nq]), list(xs_out[:n, nq:]), list(dxs[:, :nv])
             shift_q = list(shift[:, :nv]) if closing else None
-            q_next = q_out = out_q[0]
+            zero = np.zeros(nv)
+            q = xs_out[0, :nq].copy()
+            q_next = _EMPTY1
             for i in range(n):
-                dq = difference(model, xs_q[i], q_out)
-                # stores node i - 1's f(x, u) configuration, then node i's control
-                if not _lie_policy(i, q_next, dq, xs_out, xnext, xs, d, K, base, us_out, lb, ub,
-                                   clamp):
+                dq = zero if aliased else difference(model, xs_q[i], q)
+                kinematics(i, q, vs_out[i])
+                # stores q into xs_out[i] and node i - 1's f(x, u) configuration
+                if not node(i, Ms[i], bs[i], q, q_next, dq, S, arm, Ls[i], taus, xs_out, xs,
+                            d, K, base, us_out, box, A, dxs, xnext, shift, flags):
                     return False
-                x = xs_out[i]
-                a = step(i, x, us_out[i])
-                _euler_step(i, a, xs_out, A, dxs, xnext, dt, semi, False, shift, closing)
-                q_next = integrate(model, x[:nq], dx_q[i])
-                q_out = out_q[i + 1]
-                q_out[:] = integrate(model, q_next, shift_q[i]) if closing else q_next
+                q_next = integrate(model, q, dx_q[i])
+                q = integrate(model, q_next, shift_q[i]) if closing else q_next
             xnext[n - 1, :nq] = q_next
-            if not np.isfinite(xs_out[n]).all():
-                return False
-        diff.rollout_finish(scratch.diff, step, xs_out[:n], us_out)
-        np.multiply(scratch.diff.cost, dt, out=batch.cost)
+            xs_out[n, :nq] = q
+        if not np.isfinite(xs_out[n]).all():
+            return False
+        plan.finish(xs_out[:n], us_out)
+        np.multiply(scratch.diff.cost, self._dt, out=batch.cost)
         for data, cost in zip(batch.datas, batch.cost.tolist()):
             data.cost = cost
         return True
@@ -334,7 +337,7 @@ class _Euler(IntegratedActionModel):
             np.matmul(Jdx, Du, out=Fu)
 
 
-_EMPTY2 = np.zeros((0, 0))
+_EMPTY1, _EMPTY2, _EMPTY3 = np.zeros(0), np.zeros((0, 0)), np.zeros((2, 0, 0))
 
 
 @njit(cache=True, error_model="numpy")
@@ -360,20 +363,6 @@ def _policy(i, xs_out, xs, d, d_start, K, base, us_out, lb, ub, clamp):
             u = min(max(u, lb[i, r]), ub[i, r])
         us_out[i, r] = u
     return True
-
-
-@njit(cache=True, error_model="numpy")
-def _lie_policy(i, q_next, dq, xs_out, xnext, xs, d, K, base, us_out, lb, ub, clamp):
-    """On a configuration Lie group: store node i - 1's f(x, u) configuration q_next (from
-    Pinocchio's integrate) into xnext[i - 1], then _policy of node i with dq = q_i ⊖ qs_i
-    (Pinocchio's difference) as the first part of d."""
-    nv = dq.shape[0]
-    if i > 0:
-        for j in range(q_next.shape[0]):
-            xnext[i - 1, j] = q_next[j]
-    for j in range(nv):
-        d[j] = dq[j]
-    return _policy(i, xs_out, xs, d, nv, K, base, us_out, lb, ub, clamp)
 
 
 @njit(cache=True, error_model="numpy")
@@ -403,16 +392,33 @@ def _euler_step(i, a, xs_out, A, dxs, xnext, dt, semi_implicit, euclidean, shift
 
 
 @njit(cache=True, error_model="numpy")
-def _step_and_policy(i, a, xs_out, A, dxs, xnext, dt, semi_implicit, shift, closing, xs, d, K,
-                     base, us_out, lb, ub, clamp):
-    """On a Euclidean state: _euler_step of node i, then _policy of node i + 1 (if any);
-    False when the new state is not finite."""
-    _euler_step(i, a, xs_out, A, dxs, xnext, dt, semi_implicit, True, shift, closing)
-    if i + 1 < us_out.shape[0]:
-        return _policy(i + 1, xs_out, xs, d, 0, K, base, us_out, lb, ub, clamp)
-    for j in range(xs_out.shape[1]):  # the last state, which no control reads
-        if not np.isfinite(xs_out[i + 1, j]):
-            return False
+def _affine_node(i, M, b, q, q_prev, dq, S, armature, L, taus, xs_out, xs, d, K, base, us_out,
+                 box, A, dxs, xnext, shift, flags):
+    """Node i of the forward pass on control-affine dynamics M a = S u - b (M, b at x_i):
+    the control u_i (_policy), tau_i = S u_i into taus[i], a_i = (M + diag(armature))^-1
+    (tau_i - b) into A[i] (its factor into L) and the Euler step (_euler_step).
+    flags = (dt, semi_implicit, clamp, closing); box = (lower, upper) bounds when clamping.
+    On a configuration Lie group (dq not empty) q is x_i's configuration, stored here
+    into xs_out[i] (Pinocchio's integrate made it), q_prev node i - 1's f(x, u)
+    configuration, stored into xnext[i - 1], and d starts with dq = q ⊖ qs_i. Returns
+    False when x_i is not finite or M + diag(armature) not positive definite."""
+    nv = A.shape[1]
+    dt, semi_implicit, clamp, closing = flags[0], flags[1] != 0, flags[2] != 0, flags[3] != 0
+    euclidean = dq.shape[0] == 0
+    if not euclidean:
+        for j in range(q.shape[0]):
+            xs_out[i, j] = q[j]
+            if i > 0:
+                xnext[i - 1, j] = q_prev[j]
+        for j in range(nv):
+            d[j] = dq[j]
+    if not _policy(i, xs_out, xs, d, 0 if euclidean else nv, K, base, us_out, box[0], box[1],
+                   clamp):
+        return False
+    linear_torque(S, us_out[i], taus[i])
+    if not affine_acceleration(M, b, taus[i], armature, L, A[i]):
+        return False
+    _euler_step(i, A[i], xs_out, A, dxs, xnext, dt, semi_implicit, euclidean, shift, closing)
     return True
 
 

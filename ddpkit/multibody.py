@@ -5,10 +5,19 @@ its Jacobians ``Fx = da/dx`` (nv, ndx) and ``Fu = da/du`` (nv, nu), and a cost w
 derivatives. An integrator (:mod:`ddpkit.integrator`) turns it into a discrete-time
 :class:`~ddpkit.action.ActionModel`.
 
-:class:`FreeFwdDynamics` is the free forward dynamics of a Pinocchio model,
-``M(q) a + b(q, v) = tau(x, u)``, with Pinocchio's analytic derivatives. One node calls
-Pinocchio once for everything it and its cost terms need (the kinematics contract below),
-and the cost terms read the results from the node's shared ``pinocchio.Data``.
+the free forward dynamics of a Pinocchio model,
+``(M(q) + diag(armature)) a = tau(x, u) - b(q, v)``. Its acceleration comes from
+Pinocchio's CRBA (``M``) and non-linear effects (``b``, with the kinematics), solved by a
+compiled Cholesky factorisation (:func:`affine_acceleration`); its derivatives from
+Pinocchio's analytic ``computeABADerivatives`` (or, with armature, the RNEA derivatives).
+Why not ``pin.aba``: Pinocchio's Python bindings of aba, computeABADerivatives, the
+cholesky module and a few others copy the whole ``pinocchio.Model`` on every call (a
+check for mimic joints, ``bindings/python/utils/model-checker.hpp``), 2 to 16 us for the
+robots here, more than the algorithm itself; ``crba`` and ``nonLinearEffects`` do not, and
+CRBA + NLE + Cholesky costs about half of ``pin.aba`` from Python (Panda 3.3 against
+6.5 us). The two agree to rounding (1e-14 relative). One node's Pinocchio calls also give
+everything its cost terms need (the kinematics contract below), and the cost terms read
+the results from the node's shared ``pinocchio.Data``.
 
 Kinematics contract with the cost terms (``costs.needs`` is a subset of
 {"frames", "jacobians", "velocity_derivatives", "com"}). Before ``costs.calc`` the data
@@ -24,17 +33,21 @@ nothing more is called for those needs (tests/test_multibody.py checks it).
 
 A run of running nodes sharing one model is evaluated by :meth:`FreeFwdDynamics.calc_batch`
 and :meth:`FreeFwdDynamics.calc_diff_batch` on a :class:`FreeFwdDynamicsBatch`: the same
-Pinocchio calls node by node (``aba`` and the frame placements, ``computeABADerivatives``),
-collected into stacks (n, ...), the actuation chain ``Fu = Minv S`` as one batched product
-(a copy for the identity) and the costs by :meth:`ddpkit.costs.CostSum.calc_diff_batch`.
-The nodes' own data are views into those stacks.
+Pinocchio calls node by node, the accelerations of all nodes in one compiled call, the
+actuation chain ``Fu = Minv S`` as one batched product (a copy for the identity) and the
+costs by :meth:`ddpkit.costs.CostSum.calc_diff_batch`. The nodes' own data are views into
+those stacks. For the forward pass, :meth:`FreeFwdDynamics.rollout_plan` gives an
+integrator the control-affine form ``M a = S u - b`` node by node (:class:`AffineRollout`),
+so that one compiled call per node computes the control, the acceleration and the step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
+from ddpkit._dense import cho_solve_inplace, cholesky
 from ddpkit._slots import ScalarSlot
 from ddpkit._checks import as_bounds, as_vector
 from ddpkit.actuation import ActuationFull, ActuationModel, LinearActuation
@@ -160,7 +173,8 @@ class DifferentialActionModel:
 
 class FreeFwdDynamicsData(DifferentialActionData):
     """Data of :class:`FreeFwdDynamics`: the node's ``pinocchio`` data (shared with the
-    cost terms), ``actuation`` data and ``costs`` data (None without costs)."""
+    cost terms), ``actuation`` data, ``costs`` data (None without costs) and ``chol``, the
+    Cholesky factor of M + diag(armature) at the last :meth:`FreeFwdDynamics.calc`."""
 
     def __init__(self, model: "FreeFwdDynamics") -> None:
         super().__init__(model)
@@ -168,9 +182,69 @@ class FreeFwdDynamicsData(DifferentialActionData):
         self.pinocchio = model.pin_model.createData()
         self.actuation = model.actuation.create_data()
         self.costs = None if model.costs is None else model.costs.create_data(self.pinocchio)
-        self.drift = np.zeros(nv)              # tau - b(q, v), armature path
+        self.chol = np.zeros((nv, nv))
         self.dtau_dx = np.zeros((nv, ndx))     # d(tau - rnea)/dx, armature path
         self.zero_acceleration = np.zeros(nv)  # terminal nodes have no dynamics
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def affine_acceleration(M, b, tau, armature, L, a):
+    """a = (M + diag(armature))^-1 (tau - b), M symmetric positive definite (its lower
+    triangle is read), by the Cholesky factor L (nv, nv) that it leaves behind. False
+    (a unset) when M + diag(armature) is not positive definite (a non-finite state)."""
+    n = a.shape[0]
+    for r in range(n):
+        for c in range(r + 1):
+            L[r, c] = M[r, c]
+        L[r, r] += armature[r]
+    if not cholesky(L, n, L):
+        return False
+    for r in range(n):
+        a[r] = tau[r] - b[r]
+    cho_solve_inplace(L, n, a.reshape((n, 1)), 1)
+    return True
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _affine_accelerations(Ms, bs, taus, armature, Ls, accelerations):
+    """affine_acceleration on every node i of the stacks; NaN for a node that fails."""
+    for i in range(accelerations.shape[0]):
+        if not affine_acceleration(Ms[i], bs[i], taus[i], armature, Ls[i], accelerations[i]):
+            accelerations[i, :] = np.nan
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _inverse_from_factor(L, out):
+    """out = (L L')^-1."""
+    n = out.shape[0]
+    for r in range(n):
+        for c in range(n):
+            out[r, c] = 1.0 if r == c else 0.0
+    cho_solve_inplace(L, n, out, n)
+
+
+class AffineRollout:
+    """The control-affine form ``(M(q) + diag(armature)) a = S u - b(q, v)`` of a run of
+    nodes, for an integrator's forward pass (:meth:`FreeFwdDynamics.rollout_plan`).
+
+    ``kinematics(i, q, v)`` makes node i's Pinocchio calls at (q, v): it fills ``M[i]``
+    (nv, nv) and ``b[i]`` (nv), views into the node's pinocchio data, and the kinematics
+    that its costs read. The integrator then computes, compiled, ``tau[i] = S u_i`` and
+    ``a_i`` by :func:`affine_acceleration` (its factor into ``chol[i]``), and finally calls
+    :meth:`finish` for the costs of all nodes.
+    """
+
+    def __init__(self, model: "FreeFwdDynamics", batch: "FreeFwdDynamicsBatch") -> None:
+        self.model, self.batch = model, batch
+        self.S = np.ascontiguousarray(batch.S)
+        self.armature = model.armature
+        self.M, self.b, self.kinematics = batch.M, batch.b, batch.kinematics
+        self.tau, self.chol, self.acceleration = batch.tau, batch.chol, batch.xout
+
+    def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
+        """After the rollout through states ``xs`` (n, nx) under controls ``us`` (n, nu):
+        the costs of every node."""
+        self.model._costs_batch(self.batch, xs, us)
 
 
 class FreeFwdDynamics(DifferentialActionModel):
@@ -184,10 +258,12 @@ class FreeFwdDynamics(DifferentialActionModel):
     armature: nv non-negative rotor inertias added to the diagonal of M (None: zero).
     u_lb, u_ub: optional control bounds (default unbounded).
 
-    Without armature the acceleration is Pinocchio's ABA and its derivatives
-    ``pin.computeABADerivatives``. With armature M is built by CRBA, factorised by
-    Pinocchio's sparse Cholesky and differentiated through ``pin.computeRNEADerivatives``
-    (``da/dx = Minv (dtau/dx - d rnea/dx)``), as Crocoddyl does.
+    The acceleration solves ``(M + diag(armature)) a = tau - b`` with M from ``pin.crba``,
+    b from ``pin.nonLinearEffects`` and a compiled Cholesky factorisation (see the module
+    docstring for why not ``pin.aba``; they agree to rounding). Its derivatives are
+    ``pin.computeABADerivatives`` without armature and, with armature,
+    ``da/dx = Minv (dtau/dx - d rnea/dx)`` through ``pin.computeRNEADerivatives``, as
+    Crocoddyl does.
     """
 
     def __init__(self, state: StateMultibody, actuation: ActuationModel, costs=None,
@@ -218,12 +294,32 @@ class FreeFwdDynamics(DifferentialActionModel):
             raise ValueError(f"armature: expected non-negative values, got {arm.tolist()}")
         self._armature = arm
         self._armature.setflags(write=False)
-        # Zero armature takes the O(n) ABA path; it gives the same result.
+        # Without armature the derivatives are Pinocchio's ABA derivatives.
         self._with_armature = bool(arm.any())
-        self._diagonal = np.arange(self.nv)
 
     def create_data(self) -> FreeFwdDynamicsData:
         return FreeFwdDynamicsData(self)
+
+    def _kinematics_function(self, pdatas: list):
+        """``kinematics(i, q, v)``: node i's Pinocchio calls at (q, v) for its dynamics and
+        costs: M (crba), b and the kinematics (nonLinearEffects), the frame placements and
+        the centre of mass when the costs need them."""
+        model, costs = self.pin_model, self.costs
+        frames = costs is not None
+        com = frames and "com" in costs.needs
+        crba, nle, frame_placements = pin.crba, pin.nonLinearEffects, pin.updateFramePlacements
+        world = pin.Convention.WORLD  # M with both triangles
+
+        def kinematics(i: int, q: np.ndarray, v: np.ndarray) -> None:
+            pdata = pdatas[i]
+            crba(model, pdata, q, world)
+            nle(model, pdata, q, v)  # b, and liMi, oMi, local v as forwardKinematics
+            if frames:
+                frame_placements(model, pdata)
+            if com:
+                pin.centerOfMass(model, pdata, q, v)
+
+        return kinematics
 
     def calc(self, data: FreeFwdDynamicsData, x: np.ndarray, u: np.ndarray | None = None,
              with_cost: bool = True) -> None:
@@ -232,14 +328,11 @@ class FreeFwdDynamics(DifferentialActionModel):
         costs = self.costs if with_cost else None
         if u is not None:
             self.actuation.calc(data.actuation, x, u)
-            tau = data.actuation.tau
-            if not self._with_armature:
-                # ABA in the local convention leaves liMi and the local v of forwardKinematics
-                data.xout[:] = pin.aba(model, pdata, q, v, tau)
-                if costs is not None:
-                    pin.updateGlobalPlacements(model, pdata)
-            else:
-                self._armature_dynamics(data, pdata, q, v, tau)
+            pin.crba(model, pdata, q, pin.Convention.WORLD)
+            pin.nonLinearEffects(model, pdata, q, v)  # also the kinematics of the costs
+            if not affine_acceleration(pdata.M, pdata.nle, data.actuation.tau, self._armature,
+                                       data.chol, data.xout):
+                data.xout[:] = np.nan
         elif costs is not None:
             pin.forwardKinematics(model, pdata, q, v)
         if costs is None:
@@ -286,35 +379,17 @@ class FreeFwdDynamics(DifferentialActionModel):
         return FreeFwdDynamicsBatch(self, datas)
 
     def calc_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        """:meth:`calc` on every node: one Pinocchio call per node for the dynamics and the
-        kinematics of the costs, then the costs of all nodes together."""
+        """:meth:`calc` on every node: the Pinocchio calls node by node, then the
+        accelerations of all nodes in one compiled call and their costs together."""
         if type(self).calc is not FreeFwdDynamics.calc:  # a subclass's own calc
             return super().calc_batch(batch, xs, us)
-        model, nq, costs = self.pin_model, self.state.nq, self.costs
-        qs, vs = xs[:, :nq], xs[:, nq:]
+        nq = self.state.nq
         self.actuation.calc_batch(batch.adatas, batch.tau, xs, us)
-        frames = costs is not None
-        com = frames and "com" in costs.needs
-        if not self._with_armature:
-            aba = pin.aba
-            batch.xout[:] = [aba(model, pdata, q, v, tau)
-                             for pdata, q, v, tau in zip(batch.pdatas, qs, vs, batch.tau)]
-            if frames:
-                global_placements, frame_placements = (pin.updateGlobalPlacements,
-                                                       pin.updateFramePlacements)
-                for pdata in batch.pdatas:
-                    global_placements(model, pdata)
-                    frame_placements(model, pdata)
-            if com:
-                for pdata, q, v in zip(batch.pdatas, qs, vs):
-                    pin.centerOfMass(model, pdata, q, v)
-        else:
-            for data, pdata, q, v, tau in zip(batch.datas, batch.pdatas, qs, vs, batch.tau):
-                self._armature_dynamics(data, pdata, q, v, tau)
-                if frames:
-                    pin.updateFramePlacements(model, pdata)
-                if com:
-                    pin.centerOfMass(model, pdata, q, v)
+        kinematics = batch.kinematics
+        for i, x in enumerate(xs):
+            kinematics(i, x[:nq], x[nq:])
+        _affine_accelerations(np.array(batch.M), np.array(batch.b), batch.tau, self._armature,
+                              batch.chol, batch.xout)
         self._costs_batch(batch, xs, us)
 
     def _costs_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray, us: np.ndarray) -> None:
@@ -329,52 +404,17 @@ class FreeFwdDynamics(DifferentialActionModel):
                 costs.calc(data.costs, xs[i], us[i])
                 batch.cost[i] = data.costs.cost
 
-    def rollout_step(self, batch: FreeFwdDynamicsBatch):
-        """For a sequential rollout over the nodes of ``batch`` (a forward pass): a function
-        ``step(i, x, u)`` that returns node i's acceleration (the caller stores it in
-        ``batch.xout[i]``) and leaves in node i's pinocchio data the kinematics its costs
-        read; :meth:`rollout_finish` then evaluates the costs of all nodes at once. None
-        when this model (armature, a subclass's own calc) takes the per-node path."""
-        if self._with_armature or type(self).calc is not FreeFwdDynamics.calc:
+    def rollout_plan(self, batch: FreeFwdDynamicsBatch) -> AffineRollout | None:
+        """The control-affine form of the nodes of ``batch`` for a forward pass (an
+        :class:`AffineRollout`, made once per batch), or None when the actuation is not a
+        constant ``tau = S u`` or a subclass has its own calc (the per-node path)."""
+        if type(self).calc is not FreeFwdDynamics.calc or batch.S is None:
             return None
-        model, nq, costs = self.pin_model, self.state.nq, self.costs
-        frames = costs is not None
-        com = frames and "com" in costs.needs
-        aba, global_placements, frame_placements = (pin.aba, pin.updateGlobalPlacements,
-                                                    pin.updateFramePlacements)
-        pdatas, taus, S = batch.pdatas, batch.tau, batch.S
-        actuation, adatas = self.actuation, batch.adatas
-        identity = batch.identity and type(actuation).calc is ActuationFull.calc
-        linear = S is not None and type(actuation).calc is LinearActuation.calc
-
-        def step(i: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-            pdata = pdatas[i]
-            if identity:
-                tau = u  # batch.tau is filled by rollout_finish
-            elif linear:
-                tau = taus[i]
-                np.dot(S, u, out=tau)
-            else:
-                actuation.calc(adatas[i], x, u)
-                tau = taus[i]
-            a = aba(model, pdata, x[:nq], x[nq:], tau)  # a new array: the caller stores it
-            if frames:
-                global_placements(model, pdata)
-                frame_placements(model, pdata)
-            if com:
-                pin.centerOfMass(model, pdata, x[:nq], x[nq:])
-            return a
-
-        step.identity = identity
-        return step
-
-    def rollout_finish(self, batch: FreeFwdDynamicsBatch, step, xs: np.ndarray,
-                       us: np.ndarray) -> None:
-        """After a rollout by ``step = rollout_step(batch)`` through states ``xs`` (n, nx)
-        under controls ``us`` (n, nu): the actuation's tau and the costs of every node."""
-        if step.identity:
-            batch.tau[:] = us
-        self._costs_batch(batch, xs, us)
+        if type(self.actuation).calc not in (LinearActuation.calc, ActuationFull.calc):
+            return None
+        if batch.plan is None:
+            batch.plan = AffineRollout(self, batch)
+        return batch.plan
 
     def calc_diff_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray,
                         us: np.ndarray) -> None:
@@ -390,8 +430,8 @@ class FreeFwdDynamics(DifferentialActionModel):
         S = batch.S
         if not self._with_armature:
             derivatives, Fx, Minv = pin.computeABADerivatives, batch.Fx, batch.Minv
-            # It returns copies of data.ddq_dq, data.ddq_dv and data.Minv (symmetric),
-            # stacked here in one call: (n, 3, nv, nv).
+            # It returns views of data.ddq_dq, data.ddq_dv and data.Minv (symmetric),
+            # copied here into one stack (n, 3, nv, nv).
             result = np.array([derivatives(model, pdata, q, v, tau)
                                for pdata, q, v, tau in zip(batch.pdatas, qs, vs, batch.tau)])
             Fx[:, :, :nv] = result[:, 0]
@@ -424,29 +464,20 @@ class FreeFwdDynamics(DifferentialActionModel):
             data.Lx[:], data.Lu[:] = cdata.Lx, cdata.Lu
             data.Lxx[:], data.Lxu[:], data.Luu[:] = cdata.Lxx, cdata.Lxu, cdata.Luu
 
-    def _armature_dynamics(self, data: FreeFwdDynamicsData, pdata, q, v, tau) -> None:
-        """a of ``(M + diag(armature)) a = tau - b``, M factorised for calc_diff."""
-        model = self.pin_model
-        pin.nonLinearEffects(model, pdata, q, v)        # b, liMi, local v
-        pin.crba(model, pdata, q, pin.Convention.WORLD)  # M (both triangles), oMi
-        pdata.M[self._diagonal, self._diagonal] += self._armature
-        pin.cholesky.decompose(model, pdata)             # calc_diff reuses the factor
-        np.subtract(tau, pdata.nle, out=data.drift)
-        data.xout[:] = pin.cholesky.solve(model, pdata, data.drift)
-
     def _dynamics_diff(self, data: FreeFwdDynamicsData, x, u, q, v) -> None:
         """Fx = da/dx and Fu = da/du of a running node, chained with the actuation."""
         model, pdata, nv = self.pin_model, data.pinocchio, self.nv
         actuation, adata = self.actuation, data.actuation
         actuation.calc_diff(adata, x, u)
         if not self._with_armature:
-            # It returns copies of pdata.ddq_dq, pdata.ddq_dv and pdata.Minv (symmetric).
+            # It returns views of pdata.ddq_dq, pdata.ddq_dv and pdata.Minv (symmetric).
             data.Fx[:, :nv], data.Fx[:, nv:], Minv = pin.computeABADerivatives(
                 model, pdata, q, v, adata.tau)
             if actuation.depends_on_x:
                 data.Fx += Minv @ adata.dtau_dx
         else:
-            Minv = pin.cholesky.computeMinv(model, pdata)  # from calc's factor of M + armature
+            Minv = np.empty((nv, nv))
+            _inverse_from_factor(data.chol, Minv)  # calc's factor of M + diag(armature)
             # a solves (M + diag(armature)) a = tau - b: differentiating at fixed a,
             # (M + diag(armature)) da/dx = dtau/dx - d rnea(q, v, a)/d(q, v).
             pin.computeRNEADerivatives(model, pdata, q, v, data.xout)
@@ -461,10 +492,13 @@ class FreeFwdDynamics(DifferentialActionModel):
 
 class FreeFwdDynamicsBatch(DifferentialBatch):
     """:class:`DifferentialBatch` of :class:`FreeFwdDynamics`, with the nodes' ``pdatas``
-    (pinocchio data), ``tau`` (n, nv) (each node's ``actuation.tau`` is a view), ``Minv``
-    (n, nv, nv) (the very stack ``Fu`` when the actuation is the identity) and ``costs``,
-    the CostSumBatch of the nodes' cost data (None without costs or for costs that do not
-    offer ``create_batch``; those run node by node)."""
+    (pinocchio data), ``tau`` (n, nv) (each node's ``actuation.tau`` is a view), ``chol``
+    (n, nv, nv) (each node's ``chol``), ``Minv`` (n, nv, nv) (the very stack ``Fu`` when
+    the actuation is the identity), ``kinematics`` (see
+    :meth:`FreeFwdDynamics._kinematics_function`) with the views ``M`` and ``b`` it fills,
+    and ``costs``, the CostSumBatch of the
+    nodes' cost data (None without costs or for costs that do not offer ``create_batch``;
+    those run node by node)."""
 
     def __init__(self, model: "FreeFwdDynamics", datas: list) -> None:
         datas = list(datas)
@@ -479,10 +513,17 @@ class FreeFwdDynamicsBatch(DifferentialBatch):
         self.adatas = [d.actuation for d in datas]
         self.tau = np.zeros((n, nv))
         bind_rows(self.adatas, "tau", self.tau)
+        self.chol = np.zeros((n, nv, nv))
+        bind_rows(self.datas, "chol", self.chol)
         S = model.actuation.constant_dtau_du
         self.S = S
         self.identity = S is not None and S.shape == (nv, nv) and np.array_equal(S, np.eye(nv))
         self.Minv = self.Fu if self.identity else np.zeros((n, nv, nv))
+        self.kinematics = model._kinematics_function(self.pdatas)
+        # Views of each node's Pinocchio M (symmetric) and b, which kinematics(i, q, v) fills
+        self.M = [pdata.M for pdata in self.pdatas]
+        self.b = [pdata.nle for pdata in self.pdatas]
+        self.plan: AffineRollout | None = None
 
 
 def _check_costs(costs, state: State, nu: int):

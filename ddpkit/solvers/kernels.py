@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ddpkit._dense import cho_solve_inplace, cholesky
+
 _JIT = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
 
 # Constants of the box QP.
@@ -29,53 +31,6 @@ BOXQP_TOL = 1e-10
 BOXQP_ARMIJO = 0.1
 BOXQP_MIN_STEP = 1e-10
 BOXQP_MIN_IMPROVEMENT = 1e-15
-
-
-# -- small dense linear algebra ------------------------------------------------------------
-
-@njit(**_JIT)
-def cholesky(A, n, L):
-    """Lower Cholesky factor of the leading n x n block of A (read from its lower
-    triangle, as LAPACK potrf 'L') into L[:n, :n]; False if A is not positive definite
-    (a pivot <= 0 or NaN, LAPACK's test)."""
-    for j in range(n):
-        s = A[j, j]
-        for p in range(j):
-            s -= L[j, p] * L[j, p]
-        if not s > 0.0:
-            return False
-        d = np.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for p in range(j):
-                s -= L[i, p] * L[j, p]
-            L[i, j] = s / d
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
-
-
-@njit(**_JIT)
-def cho_solve_inplace(L, n, B, m):
-    """Overwrite B[:n, :m] with (L L')^-1 B[:n, :m] (forward then back substitution,
-    all columns at once)."""
-    for i in range(n):
-        for p in range(i):
-            a = L[i, p]
-            for c in range(m):
-                B[i, c] -= a * B[p, c]
-        d = L[i, i]
-        for c in range(m):
-            B[i, c] = B[i, c] / d
-    for i in range(n - 1, -1, -1):
-        for p in range(i + 1, n):
-            a = L[p, i]
-            for c in range(m):
-                B[i, c] -= a * B[p, c]
-        d = L[i, i]
-        for c in range(m):
-            B[i, c] = B[i, c] / d
 
 
 @njit(**_JIT)
