@@ -170,6 +170,19 @@ def _ab(A, B, out):
 
 
 @njit(**_JIT)
+def _ab_upper(A, B, out):
+    """The upper triangle (j >= i) of out = A B, for a product known to be symmetric."""
+    n, m = A.shape[0], A.shape[1]
+    for i in range(n):
+        for j in range(i, n):
+            out[i, j] = 0.0
+        for p in range(m):
+            a = A[i, p]
+            for j in range(i, n):
+                out[i, j] += a * B[p, j]
+
+
+@njit(**_JIT)
 def _atb(A, B, out):
     """out = A' B."""
     n, m, q = A.shape[1], A.shape[0], B.shape[1]
@@ -230,23 +243,23 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
     state_reg = (not control_reg) and mu > 0.0
 
     Vx_next = np.empty(ndx)
-    FxT_Vxx = np.empty((ndx, ndx))
-    FuT_Vxx = np.empty((nu, ndx))
+    V = np.empty((ndx, ndx))  # V'xx (+ mu I)
+    FxT_V = np.empty((ndx, ndx))
+    FuT_V = np.empty((nu, ndx))
     Qx = np.empty(ndx)
     Qu_t = np.empty(nu)
     Qxx = np.empty((ndx, ndx))
     Qux = np.empty((nu, ndx))
     Quu_t = np.empty((nu, nu))
-    Quu_reg = np.empty((nu, nu))
-    Qux_reg = np.empty((nu, ndx))
     L = np.zeros((nu, nu))
     B = np.empty((nu, ndx + 1))  # column_stack([Qu, Qux]), then the solution
     Quu_k = np.empty(nu)
     Qu_k = np.empty(nu)
     Vx_a = np.empty(ndx)
     Vx_b = np.empty(ndx)
-    KT_Quu = np.empty((ndx, nu))
-    Vxx_t = np.empty((ndx, ndx))
+    T = np.empty((nu, ndx))  # Quu K + Qux
+    Vxx_a = np.empty((ndx, ndx))
+    Vxx_b = np.empty((ndx, ndx))
     # box QP scratch
     x_qp = np.empty(nu)
     free = np.zeros(nu, dtype=np.bool_)
@@ -254,13 +267,6 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
     work_mat = np.empty((nu, nu))
     work_vec = np.empty((4, nu))
     Bf = np.empty((nu, ndx))
-
-    FuT_Fu = np.empty((nu, nu))
-    FxT_Fx = np.empty((ndx, ndx))
-    FuT_Fx = np.empty((nu, ndx))
-    Vxx_a = np.empty((ndx, ndx))
-    Vxx_b = np.empty((ndx, ndx))
-    Vxx_c = np.empty((ndx, ndx))
 
     for i in range(ndx):
         Vx[N, i] = Lx[N, i]
@@ -279,8 +285,16 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
         else:
             for i in range(ndx):
                 Vx_next[i] = Vx[t + 1, i]
-        _atb(Fx_t, Vxx_next, FxT_Vxx)  # Fx' Vxx'
-        _atb(Fu_t, Vxx_next, FuT_Vxx)  # Fu' Vxx'
+        # The state regularisation V'xx + mu I enters every second-order product; the
+        # regularised Q serves the gains and the value update alike, so V' + mu I keeps
+        # its curvature positive along the sweep (seed §3.9.8).
+        for i in range(ndx):
+            for j in range(ndx):
+                V[i, j] = Vxx_next[i, j]
+            if state_reg:
+                V[i, i] += mu
+        _atb(Fx_t, V, FxT_V)  # Fx' V
+        _atb(Fu_t, V, FuT_V)  # Fu' V
         # Qx = Lx + Fx' Vx_next, Qu = Lu + Fu' Vx_next
         _atv(Fx_t, Vx_next, Qx)
         _atv(Fu_t, Vx_next, Qu_t)
@@ -288,55 +302,31 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
             Qx[i] = Lx[t, i] + Qx[i]
         for i in range(nu):
             Qu_t[i] = Lu[t, i] + Qu_t[i]
-        # Qxx = Lxx + FxT_Vxx Fx, Qux = Lxu' + FuT_Vxx Fx, Quu = Luu + FuT_Vxx Fu
-        _ab(FxT_Vxx, Fx_t, Qxx)
-        _ab(FuT_Vxx, Fx_t, Qux)
-        _ab(FuT_Vxx, Fu_t, Quu_t)
+        # Qxx = Lxx + Fx' V Fx (symmetric: its upper triangle, mirrored),
+        # Qux = Lxu' + Fu' V Fx, Quu = Luu + Fu' V Fu (+ mu I for the control regularisation)
+        _ab_upper(FxT_V, Fx_t, Qxx)
         for i in range(ndx):
-            for j in range(ndx):
-                Qxx[i, j] = Lxx[t, i, j] + Qxx[i, j]
+            for j in range(i, ndx):
+                v = 0.5 * (Lxx[t, i, j] + Lxx[t, j, i]) + Qxx[i, j]
+                Qxx[i, j] = v
+                Qxx[j, i] = v
+        _ab(FuT_V, Fx_t, Qux)
+        _ab(FuT_V, Fu_t, Quu_t)
         for i in range(nu):
             for j in range(ndx):
                 Qux[i, j] = Lxu[t, j, i] + Qux[i, j]
             for j in range(nu):
                 Quu_t[i, j] = Luu[t, i, j] + Quu_t[i, j]
-        # regularisation of the gains
-        if state_reg:
-            _atb(Fu_t, Fu_t, FuT_Fu)
-            _atb(Fu_t, Fx_t, FuT_Fx)
-        for i in range(nu):
-            for j in range(nu):
-                v = Quu_t[i, j]
-                if state_reg:
-                    v = v + mu * FuT_Fu[i, j]
-                elif mu > 0.0 and i == j:
-                    v = v + mu
-                Quu_reg[i, j] = v
-            for j in range(ndx):
-                v = Qux[i, j]
-                if state_reg:
-                    v = v + mu * FuT_Fx[i, j]
-                Qux_reg[i, j] = v
-        # The regularised Q serves the gains and the value update alike, so V' + mu I
-        # keeps its curvature positive along the sweep (seed §3.9.8).
-        if state_reg:
-            _atb(Fx_t, Fx_t, FxT_Fx)
-            for i in range(ndx):
-                for j in range(ndx):
-                    Qxx[i, j] = Qxx[i, j] + mu * FxT_Fx[i, j]
-        for i in range(nu):
-            for j in range(nu):
-                Quu_t[i, j] = Quu_reg[i, j]
-            for j in range(ndx):
-                Qux[i, j] = Qux_reg[i, j]
+            if control_reg and mu > 0.0:
+                Quu_t[i, i] += mu
         # gains
         if not use_box:
-            if not cholesky(Quu_reg, nu, L):
+            if not cholesky(Quu_t, nu, L):
                 return False, t, d1, d2, active
             for i in range(nu):
                 B[i, 0] = Qu_t[i]
                 for j in range(ndx):
-                    B[i, j + 1] = Qux_reg[i, j]
+                    B[i, j + 1] = Qux[i, j]
             cho_solve_inplace(L, nu, B, ndx + 1)
             for i in range(nu):
                 for j in range(ndx + 1):
@@ -349,7 +339,7 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
         else:
             for i in range(nu):
                 x_qp[i] = k[t, i]
-            qp_ok, nf = box_qp(Quu_reg, Qu_t, lower[t], upper[t], x_qp, free, idx, L,
+            qp_ok, nf = box_qp(Quu_t, Qu_t, lower[t], upper[t], x_qp, free, idx, L,
                                work_mat, work_vec)
             if not qp_ok:
                 return False, t, d1, d2, active
@@ -363,13 +353,14 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
             if nf > 0:
                 for a in range(nf):
                     for j in range(ndx):
-                        Bf[a, j] = Qux_reg[idx[a], j]
+                        Bf[a, j] = Qux[idx[a], j]
                 cho_solve_inplace(L, nf, Bf, ndx)
                 for a in range(nf):
                     for j in range(ndx):
                         K[t, idx[a], j] = -Bf[a, j]
             active += nu - nf
-        # value update
+        # value update: Vx = Qx + K'(Quu k + Qu) + Qux' k,
+        # Vxx = Qxx + K'(Quu K + Qux) + Qux' K, symmetrised
         K_t = K[t]
         _mv(Quu_t, k[t], Quu_k)
         for i in range(nu):
@@ -378,16 +369,18 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
         _atv(Qux, k[t], Vx_b)
         for i in range(ndx):
             Vx[t, i] = Qx[i] + Vx_a[i] + Vx_b[i]
-        _atb(K_t, Quu_t, KT_Quu)
-        _ab(KT_Quu, K_t, Vxx_a)
-        _atb(K_t, Qux, Vxx_b)
-        _atb(Qux, K_t, Vxx_c)
-        for i in range(ndx):
+        _ab(Quu_t, K_t, T)
+        for i in range(nu):
             for j in range(ndx):
-                Vxx_t[i, j] = Qxx[i, j] + Vxx_a[i, j] + Vxx_b[i, j] + Vxx_c[i, j]
+                T[i, j] += Qux[i, j]
+        _atb(K_t, T, Vxx_a)
+        _atb(Qux, K_t, Vxx_b)
+        Vxx_t = Vxx[t]
         for i in range(ndx):
-            for j in range(ndx):
-                Vxx[t, i, j] = 0.5 * (Vxx_t[i, j] + Vxx_t[j, i])
+            for j in range(i, ndx):
+                v = Qxx[i, j] + 0.5 * (Vxx_a[i, j] + Vxx_a[j, i] + Vxx_b[i, j] + Vxx_b[j, i])
+                Vxx_t[i, j] = v
+                Vxx_t[j, i] = v
         for i in range(nu):
             Qu[t, i] = Qu_t[i]
             for j in range(nu):
