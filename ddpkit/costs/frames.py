@@ -71,6 +71,12 @@ class _FrameResidual(_MultibodyResidual):
     def __repr__(self) -> str:
         return f"{type(self).__name__}(frame={self.frame_name!r}, nu={self.nu})"
 
+    def placement(self, pin_data: pin.Data) -> pin.SE3:
+        """The frame's oMf in ``pin_data``: ``pin.updateFramePlacement`` recomputes the one
+        entry from oMi (the same product as updateFramePlacements) and returns it, three
+        times faster than reading ``pin_data.oMf[frame_id]`` from Python."""
+        return pin.updateFramePlacement(self.pin_model, pin_data, self.frame_id)
+
 
 class ResidualFramePlacement(_FrameResidual):
     """r = log6(M_ref⁻¹ oMf) (6); Rx = [Jlog6(M_ref⁻¹ oMf) J_local, 0] (Crocoddyl's convention)."""
@@ -99,7 +105,7 @@ class ResidualFramePlacement(_FrameResidual):
         return rdata
 
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        rdata.rMf = self._M_ref.actInv(rdata.pinocchio.oMf[self.frame_id])
+        rdata.rMf = self._M_ref.actInv(self.placement(rdata.pinocchio))
         rdata.r[:] = pin.log6(rdata.rMf).vector
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
@@ -110,9 +116,10 @@ class ResidualFramePlacement(_FrameResidual):
                    r: np.ndarray) -> None:
         if type(self).calc is not ResidualFramePlacement.calc:
             return super().calc_batch(rdatas, xs, us, r)
-        fid, act_inv, log6 = self.frame_id, self._M_ref.actInv, pin.log6
+        model, fid, act_inv, log6 = self.pin_model, self.frame_id, self._M_ref.actInv, pin.log6
+        placement = pin.updateFramePlacement  # see _FrameResidual.placement
         for rdata in rdatas:
-            rdata.rMf = act_inv(rdata.pinocchio.oMf[fid])
+            rdata.rMf = act_inv(placement(model, rdata.pinocchio, fid))
         r[:] = np.array([log6(rdata.rMf).vector for rdata in rdatas])
 
     def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
@@ -146,7 +153,7 @@ class ResidualFrameTranslation(_FrameResidual):
         self._p_ref = as_vector(value, 3, "p_ref")
 
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        np.subtract(rdata.pinocchio.oMf[self.frame_id].translation, self._p_ref, out=rdata.r)
+        np.subtract(self.placement(rdata.pinocchio).translation, self._p_ref, out=rdata.r)
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
         J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id,
@@ -157,8 +164,8 @@ class ResidualFrameTranslation(_FrameResidual):
                    r: np.ndarray) -> None:
         if type(self).calc is not ResidualFrameTranslation.calc:
             return super().calc_batch(rdatas, xs, us, r)
-        fid = self.frame_id
-        p = np.array([rdata.pinocchio.oMf[fid].translation for rdata in rdatas])
+        model, fid, placement = self.pin_model, self.frame_id, pin.updateFramePlacement
+        p = np.array([placement(model, rdata.pinocchio, fid).translation for rdata in rdatas])
         np.subtract(p, self._p_ref, out=r)
 
     def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
@@ -196,7 +203,7 @@ class ResidualFrameRotation(_FrameResidual):
         return rdata
 
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        np.matmul(self._R_ref.T, rdata.pinocchio.oMf[self.frame_id].rotation, out=rdata.rRf)
+        np.matmul(self._R_ref.T, self.placement(rdata.pinocchio).rotation, out=rdata.rRf)
         rdata.r[:] = pin.log3(rdata.rRf)
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
