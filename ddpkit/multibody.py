@@ -237,9 +237,13 @@ class AffineRollout:
     def __init__(self, model: "FreeFwdDynamics", batch: "FreeFwdDynamicsBatch") -> None:
         self.model, self.batch = model, batch
         self.S = np.ascontiguousarray(batch.S)
-        self.armature = model.armature
         self.M, self.b, self.kinematics = batch.M, batch.b, batch.kinematics
         self.tau, self.chol, self.acceleration = batch.tau, batch.chol, batch.xout
+
+    @property
+    def armature(self) -> np.ndarray:
+        """The model's armature now (it may be reassigned after the plan was made)."""
+        return self.model.armature
 
     def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
         """After the rollout through states ``xs`` (n, nx) under controls ``us`` (n, nu):

@@ -611,3 +611,22 @@ def test_bad_input_raises_value_error_naming_the_argument():
             IntegratedRK4(dam, dt)
     with pytest.raises(ValueError, match="diff_model"):
         IntegratedEuler(dk.CartPoleModel(), 0.01)
+
+
+def test_forward_pass_sees_armature_assigned_after_a_solve():
+    """The compiled forward pass reads the model's armature at each rollout, not the value
+    it had when the nodes were first rolled out: a solve after the assignment equals a
+    solve of a problem built with that armature."""
+    def with_armature(problem):
+        for model in problem.running_models + [problem.terminal_model]:
+            model.differential.armature = np.full(7, 0.1)
+        return problem
+
+    problem = dk.problems.panda_reaching(N=10)
+    solver = dk.FDDP(problem)
+    solver.solve(maxiter=3)
+    result = dk.FDDP(with_armature(problem)).solve(maxiter=20)
+    fresh = dk.FDDP(with_armature(dk.problems.panda_reaching(N=10))).solve(maxiter=20)
+    assert result.iterations == fresh.iterations
+    np.testing.assert_allclose(result.cost, fresh.cost, rtol=1e-12)
+    np.testing.assert_allclose(result.xs, fresh.xs, rtol=0, atol=1e-10)
