@@ -54,3 +54,13 @@ def cho_solve_inplace(L, n, B, m):
         d = L[i, i]
         for c in range(m):
             B[i, c] = B[i, c] / d
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def inverse_from_factor(L, out):
+    """out = (L L')^-1 from the lower Cholesky factor L (n = out's size)."""
+    n = out.shape[0]
+    for r in range(n):
+        for c in range(n):
+            out[r, c] = 1.0 if r == c else 0.0
+    cho_solve_inplace(L, n, out, n)

@@ -16,8 +16,8 @@ chain rule above and the dt scaling to all nodes in one compiled kernel (on a Eu
 state Jintegrate is the identity and is skipped; on a configuration Lie group only
 ``pin.dIntegrate``'s q block is computed, once per node). ``rollout_batch`` (the forward
 pass) keeps in its sequential loop only the Pinocchio calls of each node's dynamics and
-kinematics between two compiled calls, and evaluates the costs of the whole run after the
-loop. Every node's data hold views into the stacks, so the per-node methods and the
+kinematics and one compiled call for its control, acceleration and Euler step, and
+evaluates the costs of the whole run after the loop. Every node's data hold views into the stacks, so the per-node methods and the
 batched ones can follow each other in any order. RK4 keeps the per-node loop.
 """
 

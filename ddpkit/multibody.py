@@ -47,7 +47,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit._dense import cho_solve_inplace, cholesky
+from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
 from ddpkit._slots import ScalarSlot
 from ddpkit._checks import as_bounds, as_vector
 from ddpkit.actuation import ActuationFull, ActuationModel, LinearActuation
@@ -211,16 +211,6 @@ def _affine_accelerations(Ms, bs, taus, armature, Ls, accelerations):
     for i in range(accelerations.shape[0]):
         if not affine_acceleration(Ms[i], bs[i], taus[i], armature, Ls[i], accelerations[i]):
             accelerations[i, :] = np.nan
-
-
-@njit(cache=True, error_model="numpy", nogil=True)
-def _inverse_from_factor(L, out):
-    """out = (L L')^-1."""
-    n = out.shape[0]
-    for r in range(n):
-        for c in range(n):
-            out[r, c] = 1.0 if r == c else 0.0
-    cho_solve_inplace(L, n, out, n)
 
 
 class AffineRollout:
@@ -481,7 +471,7 @@ class FreeFwdDynamics(DifferentialActionModel):
                 data.Fx += Minv @ adata.dtau_dx
         else:
             Minv = np.empty((nv, nv))
-            _inverse_from_factor(data.chol, Minv)  # calc's factor of M + diag(armature)
+            inverse_from_factor(data.chol, Minv)  # calc's factor of M + diag(armature)
             # a solves (M + diag(armature)) a = tau - b: differentiating at fixed a,
             # (M + diag(armature)) da/dx = dtau/dx - d rnea(q, v, a)/d(q, v).
             pin.computeRNEADerivatives(model, pdata, q, v, data.xout)
