@@ -206,11 +206,14 @@ def affine_acceleration(M, b, tau, armature, L, a):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _affine_accelerations(Ms, bs, taus, armature, Ls, accelerations):
-    """affine_acceleration on every node i of the stacks; NaN for a node that fails."""
-    for i in range(accelerations.shape[0]):
-        if not affine_acceleration(Ms[i], bs[i], taus[i], armature, Ls[i], accelerations[i]):
-            accelerations[i, :] = np.nan
+def _store_derivatives(i, da_dq, da_dv, Minv, Fx, Minvs):
+    """Node i's ABA derivatives into the stacks: Fx[i] = [da_dq, da_dv], Minvs[i] = Minv."""
+    nv = da_dq.shape[0]
+    for r in range(nv):
+        for c in range(nv):
+            Fx[i, r, c] = da_dq[r, c]
+            Fx[i, r, nv + c] = da_dv[r, c]
+            Minvs[i, r, c] = Minv[r, c]
 
 
 class AffineRollout:
@@ -227,8 +230,22 @@ class AffineRollout:
     def __init__(self, model: "FreeFwdDynamics", batch: "FreeFwdDynamicsBatch") -> None:
         self.model, self.batch = model, batch
         self.S = np.ascontiguousarray(batch.S)
-        self.M, self.b, self.kinematics = batch.M, batch.b, batch.kinematics
         self.tau, self.chol, self.acceleration = batch.tau, batch.chol, batch.xout
+
+    @property
+    def kinematics(self):
+        """The batch's ``kinematics(i, q, v)`` for this pass (see FreeFwdDynamicsBatch.sync)."""
+        return self.batch.kinematics
+
+    @property
+    def M(self) -> list:
+        """Views of the M that kinematics(i, q, v) fills, one per node."""
+        return self.batch.M
+
+    @property
+    def b(self) -> list:
+        """Views of the b that kinematics(i, q, v) fills, one per node."""
+        return self.batch.b
 
     @property
     def armature(self) -> np.ndarray:
@@ -294,13 +311,14 @@ class FreeFwdDynamics(DifferentialActionModel):
     def create_data(self) -> FreeFwdDynamicsData:
         return FreeFwdDynamicsData(self)
 
-    def _kinematics_function(self, pdatas: list):
-        """``kinematics(i, q, v)``: node i's Pinocchio calls at (q, v) for its dynamics and
-        costs: M (crba), b and the kinematics (nonLinearEffects), the frame placements and
-        the centre of mass when the costs need them."""
+    def _kinematics_function(self, pdatas: list, readers: list, frames: bool):
+        """``kinematics(i, q, v)``: node i's Pinocchio calls at (q, v) in ``pdatas[i]`` for
+        its dynamics and costs: M (crba), b and the kinematics (nonLinearEffects), all frame
+        placements when ``frames`` (the costs read them from the node's own data), the centre
+        of mass when the costs need it; then the costs' ``readers`` (see
+        :meth:`ddpkit.costs.CostSum.node_readers`)."""
         model, costs = self.pin_model, self.costs
-        frames = costs is not None
-        com = frames and "com" in costs.needs
+        com = costs is not None and "com" in costs.needs
         crba, nle, frame_placements = pin.crba, pin.nonLinearEffects, pin.updateFramePlacements
         world = pin.Convention.WORLD  # M with both triangles
 
@@ -312,6 +330,8 @@ class FreeFwdDynamics(DifferentialActionModel):
                 frame_placements(model, pdata)
             if com:
                 pin.centerOfMass(model, pdata, q, v)
+            for read, rdatas in readers:
+                read(rdatas[i], pdata)
 
         return kinematics
 
@@ -373,17 +393,19 @@ class FreeFwdDynamics(DifferentialActionModel):
         return FreeFwdDynamicsBatch(self, datas)
 
     def calc_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        """:meth:`calc` on every node: the Pinocchio calls node by node, then the
-        accelerations of all nodes in one compiled call and their costs together."""
+        """:meth:`calc` on every node: node by node the Pinocchio calls, the costs' reading
+        hooks and the compiled acceleration, then the costs of all nodes together."""
         if type(self).calc is not FreeFwdDynamics.calc:  # a subclass's own calc
             return super().calc_batch(batch, xs, us)
-        nq = self.state.nq
+        nq, arm = self.state.nq, self._armature
+        batch.sync()
         self.actuation.calc_batch(batch.adatas, batch.tau, xs, us)
-        kinematics = batch.kinematics
+        kinematics, Ms, bs, taus, Ls, accelerations = (batch.kinematics, batch.M, batch.b,
+                                                       batch.tau, batch.chol, batch.xout)
         for i, x in enumerate(xs):
             kinematics(i, x[:nq], x[nq:])
-        _affine_accelerations(np.array(batch.M), np.array(batch.b), batch.tau, self._armature,
-                              batch.chol, batch.xout)
+            if not affine_acceleration(Ms[i], bs[i], taus[i], arm, Ls[i], accelerations[i]):
+                accelerations[i] = np.nan
         self._costs_batch(batch, xs, us)
 
     def _costs_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray, us: np.ndarray) -> None:
@@ -392,7 +414,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         if costs is None:
             batch.cost[:] = 0.0
         elif batch.costs is not None:
-            costs.calc_batch(batch.costs, xs, us)
+            costs.calc_batch(batch.costs, xs, us, read=not batch.shared)
         else:
             for i, data in enumerate(batch.datas):
                 costs.calc(data.costs, xs[i], us[i])
@@ -408,32 +430,36 @@ class FreeFwdDynamics(DifferentialActionModel):
             return None
         if batch.plan is None:
             batch.plan = AffineRollout(self, batch)
+        batch.sync()
         return batch.plan
 
     def calc_diff_batch(self, batch: FreeFwdDynamicsBatch, xs: np.ndarray,
                         us: np.ndarray) -> None:
-        """:meth:`calc_diff` on every node: ABA derivatives node by node, the actuation
-        chain and the costs' Gauss-Newton products on the stacks."""
+        """:meth:`calc_diff` on every node: node by node the ABA derivatives (copied into the
+        stacks) and the costs' reading hooks, then the actuation chain and the costs'
+        Gauss-Newton products on the stacks."""
         if type(self).calc_diff is not FreeFwdDynamics.calc_diff:
             return super().calc_diff_batch(batch, xs, us)
-        model, nq, nv, costs = self.pin_model, self.state.nq, self.nv, self.costs
+        model, nq, costs = self.pin_model, self.state.nq, self.costs
         actuation = self.actuation
         qs, vs = xs[:, :nq], xs[:, nq:]
+        batch.sync()
         actuation.calc_diff_batch(batch.adatas, xs, us)
         com = costs is not None and "com" in costs.needs
-        S = batch.S
-        if not self._with_armature:
-            derivatives, Fx, Minv = pin.computeABADerivatives, batch.Fx, batch.Minv
-            # It returns views of data.ddq_dq, data.ddq_dv and data.Minv (symmetric),
-            # copied here into one stack (n, 3, nv, nv).
-            result = np.array([derivatives(model, pdata, q, v, tau)
-                               for pdata, q, v, tau in zip(batch.pdatas, qs, vs, batch.tau)])
-            Fx[:, :, :nv] = result[:, 0]
-            Fx[:, :, nv:] = result[:, 1]
-            Minv[:] = result[:, 2]
+        S, Fx, Minv, taus, pdatas = batch.S, batch.Fx, batch.Minv, batch.tau, batch.pdatas
+        readers, armature = batch.readers[1], self._with_armature
+        derivatives, jacobian_com = pin.computeABADerivatives, pin.jacobianCenterOfMass
+        for i, pdata in enumerate(pdatas):
+            if armature:
+                self._dynamics_diff(batch.datas[i], xs[i], us[i], qs[i], vs[i], pdata)
+            else:  # views of pdata.ddq_dq, ddq_dv and Minv (symmetric), copied at once
+                _store_derivatives(i, *derivatives(model, pdata, qs[i], vs[i], taus[i]), Fx,
+                                   Minv)
             if com:
-                for pdata, q in zip(batch.pdatas, qs):
-                    pin.jacobianCenterOfMass(model, pdata, q)
+                jacobian_com(model, pdata, qs[i])
+            for read, rdatas in readers:
+                read(rdatas[i], pdata)
+        if not armature:
             if S is None:
                 for i, data in enumerate(batch.datas):
                     adata = data.actuation
@@ -442,15 +468,10 @@ class FreeFwdDynamics(DifferentialActionModel):
                     np.matmul(Minv[i], adata.dtau_du, out=batch.Fu[i])
             elif not batch.identity:  # Fu = Minv S; with S = I it is Minv, written above
                 np.matmul(Minv, S, out=batch.Fu)
-        else:
-            for i, data in enumerate(batch.datas):
-                self._dynamics_diff(data, xs[i], us[i], qs[i], vs[i])
-                if com:
-                    pin.jacobianCenterOfMass(model, batch.pdatas[i], qs[i])
         if costs is None:
             return
         if batch.costs is not None:
-            costs.calc_diff_batch(batch.costs, xs, us)
+            costs.calc_diff_batch(batch.costs, xs, us, read=not batch.shared)
             return
         for i, data in enumerate(batch.datas):
             cdata = data.costs
@@ -458,9 +479,11 @@ class FreeFwdDynamics(DifferentialActionModel):
             data.Lx[:], data.Lu[:] = cdata.Lx, cdata.Lu
             data.Lxx[:], data.Lxu[:], data.Luu[:] = cdata.Lxx, cdata.Lxu, cdata.Luu
 
-    def _dynamics_diff(self, data: FreeFwdDynamicsData, x, u, q, v) -> None:
-        """Fx = da/dx and Fu = da/du of a running node, chained with the actuation."""
-        model, pdata, nv = self.pin_model, data.pinocchio, self.nv
+    def _dynamics_diff(self, data: FreeFwdDynamicsData, x, u, q, v, pdata=None) -> None:
+        """Fx = da/dx and Fu = da/du of a running node, chained with the actuation, with
+        its kinematics in ``pdata`` (default: its own pinocchio data)."""
+        model, nv = self.pin_model, self.nv
+        pdata = data.pinocchio if pdata is None else pdata
         actuation, adata = self.actuation, data.actuation
         actuation.calc_diff(adata, x, u)
         if not self._with_armature:
@@ -503,7 +526,8 @@ class FreeFwdDynamicsBatch(DifferentialBatch):
             self.costs = cb = costs.create_batch([d.costs for d in datas])
             stacks = dict(cost=cb.cost, Lx=cb.Lx, Lu=cb.Lu, Lxx=cb.Lxx, Lxu=cb.Lxu, Luu=cb.Luu)
         super().__init__(model, datas, stacks)
-        self.pdatas = [d.pinocchio for d in datas]
+        self.model = model
+        self.own = [d.pinocchio for d in datas]
         self.adatas = [d.actuation for d in datas]
         self.tau = np.zeros((n, nv))
         bind_rows(self.adatas, "tau", self.tau)
@@ -513,11 +537,35 @@ class FreeFwdDynamicsBatch(DifferentialBatch):
         self.S = S
         self.identity = S is not None and S.shape == (nv, nv) and np.array_equal(S, np.eye(nv))
         self.Minv = self.Fu if self.identity else np.zeros((n, nv, nv))
-        self.kinematics = model._kinematics_function(self.pdatas)
-        # Views of each node's Pinocchio M (symmetric) and b, which kinematics(i, q, v) fills
+        self.plan: AffineRollout | None = None
+        self.workspace = model.pin_model.createData()
+        self._readers, self.shared = (), False
+        self.sync()
+
+    def sync(self) -> None:
+        """Where the coming pass computes the nodes' kinematics: in the one ``workspace``
+        when the costs read them only through their hooks (``shared``; a horizon of
+        pinocchio.Data, 135 KB each for Panda, would not stay in the caches), else in each
+        node's own data. Sets ``pdatas`` (the pinocchio data of each node), ``readers``
+        (the costs' hooks for calc and calc_diff, empty when not shared), ``kinematics``
+        (see :meth:`FreeFwdDynamics._kinematics_function`) and ``M``, ``b``, views of the
+        M (symmetric) and b that it fills. After a shared pass a node's own pinocchio data
+        does not hold its kinematics."""
+        model, costs = self.model, self.model.costs
+        if costs is None:
+            readers = ([], [])
+        else:
+            readers = None if self.costs is None else costs.node_readers(self.costs)
+        if readers is self._readers:
+            return
+        self._readers = readers
+        self.shared = readers is not None
+        self.readers = readers if self.shared else ([], [])
+        self.pdatas = [self.workspace] * self.n if self.shared else self.own
+        self.kinematics = model._kinematics_function(self.pdatas, self.readers[0],
+                                                     frames=not self.shared)
         self.M = [pdata.M for pdata in self.pdatas]
         self.b = [pdata.nle for pdata in self.pdatas]
-        self.plan: AffineRollout | None = None
 
 
 def _check_costs(costs, state: State, nu: int):

@@ -345,18 +345,49 @@ class CostSum:
             cdata.layout = active  # this very tuple, for _sync_batch's identity test
             cdata.epoch = _EPOCH[0]
         batch.layout = active
+        # One shared pin.Data may serve every node when no term reads the node's own; the
+        # hooks that read a node's kinematics, right after them (see node_readers).
+        batch.shared = all(term.residual.shares_data for term in active)
+        batch.readers = tuple(
+            [(getattr(term.residual, hook), rdatas) for term, _, rdatas, _ in batch.plan
+             if getattr(type(term.residual), hook) is not getattr(Residual, hook)]
+            for hook in ("read_kinematics", "read_derivatives"))
         batch.diagonal = all(term.activation.diagonal_hessian for term in active)
         batch.nr_terms = np.array([term.residual.nr for term in active], dtype=int)
 
-    def calc_batch(self, batch: CostSumBatch, xs: np.ndarray, us: np.ndarray | None) -> None:
+    def node_readers(self, batch: CostSumBatch) -> tuple[list, list] | None:
+        """For a caller that computes the kinematics of the batch's nodes one after the
+        other in one shared ``pin.Data``: the active terms' hooks ``(read, rdatas)`` to
+        call as ``read(rdatas[i], pin_data)`` right after node i's kinematics for calc
+        (first list) and for calc_diff (second list); then :meth:`calc_batch` and
+        :meth:`calc_diff_batch` with ``read=False``. None when some active term reads the
+        node's own ``pin.Data`` (:attr:`~ddpkit.costs.residual.Residual.shares_data`) or a
+        subclass redefines calc or calc_diff."""
+        if type(self).calc is not CostSum.calc or type(self).calc_diff is not CostSum.calc_diff:
+            return None  # a subclass's own calc runs node by node on the nodes' data
+        self._sync_batch(batch)
+        return batch.readers if batch.shared else None
+
+    @staticmethod
+    def _read_own(readers: list) -> None:
+        """The hooks of ``readers`` on each node's own pin.Data."""
+        for read, rdatas in readers:
+            for rdata in rdatas:
+                read(rdata, rdata.pinocchio)
+
+    def calc_batch(self, batch: CostSumBatch, xs: np.ndarray, us: np.ndarray | None,
+                   read: bool = True) -> None:
         """:meth:`calc` on every node of ``batch`` at states ``xs`` (n, nx) and controls
-        ``us`` (n, nu) or None: fills ``batch.cost``, the terms' costs and residuals."""
+        ``us`` (n, nu) or None: fills ``batch.cost``, the terms' costs and residuals.
+        ``read=False``: the caller has run the hooks of :meth:`node_readers`."""
         if type(self).calc is not CostSum.calc:  # a subclass's own calc: node by node
             for i, cdata in enumerate(batch.cdatas):
                 self.calc(cdata, xs[i], None if us is None else us[i])
                 batch.cost[i] = cdata.cost
             return
         plan = self._sync_batch(batch)
+        if read:
+            self._read_own(batch.readers[0])
         r, a = batch.r, batch.a
         weights = np.empty(len(plan))
         for j, (term, rows, rdatas, adatas) in enumerate(plan):
@@ -367,9 +398,10 @@ class CostSum:
         batch.term_cost.sum(axis=1, out=batch.cost)
 
     def calc_diff_batch(self, batch: CostSumBatch, xs: np.ndarray,
-                        us: np.ndarray | None) -> None:
+                        us: np.ndarray | None, read: bool = True) -> None:
         """:meth:`calc_diff` on every node of ``batch`` (after :meth:`calc_batch` at the
-        same points): fills ``batch.g`` and ``batch.H``, hence each node's Lx ... Luu."""
+        same points): fills ``batch.g`` and ``batch.H``, hence each node's Lx ... Luu.
+        ``read=False``: the caller has run the hooks of :meth:`node_readers`."""
         if type(self).calc_diff is not CostSum.calc_diff:
             for i, cdata in enumerate(batch.cdatas):
                 self.calc_diff(cdata, xs[i], None if us is None else us[i])
@@ -377,6 +409,8 @@ class CostSum:
                     getattr(batch, name)[i] = getattr(cdata, name)
             return
         plan = self._sync_batch(batch)
+        if read:
+            self._read_own(batch.readers[1])
         r, Ar, Arr, Rx, Ru = batch.r, batch.Ar, batch.Arr, batch.Rx, batch.Ru
         weights = np.empty(len(plan))
         for j, (term, rows, rdatas, adatas) in enumerate(plan):

@@ -2,9 +2,11 @@
 velocity, and the centre of mass.
 
 Each reads the kinematics that the node computed in its ``pin.Data`` (see
-:data:`ddpkit.costs.residual.KINEMATICS`) and uses Pinocchio's per-frame queries and Lie
-group derivatives (log6, Jlog6, log3, Jlog3) for the Jacobians. Residuals depend on x
-only, so Ru = 0.
+:data:`ddpkit.costs.residual.KINEMATICS`) in its ``read_kinematics`` and
+``read_derivatives`` hooks only, and uses Pinocchio's per-frame queries and Lie group
+derivatives (log6, Jlog6, log3, Jlog3) for the Jacobians. The batch methods work on what
+the hooks kept, so a batch may compute its nodes' kinematics in one shared ``pin.Data``
+(:attr:`ddpkit.costs.residual.Residual.shares_data`). Residuals depend on x only, so Ru = 0.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_vector
-from ddpkit.costs.residual import Residual, ResidualData, check_state, default_nu
+from ddpkit.costs.residual import (Residual, ResidualData, check_state, default_nu,
+                                   reads_through_hooks)
 from ddpkit.state import StateMultibody
 
 
@@ -78,6 +81,7 @@ class _FrameResidual(_MultibodyResidual):
         return pin.updateFramePlacement(self.pin_model, pin_data, self.frame_id)
 
 
+@reads_through_hooks
 class ResidualFramePlacement(_FrameResidual):
     """r = log6(M_ref⁻¹ oMf) (6); Rx = [Jlog6(M_ref⁻¹ oMf) J_local, 0] (Crocoddyl's convention)."""
 
@@ -104,36 +108,40 @@ class ResidualFramePlacement(_FrameResidual):
         rdata.rMf = pin.SE3.Identity()  # error placement, kept from calc for Jlog6
         return rdata
 
+    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        rdata.rMf = self._M_ref.actInv(self.placement(pin_data))
+
+    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, pin.LOCAL)
+
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        rdata.rMf = self._M_ref.actInv(self.placement(rdata.pinocchio))
+        self.read_kinematics(rdata, rdata.pinocchio)
         rdata.r[:] = pin.log6(rdata.rMf).vector
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id, pin.LOCAL)
-        rdata.Rx[:, :self.state.nv] = pin.Jlog6(rdata.rMf) @ J
+        self.read_derivatives(rdata, rdata.pinocchio)
+        rdata.Rx[:, :self.state.nv] = pin.Jlog6(rdata.rMf) @ rdata.J
 
     def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
                    r: np.ndarray) -> None:
+        """calc on every node, whose read_kinematics has run."""
         if type(self).calc is not ResidualFramePlacement.calc:
             return super().calc_batch(rdatas, xs, us, r)
-        model, fid, act_inv, log6 = self.pin_model, self.frame_id, self._M_ref.actInv, pin.log6
-        placement = pin.updateFramePlacement  # see _FrameResidual.placement
-        for rdata in rdatas:
-            rdata.rMf = act_inv(placement(model, rdata.pinocchio, fid))
+        log6 = pin.log6
         r[:] = np.array([log6(rdata.rMf).vector for rdata in rdatas])
 
     def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
                         Rx: np.ndarray, Ru: np.ndarray) -> None:
+        """calc_diff on every node, whose read_derivatives has run."""
         if type(self).calc_diff is not ResidualFramePlacement.calc_diff:
             return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
-        nv = self.state.nv
-        model, fid, jacobian, jlog6, local = (self.pin_model, self.frame_id,
-                                              pin.getFrameJacobian, pin.Jlog6, pin.LOCAL)
-        J = np.array([jacobian(model, rdata.pinocchio, fid, local) for rdata in rdatas])
+        jlog6 = pin.Jlog6
+        J = np.array([rdata.J for rdata in rdatas])
         Jlog = np.array([jlog6(rdata.rMf) for rdata in rdatas])
-        np.matmul(Jlog, J, out=Rx[:, :, :nv])
+        np.matmul(Jlog, J, out=Rx[:, :, :self.state.nv])
 
 
+@reads_through_hooks
 class ResidualFrameTranslation(_FrameResidual):
     """r = p_f - p_ref (3, world frame); Rx = [linear rows of the LOCAL_WORLD_ALIGNED J, 0]."""
 
@@ -152,33 +160,37 @@ class ResidualFrameTranslation(_FrameResidual):
     def p_ref(self, value) -> None:
         self._p_ref = as_vector(value, 3, "p_ref")
 
+    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        rdata.p = self.placement(pin_data).translation
+
+    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id,
+                                       pin.LOCAL_WORLD_ALIGNED)
+
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        np.subtract(self.placement(rdata.pinocchio).translation, self._p_ref, out=rdata.r)
+        self.read_kinematics(rdata, rdata.pinocchio)
+        np.subtract(rdata.p, self._p_ref, out=rdata.r)
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id,
-                                 pin.LOCAL_WORLD_ALIGNED)
-        rdata.Rx[:, :self.state.nv] = J[:3]
+        self.read_derivatives(rdata, rdata.pinocchio)
+        rdata.Rx[:, :self.state.nv] = rdata.J[:3]
 
     def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
                    r: np.ndarray) -> None:
+        """calc on every node, whose read_kinematics has run."""
         if type(self).calc is not ResidualFrameTranslation.calc:
             return super().calc_batch(rdatas, xs, us, r)
-        model, fid, placement = self.pin_model, self.frame_id, pin.updateFramePlacement
-        p = np.array([placement(model, rdata.pinocchio, fid).translation for rdata in rdatas])
-        np.subtract(p, self._p_ref, out=r)
+        np.subtract(np.array([rdata.p for rdata in rdatas]), self._p_ref, out=r)
 
     def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
                         Rx: np.ndarray, Ru: np.ndarray) -> None:
+        """calc_diff on every node, whose read_derivatives has run."""
         if type(self).calc_diff is not ResidualFrameTranslation.calc_diff:
             return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
-        nv = self.state.nv
-        model, fid, jacobian, lwa = (self.pin_model, self.frame_id, pin.getFrameJacobian,
-                                     pin.LOCAL_WORLD_ALIGNED)
-        J = np.array([jacobian(model, rdata.pinocchio, fid, lwa) for rdata in rdatas])
-        Rx[:, :, :nv] = J[:, :3]
+        Rx[:, :, :self.state.nv] = np.array([rdata.J[:3] for rdata in rdatas])
 
 
+@reads_through_hooks
 class ResidualFrameRotation(_FrameResidual):
     """r = log3(R_refᵀ R_f) (3); Rx = [Jlog3(R_refᵀ R_f) (angular rows of J_local), 0]."""
 
@@ -202,26 +214,40 @@ class ResidualFrameRotation(_FrameResidual):
         rdata.rRf = np.eye(3)  # error rotation, kept from calc for Jlog3
         return rdata
 
+    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        np.matmul(self._R_ref.T, self.placement(pin_data).rotation, out=rdata.rRf)
+
+    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, pin.LOCAL)
+
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        np.matmul(self._R_ref.T, self.placement(rdata.pinocchio).rotation, out=rdata.rRf)
+        self.read_kinematics(rdata, rdata.pinocchio)
         rdata.r[:] = pin.log3(rdata.rRf)
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        J = pin.getFrameJacobian(self.pin_model, rdata.pinocchio, self.frame_id, pin.LOCAL)
-        rdata.Rx[:, :self.state.nv] = pin.Jlog3(rdata.rRf) @ J[3:]
+        self.read_derivatives(rdata, rdata.pinocchio)
+        rdata.Rx[:, :self.state.nv] = pin.Jlog3(rdata.rRf) @ rdata.J[3:]
+
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        """calc on every node, whose read_kinematics has run."""
+        if type(self).calc is not ResidualFrameRotation.calc:
+            return super().calc_batch(rdatas, xs, us, r)
+        log3 = pin.log3
+        r[:] = np.array([log3(rdata.rRf) for rdata in rdatas])
 
     def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
                         Rx: np.ndarray, Ru: np.ndarray) -> None:
+        """calc_diff on every node, whose read_derivatives has run."""
         if type(self).calc_diff is not ResidualFrameRotation.calc_diff:
             return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
-        nv = self.state.nv
-        model, fid, jacobian, jlog3, local = (self.pin_model, self.frame_id,
-                                              pin.getFrameJacobian, pin.Jlog3, pin.LOCAL)
-        J = np.array([jacobian(model, rdata.pinocchio, fid, local) for rdata in rdatas])
+        jlog3 = pin.Jlog3
+        J = np.array([rdata.J for rdata in rdatas])
         Jlog = np.array([jlog3(rdata.rRf) for rdata in rdatas])
-        np.matmul(Jlog, J[:, 3:], out=Rx[:, :, :nv])
+        np.matmul(Jlog, J[:, 3:], out=Rx[:, :, :self.state.nv])
 
 
+@reads_through_hooks
 class ResidualFrameVelocity(_FrameResidual):
     """r = v_f - v_ref (6: linear, angular) in ``reference``; Rx = [∂v_f/∂q, ∂v_f/∂v].
 
@@ -252,13 +278,20 @@ class ResidualFrameVelocity(_FrameResidual):
             value = value.vector
         self._motion_ref = as_vector(value, 6, "motion_ref")
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        v = pin.getFrameVelocity(self.pin_model, rdata.pinocchio, self.frame_id, self.reference)
-        np.subtract(v.vector, self._motion_ref, out=rdata.r)
+    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        model, fid = self.pin_model, self.frame_id
+        if self.reference != pin.LOCAL:
+            # kept for read_derivatives: the rotation (that getFrameVelocity reads in oMf)
+            # and the local velocity (the derivatives' pass may not leave data.v).
+            rdata.R = self.placement(pin_data).rotation
+            rdata.v_local = pin.getFrameVelocity(model, pin_data, fid, pin.LOCAL)
+        rdata.v = pin.getFrameVelocity(model, pin_data, fid, self.reference).vector
 
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        model, data, fid, nv = self.pin_model, rdata.pinocchio, self.frame_id, self.state.nv
-        dv_dq, dv_dv = pin.getFrameVelocityDerivatives(model, data, fid, pin.LOCAL)
+    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """Rx itself, from the velocity derivatives in the node's data."""
+        dv_dq, dv_dv = pin.getFrameVelocityDerivatives(self.pin_model, pin_data,
+                                                        self.frame_id, pin.LOCAL)
+        nv = self.state.nv
         if self.reference == pin.LOCAL:
             rdata.Rx[:, :nv] = dv_dq
             rdata.Rx[:, nv:] = dv_dv
@@ -266,15 +299,35 @@ class ResidualFrameVelocity(_FrameResidual):
         # Pinocchio 4.0.0's LOCAL_WORLD_ALIGNED dv/dq differs from finite differences in its
         # linear rows (by -[w]x J_lin; Crocoddyl 3.2.1 inherits this), so differentiate
         # v_lwa = diag(R, R) v_local instead, with dR a = -R [a]x J_ang dq.
-        R = data.oMf[fid].rotation
-        v = pin.getFrameVelocity(model, data, fid, pin.LOCAL)
+        R, v = rdata.R, rdata.v_local
         J_ang = dv_dv[3:]
         rdata.Rx[:3, :nv] = R @ (dv_dq[:3] - pin.skew(v.linear) @ J_ang)
         rdata.Rx[3:, :nv] = R @ (dv_dq[3:] - pin.skew(v.angular) @ J_ang)
         rdata.Rx[:3, nv:] = R @ dv_dv[:3]
         rdata.Rx[3:, nv:] = R @ J_ang
 
+    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        self.read_kinematics(rdata, rdata.pinocchio)
+        np.subtract(rdata.v, self._motion_ref, out=rdata.r)
 
+    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+        self.read_derivatives(rdata, rdata.pinocchio)
+
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        """calc on every node, whose read_kinematics has run."""
+        if type(self).calc is not ResidualFrameVelocity.calc:
+            return super().calc_batch(rdatas, xs, us, r)
+        np.subtract(np.array([rdata.v for rdata in rdatas]), self._motion_ref, out=r)
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        """Nothing more: read_derivatives wrote each node's Rx (a view of Rx[i])."""
+        if type(self).calc_diff is not ResidualFrameVelocity.calc_diff:
+            super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+
+
+@reads_through_hooks
 class ResidualCoMPosition(_MultibodyResidual):
     """r = c(q) - c_ref (3, world frame); Rx = [Jcom, 0]."""
 
@@ -293,8 +346,26 @@ class ResidualCoMPosition(_MultibodyResidual):
     def c_ref(self, value) -> None:
         self._c_ref = as_vector(value, 3, "c_ref")
 
+    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        np.subtract(pin_data.com[0], self._c_ref, out=rdata.r)
+
+    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        rdata.Rx[:, :self.state.nv] = pin_data.Jcom
+
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        np.subtract(rdata.pinocchio.com[0], self._c_ref, out=rdata.r)
+        self.read_kinematics(rdata, rdata.pinocchio)
 
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        rdata.Rx[:, :self.state.nv] = rdata.pinocchio.Jcom
+        self.read_derivatives(rdata, rdata.pinocchio)
+
+    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                   r: np.ndarray) -> None:
+        """Nothing more: read_kinematics wrote each node's r (a view of r[i])."""
+        if type(self).calc is not ResidualCoMPosition.calc:
+            super().calc_batch(rdatas, xs, us, r)
+
+    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
+                        Rx: np.ndarray, Ru: np.ndarray) -> None:
+        """Nothing more: read_derivatives wrote each node's Rx (a view of Rx[i])."""
+        if type(self).calc_diff is not ResidualCoMPosition.calc_diff:
+            super().calc_diff_batch(rdatas, xs, us, Rx, Ru)

@@ -43,6 +43,22 @@ def check_count(value, name: str, minimum: int = 0) -> int:
     return int(value)
 
 
+#: The methods through which a residual reads the node's Pinocchio data when it
+#: :attr:`~Residual.shares_data` (see :func:`reads_through_hooks`).
+_HOOKED_METHODS = ("calc", "calc_diff", "calc_batch", "calc_diff_batch")
+_HOOKED: set = set()
+
+
+def reads_through_hooks(cls: type) -> type:
+    """Class decorator: ``cls``'s calc, calc_diff and their batch versions read the node's
+    ``pin.Data`` only through :meth:`Residual.read_kinematics` and
+    :meth:`Residual.read_derivatives` (or not at all), so a batch of nodes may compute
+    their kinematics one after the other in one shared ``pin.Data``, calling the two hooks
+    right after each node's Pinocchio calls (see :attr:`Residual.shares_data`)."""
+    _HOOKED.add(cls)
+    return cls
+
+
 class ResidualData:
     """Results of one residual at one node: ``r`` (nr,), ``Rx`` (nr, ndx), ``Ru`` (nr, nu).
 
@@ -84,6 +100,31 @@ class Residual:
     def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
         """Fill ``rdata.Rx`` and ``rdata.Ru`` (after :meth:`calc` at the same point)."""
         raise NotImplementedError
+
+    # -- reading the node's kinematics -----------------------------------------------------
+
+    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """Keep in ``rdata`` what :meth:`calc` needs from the node's kinematics ``pin_data``
+        (computed as :data:`KINEMATICS` says for calc). This default reads nothing."""
+
+    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """Keep in ``rdata`` what :meth:`calc_diff` needs from the node's kinematics
+        ``pin_data`` (computed as :data:`KINEMATICS` says for calc_diff). This default
+        reads nothing."""
+
+    @property
+    def shares_data(self) -> bool:
+        """True when this residual reads the node's ``pin.Data`` only in
+        :meth:`read_kinematics` and :meth:`read_derivatives`: a batch then evaluates the
+        kinematics of all its nodes in one shared ``pin.Data`` (a whole horizon of Data
+        does not fit in the caches), calls these hooks right after each node's Pinocchio
+        calls and :meth:`calc_batch`, :meth:`calc_diff_batch` with what they kept. True for
+        the classes marked by :func:`reads_through_hooks` and their subclasses that do not
+        redefine calc, calc_diff or their batch versions."""
+        cls = type(self)
+        owner = next((c for c in cls.__mro__ if c in _HOOKED), None)
+        return owner is not None and all(getattr(cls, m) is getattr(owner, m)
+                                         for m in _HOOKED_METHODS)
 
     # -- a run of nodes at once ------------------------------------------------------------
 
@@ -128,6 +169,7 @@ def default_nu(state: State, nu: int | None) -> int:
     raise ValueError("nu: required for a state that is not a StateMultibody")
 
 
+@reads_through_hooks
 class ResidualState(Residual):
     """r = x ⊖ x_ref (size ndx); Rx = ∂(x ⊖ x_ref)/∂x, Ru = 0.
 
@@ -197,6 +239,7 @@ class ResidualState(Residual):
         Rx[:, :nv, :nv] = np.array([ddifference(model, q_ref, q, arg1) for q in xs[:, :nq]])
 
 
+@reads_through_hooks
 class ResidualControl(Residual):
     """r = u - u_ref (size nu); Rx = 0, Ru = I. ``u_ref`` defaults to zero."""
 
