@@ -104,14 +104,10 @@ class IntegratedActionModel(ActionModel):
         state = self.state
         if isinstance(state, StateMultibody) and state._own("Jintegrate"):
             # Jintegrate = (diag(Jq, I), diag(Jdq, I)) with (Jq, Jdq) = pin.dIntegrate(q, dq)
-            nq, nv, Dx, Du, Fx, Fu = state.nq, self.nv, data.Dx, data.Du, data.Fx, data.Fu
+            nq, nv = state.nq, self.nv
             Jq, Jdq = pin.dIntegrate(state.pin_model, x[:nq], data.dx[:nv])
-            np.matmul(Jdq, Dx[:nv], out=Fx[:nv])
-            Fx[:nv, :nv] += Jq
-            Fx[nv:] = Dx[nv:]
-            np.einsum("ii->i", Fx[nv:, nv:])[:] += 1.0
-            np.matmul(Jdq, Du[:nv], out=Fu[:nv])
-            Fu[nv:] = Du[nv:]
+            _configuration_chain(Jq[None], Jdq[None], data.Dx[None], data.Du[None],
+                                 data.Fx[None], data.Fu[None])
             return
         Jx, Jdx = state.Jintegrate(x, data.dx)
         np.matmul(Jdx, data.Dx, out=data.Fx)
@@ -149,7 +145,6 @@ class _EulerBatch:
             np.zeros((n, ndx, nu))
         for name in ("dx", "Dx", "Du"):
             bind_rows(batch.datas, name, getattr(self, name))
-        self.vdiag = np.arange(nv)  # the diagonal of the blocks (q, v) and (v, v)
         state = model.state
         self.euclidean = state.euclidean
         self.configuration_chain = (not self.euclidean and isinstance(state, StateMultibody)
@@ -319,16 +314,10 @@ class _Euler(IntegratedActionModel):
                      batch.Lxx, batch.Lxu, batch.Luu)
         if scratch.euclidean:
             return
-        diag = scratch.vdiag
         if scratch.configuration_chain:             # Jintegrate = diag(dIntegrate, I)
             Jq, Jdq = scratch.Jq, scratch.Jdq
             self.state.dintegrate_batch(xs, scratch.dx, Jq, Jdq)
-            np.matmul(Jdq, Dx[:, :nv], out=Fx[:, :nv])
-            Fx[:, :nv, :nv] += Jq
-            Fx[:, nv:] = Dx[:, nv:]
-            Fx[:, nv + diag, nv + diag] += 1.0
-            np.matmul(Jdq, Du[:, :nv], out=Fu[:, :nv])
-            Fu[:, nv:] = Du[:, nv:]
+            _configuration_chain(Jq, Jdq, Dx, Du, Fx, Fu)
         else:
             Jx, Jdx = scratch.Jx, scratch.Jdx
             self.state.Jintegrate_batch(xs, scratch.dx, Jx, Jdx)
@@ -458,6 +447,32 @@ def _euler_chain(ax, au, dt, semi_implicit, euclidean, Dx, Du, Fx, Fu, Lx, Lu, L
             Lu_out[i, r] = Lu[i, r] * dt
             for c in range(nu):
                 Luu_out[i, r, c] = Luu[i, r, c] * dt
+
+
+@njit(cache=True, error_model="numpy")
+def _configuration_chain(Jq, Jdq, Dx, Du, Fx, Fu):
+    """Fx, Fu of xnext = x ⊕ dx on n nodes when Jintegrate = (diag(Jq, I), diag(Jdq, I)),
+    (Jq, Jdq) = pin.dIntegrate(q, dq) (n, nv, nv): Fx = diag(Jq, I) + diag(Jdq, I) Dx and
+    Fu = diag(Jdq, I) Du, from Dx = d(dx)/dx (n, ndx, ndx) and Du = d(dx)/du (n, ndx, nu)."""
+    n, nv = Jq.shape[0], Jq.shape[1]
+    ndx, nu = Dx.shape[2], Du.shape[2]
+    for i in range(n):
+        for r in range(nv):
+            for c in range(ndx):
+                s = 0.0
+                for k in range(nv):
+                    s += Jdq[i, r, k] * Dx[i, k, c]
+                Fx[i, r, c] = s + Jq[i, r, c] if c < nv else s
+            for c in range(nu):
+                s = 0.0
+                for k in range(nv):
+                    s += Jdq[i, r, k] * Du[i, k, c]
+                Fu[i, r, c] = s
+        for r in range(nv, ndx):
+            for c in range(ndx):
+                Fx[i, r, c] = Dx[i, r, c] + 1.0 if c == r else Dx[i, r, c]
+            for c in range(nu):
+                Fu[i, r, c] = Du[i, r, c]
 
 
 class IntegratedEuler(_Euler):

@@ -16,6 +16,7 @@ from types import MappingProxyType
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from ddpkit._slots import ScalarSlot
 from ddpkit.costs.activation import Activation, ActivationData, ActivationQuad
@@ -419,14 +420,52 @@ class CostSum:
                 residual.calc_diff_batch(rdatas, xs, us, Rx[:, rows], Ru[:, rows])
             term.activation.calc_diff_batch(adatas, r[:, rows], Ar[:, rows], Arr[:, rows, rows])
             weights[j] = term.weight
-        w = np.repeat(weights, batch.nr_terms)
         Z = batch.Z
-        if batch.diagonal:  # W Arr Z row by row, as the per-node product with zeros
-            WZ = Z * (batch.Arr_diag * w)[:, :, None]
+        if batch.diagonal:
+            _gauss_newton_diagonal(Z, weights, batch.nr_terms, Ar, batch.Arr_diag, batch.H,
+                                   batch.g)
         else:
-            WZ = np.matmul(w[:, None] * Arr, Z)
-        ZT = Z.transpose(0, 2, 1)
-        np.matmul(ZT, WZ, out=batch.H)
-        np.matmul(ZT, (w * Ar)[:, :, None], out=batch.g[:, :, None])
+            w = np.repeat(weights, batch.nr_terms)
+            ZT = Z.transpose(0, 2, 1)
+            np.matmul(ZT, np.matmul(w[:, None] * Arr, Z), out=batch.H)
+            np.matmul(ZT, (w * Ar)[:, :, None], out=batch.g[:, :, None])
         if us is None:
             batch.Lu[:], batch.Lxu[:], batch.Luu[:] = 0.0, 0.0, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _gauss_newton_diagonal(Z, weights, nr_terms, Ar, Arr_diag, H, g):
+    """The Gauss-Newton sums of n nodes with diagonal activation Hessians: H[i] = Zᵀ W Z
+    and g[i] = Zᵀ w Ar[i] with Z = Z[i] = [Rx, Ru] (nr, nz), W = diag(w Arr_diag[i]) and w
+    the term weights repeated over their ``nr_terms`` rows. Each residual row adds only
+    the products of its non-zero entries (a state or control residual row has one), and
+    H's upper triangle is mirrored from the lower one."""
+    n, nr, nz = Z.shape
+    nonzero = np.empty(nz, np.int64)
+    for i in range(n):
+        for a in range(nz):
+            g[i, a] = 0.0
+            for b in range(a + 1):
+                H[i, a, b] = 0.0
+        r = 0
+        for t in range(weights.shape[0]):
+            w = weights[t]
+            for _ in range(nr_terms[t]):
+                m = 0
+                for a in range(nz):
+                    if Z[i, r, a] != 0.0:
+                        nonzero[m] = a
+                        m += 1
+                wa, wd = w * Ar[i, r], w * Arr_diag[i, r]
+                for p in range(m):
+                    a = nonzero[p]
+                    za = Z[i, r, a]
+                    g[i, a] += za * wa
+                    zd = za * wd
+                    for q in range(p + 1):
+                        b = nonzero[q]
+                        H[i, a, b] += zd * Z[i, r, b]
+                r += 1
+        for a in range(nz):
+            for b in range(a):
+                H[i, b, a] = H[i, a, b]
