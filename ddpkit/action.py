@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ddpkit._checks import as_bounds
+from ddpkit._slots import ScalarSlot
 from ddpkit.state import State
 
 #: The derivative arrays of a node, with their shapes as functions of (ndx, nu).
@@ -23,13 +24,14 @@ class ActionData:
     """Results of one node: ``xnext``, ``cost`` and the derivatives Fx Fu Lx Lu Lxx Lxu Luu.
 
     ``Fx`` (ndx, ndx) and ``Fu`` (ndx, nu) are Jacobians of ``f`` in the tangent space;
-    ``Lx`` ``Lu`` the cost gradient; ``Lxx`` ``Lxu`` ``Luu`` its Hessian blocks.
+    ``Lx`` ``Lu`` the cost gradient; ``Lxx`` ``Lxu`` ``Luu`` its Hessian blocks. ``cost``
+    lives in a one-element array ``_cost`` that a problem binds to its cost stack.
     """
 
     def __init__(self, model: "ActionModel") -> None:
         ndx, nu = model.state.ndx, model.nu
         self.xnext = np.zeros(model.state.nx)
-        self.cost = 0.0
+        self._cost = np.zeros(1)
         self.Fx = np.zeros((ndx, ndx))
         self.Fu = np.zeros((ndx, nu))
         self.Lx = np.zeros(ndx)
@@ -37,6 +39,8 @@ class ActionData:
         self.Lxx = np.zeros((ndx, ndx))
         self.Lxu = np.zeros((ndx, nu))
         self.Luu = np.zeros((nu, nu))
+
+    cost = ScalarSlot()
 
     def bind(self, **views: np.ndarray) -> None:
         """Replace result arrays by caller-owned views of the same shape."""
@@ -53,6 +57,8 @@ class ActionBatch:
 
     Every array has a leading node axis: ``xnext`` (n, nx), ``cost`` (n,), ``Fx`` (n, ndx, ndx)...
     They are views into the problem's stacks; ``datas`` are the per-node data objects.
+    ``bound_costs``: every node's ``cost`` is already a view of ``cost[i]`` (a problem
+    binds them so), and a batched evaluation need not copy the costs to the nodes.
     """
 
     datas: list
@@ -66,6 +72,7 @@ class ActionBatch:
     Lxu: np.ndarray
     Luu: np.ndarray
     extra: dict = field(default_factory=dict)
+    bound_costs: bool = False
 
 
 class ActionModel:

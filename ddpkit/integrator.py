@@ -271,8 +271,9 @@ class _Euler(IntegratedActionModel):
             return False
         plan.finish(xs_out[:n], us_out)
         np.multiply(scratch.diff.cost, self._dt, out=batch.cost)
-        for data, cost in zip(batch.datas, batch.cost.tolist()):
-            data.cost = cost
+        if not batch.bound_costs:
+            for data, cost in zip(batch.datas, batch.cost.tolist()):
+                data.cost = cost
         return True
 
     def _batch_scratch(self, batch: ActionBatch) -> _EulerBatch:
@@ -297,8 +298,9 @@ class _Euler(IntegratedActionModel):
             np.multiply(vs, dt, out=dx[:, :nv])
         self.state.integrate_batch(xs, dx, batch.xnext)
         np.multiply(diff.cost, dt, out=batch.cost)
-        for data, cost in zip(batch.datas, batch.cost.tolist()):
-            data.cost = cost
+        if not batch.bound_costs:
+            for data, cost in zip(batch.datas, batch.cost.tolist()):
+                data.cost = cost
 
     def calc_diff_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
         if type(self).calc_diff is not _Euler.calc_diff:

@@ -56,11 +56,12 @@ class ShootingProblem:
         self.running_datas: list[ActionData] = []
         for k, model in enumerate(self.running_models):
             data = model.create_data()
-            data.bind(xnext=self.xnext[k], Fx=self.Fx[k], Fu=self.Fu[k], Lx=self.Lx[k],
-                      Lu=self.Lu[k], Lxx=self.Lxx[k], Lxu=self.Lxu[k], Luu=self.Luu[k])
+            data.bind(xnext=self.xnext[k], _cost=self.costs[k:k + 1], Fx=self.Fx[k],
+                      Fu=self.Fu[k], Lx=self.Lx[k], Lu=self.Lu[k], Lxx=self.Lxx[k],
+                      Lxu=self.Lxu[k], Luu=self.Luu[k])
             self.running_datas.append(data)
         self.terminal_data = self.terminal_model.create_data()
-        self.terminal_data.bind(Lx=self.Lx[N], Lxx=self.Lxx[N])
+        self.terminal_data.bind(_cost=self.costs[N:], Lx=self.Lx[N], Lxx=self.Lxx[N])
         self.batches = [(model, start, stop, self._batch(start, stop))
                         for model, start, stop in _runs(self.running_models)]
 
@@ -68,7 +69,7 @@ class ShootingProblem:
         s = slice(start, stop)
         return ActionBatch(self.running_datas[s], self.xnext[s], self.costs[s], self.Fx[s],
                            self.Fu[s], self.Lx[s], self.Lu[s], self.Lxx[s], self.Lxu[s],
-                           self.Luu[s])
+                           self.Luu[s], bound_costs=True)
 
     @property
     def x0(self) -> np.ndarray:

@@ -269,11 +269,14 @@ class StateMultibody(State):
         nq, nv = self.nq, self.nv
         if self.configuration_euclidean:
             return np.subtract(x1s, x0s, out=out)
-        x0s = np.broadcast_to(x0s, x1s.shape)
         model, difference = self.pin_model, pin.difference
-        out[:, :nv] = np.array([difference(model, q0, q1)
-                                for q0, q1 in zip(x0s[:, :nq], x1s[:, :nq])])
-        np.subtract(x1s[:, nq:], x0s[:, nq:], out=out[:, nv:])
+        if x0s.ndim == 1:  # one x0 for every x1
+            q0 = x0s[:nq]
+            out[:, :nv] = [difference(model, q0, q1) for q1 in x1s[:, :nq]]
+        else:
+            out[:, :nv] = [difference(model, q0, q1)
+                           for q0, q1 in zip(x0s[:, :nq], x1s[:, :nq])]
+        np.subtract(x1s[:, nq:], x0s[..., nq:], out=out[:, nv:])
         return out
 
     def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray, out: np.ndarray) -> np.ndarray:
