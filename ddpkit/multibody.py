@@ -31,6 +31,13 @@ On a running node ``pin.computeABADerivatives`` (and, with armature,
 ``pin.computeRNEADerivatives``) already fill ``data.J`` and the velocity derivatives, so
 nothing more is called for those needs (tests/test_multibody.py checks it).
 
+A batch whose cost terms all read the kinematics through their hooks
+(:attr:`ddpkit.costs.residual.Residual.shares_data`) computes them node after node in one
+shared ``pinocchio.Data``, the batch's ``workspace``, and calls the hooks right after each
+node's Pinocchio calls; the frame placements are then not all updated (each hook updates
+its own frame). A horizon of Data (135 KB each for Panda) does not stay in the caches: with
+a Data per node, calc_diff cost 12.8 us per node at N = 50 and 22.7 us at N = 800.
+
 A run of running nodes sharing one model is evaluated by :meth:`FreeFwdDynamics.calc_batch`
 and :meth:`FreeFwdDynamics.calc_diff_batch` on a :class:`FreeFwdDynamicsBatch`: the same
 Pinocchio calls node by node, the accelerations of all nodes in one compiled call, the
@@ -508,8 +515,9 @@ class FreeFwdDynamics(DifferentialActionModel):
 
 
 class FreeFwdDynamicsBatch(DifferentialBatch):
-    """:class:`DifferentialBatch` of :class:`FreeFwdDynamics`, with the nodes' ``pdatas``
-    (pinocchio data), ``tau`` (n, nv) (each node's ``actuation.tau`` is a view), ``chol``
+    """:class:`DifferentialBatch` of :class:`FreeFwdDynamics`, with the nodes' own
+    pinocchio data ``own``, the shared ``workspace`` and, for the pass at hand, ``pdatas``
+    (see :meth:`sync`), ``tau`` (n, nv) (each node's ``actuation.tau`` is a view), ``chol``
     (n, nv, nv) (each node's ``chol``), ``Minv`` (n, nv, nv) (the very stack ``Fu`` when
     the actuation is the identity), ``kinematics`` (see
     :meth:`FreeFwdDynamics._kinematics_function`) with the views ``M`` and ``b`` it fills,
@@ -539,7 +547,7 @@ class FreeFwdDynamicsBatch(DifferentialBatch):
         self.Minv = self.Fu if self.identity else np.zeros((n, nv, nv))
         self.plan: AffineRollout | None = None
         self.workspace = model.pin_model.createData()
-        self._readers, self.shared = (), False
+        self._layout, self.shared, self.kinematics = None, False, None
         self.sync()
 
     def sync(self) -> None:
@@ -553,12 +561,15 @@ class FreeFwdDynamicsBatch(DifferentialBatch):
         does not hold its kinematics."""
         model, costs = self.model, self.model.costs
         if costs is None:
-            readers = ([], [])
+            readers, layout = ([], []), None
+        elif self.costs is None:  # costs without batch methods: node by node
+            readers, layout = None, None
         else:
-            readers = None if self.costs is None else costs.node_readers(self.costs)
-        if readers is self._readers:
+            readers = costs.node_readers(self.costs)
+            layout = self.costs.plan  # a new list whenever the active terms change
+        if self.kinematics is not None and layout is self._layout:
             return
-        self._readers = readers
+        self._layout = layout
         self.shared = readers is not None
         self.readers = readers if self.shared else ([], [])
         self.pdatas = [self.workspace] * self.n if self.shared else self.own

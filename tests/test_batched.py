@@ -461,6 +461,12 @@ def test_compiled_rollout_matches_the_per_node_loop(name, integrator, clamp, rng
     problem = rich_problem(name, integrator, rng)
     for m in {id(m): m for m in problem.running_models}.values():
         m.u_lb, m.u_ub = -0.4 * np.ones(problem.nu), 0.4 * np.ones(problem.nu)
+    assert_rollout_matches_the_per_node_loop(problem, rng, clamp)
+
+
+def assert_rollout_matches_the_per_node_loop(problem, rng, clamp=False):
+    """The compiled forward pass of a fresh problem on the same models against ActionModel's
+    per-node loop, at three alphas, then calc_diff at its point against per-node data."""
     problem = dk.ShootingProblem(problem.x0, problem.running_models, problem.terminal_model)
     state = problem.state
     x0 = state.rand(rng)
@@ -608,3 +614,45 @@ def test_euclidean_flags():
     out = np.zeros((1, 2))
     odd.integrate_batch(np.zeros((1, 2)), np.ones((1, 2)), out)
     assert out.tolist() == [[2.0, 2.0]]  # the subclass's own integrate
+
+
+class ResidualHandHeight(dc.Residual):
+    """A user's residual that reads the node's own pinocchio data in calc and calc_diff."""
+
+    needs = frozenset({"frames", "jacobians"})
+
+    def __init__(self, state, nu):
+        super().__init__(state, 1, nu)
+        self.fid = state.pin_model.getFrameId("panda_hand")
+
+    def calc(self, rdata, x, u):
+        rdata.r[0] = rdata.pinocchio.oMf[self.fid].translation[2]
+
+    def calc_diff(self, rdata, x, u):
+        J = pin.getFrameJacobian(self.state.pin_model, rdata.pinocchio, self.fid,
+                                 pin.LOCAL_WORLD_ALIGNED)
+        rdata.Rx[0, :self.state.nv] = J[2]
+
+
+def test_batches_share_one_pinocchio_data_unless_a_term_reads_its_own(rng):
+    """The built-in terms read a node's kinematics through their hooks, so a batch computes
+    every node's in one shared workspace; an active user residual that reads
+    rdata.pinocchio in calc sends the batch back to each node's own data. Both paths give
+    the per-node results, through calc, calc_diff and the forward pass."""
+    problem = rich_problem("panda", "semi-implicit", rng)
+    xs, us = random_point(problem, rng)
+    assert_matches_per_node(problem, xs, us)
+    (model, _, _, batch), = problem.batches
+    diff = batch.extra["euler"].diff
+    assert diff.shared and all(pdata is diff.workspace for pdata in diff.pdatas)
+    costs = model.differential.costs
+    costs.add("height", ResidualHandHeight(problem.state, problem.nu), 0.7)
+    assert not costs.terms["height"].residual.shares_data
+    assert_matches_per_node(problem, xs, us)
+    own = [data.differential.pinocchio for data in problem.running_datas]
+    assert not diff.shared and all(p is q for p, q in zip(diff.pdatas, own))
+    assert_rollout_matches_the_per_node_loop(problem, rng)
+    costs.set_active("height", False)
+    assert_matches_per_node(problem, xs, us)
+    assert diff.shared
+    assert_rollout_matches_the_per_node_loop(problem, rng)

@@ -364,9 +364,9 @@ class CostSum:
         :meth:`calc_diff_batch` with ``read=False``. None when some active term reads the
         node's own ``pin.Data`` (:attr:`~ddpkit.costs.residual.Residual.shares_data`) or a
         subclass redefines calc or calc_diff."""
+        self._sync_batch(batch)
         if type(self).calc is not CostSum.calc or type(self).calc_diff is not CostSum.calc_diff:
             return None  # a subclass's own calc runs node by node on the nodes' data
-        self._sync_batch(batch)
         return batch.readers if batch.shared else None
 
     @staticmethod

@@ -109,9 +109,11 @@ class ResidualFramePlacement(_FrameResidual):
         return rdata
 
     def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """rdata.rMf = M_ref⁻¹ oMf, the error placement."""
         rdata.rMf = self._M_ref.actInv(self.placement(pin_data))
 
     def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """rdata.J, the frame's LOCAL Jacobian."""
         rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, pin.LOCAL)
 
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
@@ -161,9 +163,11 @@ class ResidualFrameTranslation(_FrameResidual):
         self._p_ref = as_vector(value, 3, "p_ref")
 
     def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """rdata.p, the frame's position in the world."""
         rdata.p = self.placement(pin_data).translation
 
     def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """rdata.J, the frame's LOCAL_WORLD_ALIGNED Jacobian."""
         rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id,
                                        pin.LOCAL_WORLD_ALIGNED)
 
@@ -215,9 +219,11 @@ class ResidualFrameRotation(_FrameResidual):
         return rdata
 
     def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """rdata.rRf = R_refᵀ R_f, the error rotation."""
         np.matmul(self._R_ref.T, self.placement(pin_data).rotation, out=rdata.rRf)
 
     def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """rdata.J, the frame's LOCAL Jacobian."""
         rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, pin.LOCAL)
 
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
@@ -279,6 +285,8 @@ class ResidualFrameVelocity(_FrameResidual):
         self._motion_ref = as_vector(value, 6, "motion_ref")
 
     def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """rdata.v, the frame's velocity in ``reference``; for LOCAL_WORLD_ALIGNED also
+        the frame's rotation rdata.R and its LOCAL velocity rdata.v_local, which Rx needs."""
         model, fid = self.pin_model, self.frame_id
         if self.reference != pin.LOCAL:
             # kept for read_derivatives: the rotation (that getFrameVelocity reads in oMf)
@@ -347,9 +355,11 @@ class ResidualCoMPosition(_MultibodyResidual):
         self._c_ref = as_vector(value, 3, "c_ref")
 
     def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """r = c - c_ref itself (rdata.r is a view of the batch stack)."""
         np.subtract(pin_data.com[0], self._c_ref, out=rdata.r)
 
     def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+        """Rx = [Jcom, 0] itself."""
         rdata.Rx[:, :self.state.nv] = pin_data.Jcom
 
     def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:

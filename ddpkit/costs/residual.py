@@ -4,7 +4,10 @@ A residual is a model (stateless, may serve every node); its results live in a
 :class:`ResidualData` created per node. Residuals of a multibody state read Pinocchio's
 kinematics from the node's shared ``pin.Data``: the node computes, once per node, what the
 union of its residuals' :attr:`Residual.needs` asks for (see :data:`KINEMATICS`), and a
-residual never runs a whole-model Pinocchio algorithm itself.
+residual never runs a whole-model Pinocchio algorithm itself. A residual that reads the
+data only in :meth:`Residual.read_kinematics` and :meth:`Residual.read_derivatives`
+(:func:`reads_through_hooks`) lets a batch of nodes compute their kinematics in one shared
+``pin.Data``, the hooks called right after each node's Pinocchio calls.
 
 Jacobian blocks that never change (zeros, identities) are written once by ``create_data``;
 ``calc_diff`` writes only the blocks that depend on the point.
