@@ -133,6 +133,13 @@ class LinearActuation(ActuationModel):
         # A subclass with its own calc_diff may have Jacobians that vary.
         return self.S if type(self).calc_diff is LinearActuation.calc_diff else None
 
+    @property
+    def computes_S_u(self) -> bool:
+        """True when :meth:`calc` gives exactly ``tau = S u`` (the selections here copy u,
+        which S u reproduces to the bit for finite u), so that a compiled forward pass may
+        compute the product itself; False for a subclass with its own calc."""
+        return type(self).calc in _S_U_CALCS
+
     def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
                    us: np.ndarray) -> None:
         if type(self).calc is not LinearActuation.calc:
@@ -266,6 +273,11 @@ class ActuationSelect(LinearActuation):
             return super().calc_batch(datas, taus, xs, us)
         taus[:] = 0.0
         taus[:, self.dofs] = us
+
+
+#: The calc methods that compute tau = S u (see LinearActuation.computes_S_u).
+_S_U_CALCS = (LinearActuation.calc, ActuationFull.calc, ActuationFloatingBase.calc,
+              ActuationSelect.calc)
 
 
 def _require_multibody(state, owner: str) -> None:

@@ -57,7 +57,7 @@ from numba import njit
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
 from ddpkit._slots import ScalarSlot
 from ddpkit._checks import as_bounds, as_vector
-from ddpkit.actuation import ActuationFull, ActuationModel, LinearActuation
+from ddpkit.actuation import ActuationModel
 from ddpkit.state import State, StateMultibody, bind_rows
 
 #: The kinematic quantities a cost may ask its node for (``costs.needs``).
@@ -433,7 +433,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         constant ``tau = S u`` or a subclass has its own calc (the per-node path)."""
         if type(self).calc is not FreeFwdDynamics.calc or batch.S is None:
             return None
-        if type(self.actuation).calc not in (LinearActuation.calc, ActuationFull.calc):
+        if not getattr(self.actuation, "computes_S_u", False):
             return None
         if batch.plan is None:
             batch.plan = AffineRollout(self, batch)

@@ -656,3 +656,25 @@ def test_batches_share_one_pinocchio_data_unless_a_term_reads_its_own(rng):
     assert_matches_per_node(problem, xs, us)
     assert diff.shared
     assert_rollout_matches_the_per_node_loop(problem, rng)
+
+
+class DoubledFull(ActuationFull):
+    """A user's actuation with its own calc (tau = 2 u): not the compiled tau = S u."""
+
+    def calc(self, data, x, u):
+        data.tau[:] = 2.0 * u
+
+
+@pytest.mark.parametrize("name, actuation, compiled", [
+    ("panda", ActuationFull, True), ("hector", None, True), ("solo12", None, True),
+    ("panda", lambda s: ActuationSelect(s, ["panda_joint2", "panda_joint4"]), True),
+    ("panda", DoubledFull, False)])
+def test_forward_pass_compiles_tau_equal_S_u(name, actuation, compiled, rng):
+    """Every linear actuation of the library takes the compiled forward pass (a plan), a
+    subclass with its own calc the per-node one; both match the per-node loop."""
+    problem = rich_problem(name, "semi-implicit", rng, actuation=actuation)
+    problem.calc(*random_point(problem, rng))
+    (model, _, _, batch), = problem.batches
+    plan = model.differential.rollout_plan(batch.extra["euler"].diff)
+    assert (plan is not None) == compiled
+    assert_rollout_matches_the_per_node_loop(problem, rng)
