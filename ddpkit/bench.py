@@ -573,19 +573,32 @@ def _floating_problems(name: str, N: int, dt: float = 0.01):
     return dk_problem, croc_problem, xs, us
 
 
-def _scaling_point(dk_problem, croc_problem, xs, us, croc, repeat, maxiter) -> dict:
+def _scaling_sides(dk_problem, croc_problem, xs, us, croc, maxiter) -> list:
+    """ddpkit's FDDP (and Crocoddyl's, when given) on one scaling problem."""
     import ddpkit as dk
 
-    dk_side = _dk_side("ddpkit", dk_problem, dk.FDDP, xs, us, maxiter)
-    sides = [dk_side]
+    sides = [_dk_side("ddpkit", dk_problem, dk.FDDP, xs, us, maxiter)]
     if croc is not None and croc_problem is not None:
         sides.append(_croc_side("Crocoddyl", croc, croc_problem, "fddp", list(xs), list(us),
                                 False, maxiter))
-    for side in sides:
-        side.solve()  # warm-up
-    for _ in range(repeat):
+    return sides
+
+
+def _interleaved(points: dict, repeat: int) -> None:
+    """One warm-up solve of every side, then ``repeat`` rounds that each solve every side
+    of every point once: a burst of machine load falls on all points alike instead of
+    on the few measured while it lasts."""
+    for sides in points.values():
         for side in sides:
-            side.record_solve(side.solve())
+            side.solve()
+    for _ in range(repeat):
+        for sides in points.values():
+            for side in sides:
+                side.record_solve(side.solve())
+
+
+def _scaling_summary(sides: list) -> dict:
+    dk_side = sides[0]
     out = {"ddpkit": dk_side.median("per_iteration"),
            "ddpkit_iterations": dk_side.last["iterations"],
            "ddpkit_guess_cost": dk_side.guess_cost,
@@ -612,16 +625,19 @@ def _scaling_horizon(croc, ns, repeat) -> dict:
     if croc is not None:
         from ddpkit.peers import crocoddyl_problems as cp
     print(f"\n=== Scaling with the horizon: Panda FDDP, maxiter = {SCALING_MAXITER}, "
-          f"median of {repeat} after a warm-up ===")
+          f"median of {repeat} after a warm-up, every N solved in each round ===")
     print(f"{'N':>6}{'iters dk/croc':>15}{'ddpkit ms/it':>14}{'Croc ms/it':>13}{'ratio':>8}"
           f"{'dk us/it/node':>15}{'croc us/it/node':>17}")
-    points = {}
+    sides = {}
     for N in ns:
         p = problems.panda_reaching(N=N)
         xs, us = np.tile(p.x0, (N + 1, 1)), p.initial_us()
         cprob = cp.panda_reaching(N=N)[0] if cp is not None else None
-        pt = _scaling_point(p, cprob, xs, us, croc, repeat, SCALING_MAXITER)
-        points[N] = pt
+        sides[N] = _scaling_sides(p, cprob, xs, us, croc, SCALING_MAXITER)
+    _interleaved(sides, repeat)
+    points = {}
+    for N in ns:
+        pt = points[N] = _scaling_summary(sides[N])
         c = pt.get("crocoddyl", math.nan)
         its = f"{pt['ddpkit_iterations']}/{pt.get('crocoddyl_iterations', '-')}"
         print(f"{N:>6}{its:>15}{_fmt_ms(pt['ddpkit']):>14}{_fmt_ms(c):>13}"
@@ -645,10 +661,11 @@ def _scaling_dofs(croc, repeat) -> dict:
     if croc is not None:
         from ddpkit.peers import crocoddyl_problems as cp
     print(f"\n=== Scaling with the dofs: FDDP, N = {DOFS_N}, maxiter = {DOFS_MAXITER}, median "
-          f"of {repeat} after a warm-up (solo12, talos: floating base, no contacts) ===")
+          f"of {repeat} after a warm-up, every robot solved in each round (solo12, talos: "
+          f"floating base, no contacts) ===")
     print(f"{'robot':<8}{'nv':>4}{'nu':>4}{'iters dk/croc':>15}{'ddpkit ms/it':>14}"
           f"{'Croc ms/it':>13}{'ratio':>8}{'same cost at guess':>20}")
-    rows = {}
+    sides, sizes = {}, {}
     for name in ("panda", "solo12", "talos"):
         try:
             if name == "panda":
@@ -657,12 +674,16 @@ def _scaling_dofs(croc, repeat) -> dict:
                 cprob = cp.panda_reaching(N=DOFS_N)[0] if cp is not None else None
             else:
                 p, cprob, xs, us = _floating_problems(name, DOFS_N)
-            pt = _scaling_point(p, cprob, xs, us, croc, repeat, DOFS_MAXITER)
+            sides[name] = _scaling_sides(p, cprob, xs, us, croc, DOFS_MAXITER)
         except Exception as exc:  # pragma: no cover - a robot may be missing
             print(f"{name:<8} failed: {type(exc).__name__}: {exc}")
             continue
-        pt["nv"], pt["nu"] = int(p.state.ndx // 2), int(p.nu)
-        rows[name] = pt
+        sizes[name] = int(p.state.ndx // 2), int(p.nu)
+    _interleaved(sides, repeat)
+    rows = {}
+    for name in sides:
+        pt = rows[name] = _scaling_summary(sides[name])
+        pt["nv"], pt["nu"] = sizes[name]
         c = pt.get("crocoddyl", math.nan)
         same = "-"
         if "crocoddyl_guess_cost" in pt:
