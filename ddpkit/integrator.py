@@ -238,7 +238,7 @@ class _Euler(IntegratedActionModel):
         flags = np.array([self._dt, self.semi_implicit, bounds is not None, closing])
         d = np.zeros(state.ndx)
         node, kinematics, Ms, bs = _affine_node, plan.kinematics, plan.M, plan.b
-        S, arm, taus, Ls, A = plan.S, plan.armature, plan.tau, list(plan.chol), plan.acceleration
+        S, arm, taus, Ls, A = plan.S, plan.armature, plan.tau, plan.chol_rows, plan.acceleration
         dxs, xnext = scratch.dx, batch.xnext
         if state.configuration_euclidean:
             qs_out, vs_out = list(xs_out[:n, :nq]), list(xs_out[:n, nq:])

@@ -238,6 +238,7 @@ class AffineRollout:
         self.model, self.batch = model, batch
         self.S = np.ascontiguousarray(batch.S)
         self.tau, self.chol, self.acceleration = batch.tau, batch.chol, batch.xout
+        self.chol_rows = list(self.chol)  # each node's factor, a view
 
     @property
     def kinematics(self):

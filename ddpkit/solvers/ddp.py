@@ -35,6 +35,7 @@ def _number(value, name: str, allow_zero: bool = False) -> float:
 
 
 _EMPTY = np.empty((0, 0))
+_EPS = float(np.finfo(float).eps)  # looked up once: np.finfo costs microseconds
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -187,7 +188,7 @@ class SolverDDPFamily:
         is accepted."""
         if not np.isfinite(dV):
             return False
-        noise = 64 * np.finfo(float).eps * max(1.0, abs(cost))  # the sum's rounding
+        noise = 64 * _EPS * max(1.0, abs(cost))  # the sum's rounding
         if abs(dV_exp) <= noise:
             return dV <= noise
         if dV_exp > 0:
