@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+import ddpkit as dk
 from ddpkit.cli import main
 
 
@@ -90,3 +91,21 @@ def test_solve_options_tolerance_and_quasi_static_guess(capsys):
     assert "cost 0.0052086" in capsys.readouterr().out
     assert main(["solve", "cartpole", "--init-us", "quasi-static"]) == 2
     assert "has none" in capsys.readouterr().err
+
+
+def test_pinocchio_floor_script_lists_the_calls_of_an_iteration():
+    """scripts/bench_floor.py times the Pinocchio calls of one FDDP iteration (a smoke run
+    on a short quadrotor: the calls are listed and their times are positive)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "bench_floor.py"
+    spec = importlib.util.spec_from_file_location("bench_floor", path)
+    floor = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(floor)
+    problem = dk.problems.quadrotor(N=3)
+    xs = np.tile(problem.x0, (4, 1))
+    rows = floor._calls(problem, xs, np.zeros((3, 4)))
+    names = {name for _, name, _ in rows}
+    assert {"computeABADerivatives", "crba", "dIntegrate", "log6"} <= names
+    assert all(t > 0 for _, _, t in rows)

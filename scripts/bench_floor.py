@@ -1,0 +1,150 @@
+#!/usr/bin/env python
+"""The floor of an FDDP iteration made of Pinocchio calls from Python, against Crocoddyl.
+
+Each node of an iteration must call Pinocchio a fixed number of times from Python (the
+dynamics, their derivatives, the Lie-group operations of the state, the frame queries of
+the costs); this script times exactly those calls at the states of a solve, sums them over
+the horizon and prints the sum beside Crocoddyl's whole FDDP iteration (medians of solves).
+Nothing of ddpkit's own work (numpy, the compiled kernels) is in the floor: it is what any
+library calling Pinocchio's Python bindings node by node pays.
+
+    python scripts/bench_floor.py [--repeat 7]
+
+Crocoddyl is optional (`pip install crocoddyl==3.2.1 pin==4.0.0`).
+"""
+
+import argparse
+import os
+import sys
+import time
+import timeit
+from pathlib import Path
+
+for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
+
+import ddpkit as dk  # noqa: E402
+from ddpkit import problems  # noqa: E402
+
+
+def _per_call(fn, number: int = 300, repeat: int = 9) -> float:
+    """Seconds per call of fn(), the minimum over repeats."""
+    fn()
+    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number
+
+
+def _calls(problem, xs, us) -> list:
+    """(pass, call, seconds per iteration) for the Pinocchio calls one FDDP iteration
+    makes on ``problem``'s running nodes, timed at the states ``xs``."""
+    model = problem.state.pin_model
+    data = model.createData()
+    nq, nv, N = model.nq, model.nv, problem.N
+    fid = problem.frame_id
+    lie = model.nq != model.nv
+    qs, vs = xs[:N, :nq], xs[:N, nq:]
+    tau = np.zeros(nv)
+    M_ref = pin.SE3(np.eye(3), np.asarray(problem.target, dtype=float))
+    rows = []
+
+    def add(stage, name, fn):  # N times the mean over three nodes of a call's time
+        per_node = [_per_call(lambda: fn(i)) for i in (0, N // 2, N - 1)]
+        rows.append((stage, name, N * float(np.mean(per_node))))
+
+    def placement(i):
+        pin.forwardKinematics(model, data, qs[i], vs[i])
+        return pin.updateFramePlacement(model, data, fid)
+
+    oMf = [placement(i) for i in range(N)]
+    add("forward", "crba", lambda i: pin.crba(model, data, qs[i], pin.Convention.WORLD))
+    add("forward", "nonLinearEffects", lambda i: pin.nonLinearEffects(model, data, qs[i], vs[i]))
+    add("forward", "updateFramePlacement", lambda i: pin.updateFramePlacement(model, data, fid))
+    if lie:
+        add("forward", "difference (feedback)", lambda i: pin.difference(model, qs[i], qs[i]))
+        add("forward", "integrate (step)", lambda i: pin.integrate(model, qs[i], vs[i]))
+        add("forward", "difference (state cost)", lambda i: pin.difference(model, qs[0], qs[i]))
+    if problem.frame == "base_link":  # the quadrotor's placement cost: log6(M_ref^-1 oMf)
+        add("forward", "SE3.actInv", lambda i: M_ref.actInv(oMf[i]))
+        add("forward", "log6", lambda i: pin.log6(oMf[i]))
+    add("calc_diff", "computeABADerivatives",
+        lambda i: pin.computeABADerivatives(model, data, qs[i], vs[i], tau))
+    frame = pin.LOCAL if problem.frame == "base_link" else pin.LOCAL_WORLD_ALIGNED
+    add("calc_diff", "getFrameJacobian", lambda i: pin.getFrameJacobian(model, data, fid, frame))
+    if problem.frame == "base_link":
+        add("calc_diff", "Jlog6", lambda i: pin.Jlog6(oMf[i]))
+    if lie:
+        add("calc_diff", "dIntegrate", lambda i: pin.dIntegrate(model, qs[i], vs[i]))
+        add("calc_diff", "dDifference", lambda i: pin.dDifference(model, qs[0], qs[i], pin.ARG1))
+        add("gaps", "difference", lambda i: pin.difference(model, qs[i], qs[i]))
+    return rows
+
+
+def _solvers(name: str, problem):
+    """Timed FDDP solves from BENCHMARKS.md's guess: ddpkit's and, if installed,
+    Crocoddyl's (else None); each returns the seconds per iteration of one solve."""
+    def ours():
+        result = dk.FDDP(problem).solve()
+        return result.solve_time / max(result.iterations, 1)
+
+    try:
+        import crocoddyl
+        from ddpkit.peers import crocoddyl_problems as cp
+    except ImportError:
+        return ours, None
+    cproblem, xs, us = {"quadrotor": cp.quadrotor, "panda": cp.panda_reaching}[name]()[:3]
+    cproblem.nthreads = 1
+    xs, us = list(xs), list(us)
+
+    def theirs():
+        solver = crocoddyl.SolverFDDP(cproblem)
+        solver.th_stop = 1e-9
+        start = time.perf_counter()
+        solver.solve(xs, us, 100, False, np.nan)
+        return (time.perf_counter() - start) / max(solver.iter + 1, 1)
+
+    return ours, theirs
+
+
+def _interleaved_medians(solvers, repeat: int) -> list:
+    """Medians of ``repeat`` rounds that run every solver once (after a warm-up round)."""
+    samples = [[] for _ in solvers]
+    for r in range(repeat + 1):
+        for solve, out in zip(solvers, samples):
+            t = solve()
+            if r:
+                out.append(t)
+    return [float(np.median(s)) for s in samples]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7,
+                        help="solves of each library timed after a warm-up (default 7)")
+    args = parser.parse_args(argv)
+    for name, build in (("quadrotor", problems.quadrotor), ("panda", problems.panda_reaching)):
+        problem = build()
+        result = dk.FDDP(problem).solve(maxiter=3)
+        rows = _calls(problem, result.xs, result.us)
+        floor = sum(t for _, _, t in rows)
+        solvers = [s for s in _solvers(name, problem) if s is not None]
+        ours, croc = (_interleaved_medians(solvers, args.repeat) + [float("nan")])[:2]
+        print(f"\n=== {name}: the Pinocchio calls of one FDDP iteration (N = {problem.N}), "
+              f"from Python ===")
+        for stage, call, t in rows:
+            print(f"  {stage:<10}{call:<26}{1e3 * t:8.3f} ms")
+        print(f"  {'total':<36}{1e3 * floor:8.3f} ms")
+        print(f"  ddpkit's whole FDDP iteration (median of {args.repeat}, interleaved with "
+              f"Crocoddyl's): {1e3 * ours:.3f} ms")
+        if np.isfinite(croc):
+            print(f"  Crocoddyl's whole FDDP iteration (median of {args.repeat}): "
+                  f"{1e3 * croc:.3f} ms; the calls alone are {floor / croc:.2f}x of it, "
+                  f"ddpkit's iteration {ours / croc:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
