@@ -706,11 +706,17 @@ def _scaling_dofs(croc, repeat) -> dict:
 _COMPILE_SNIPPET = (
     "import json, time\n"
     "t0 = time.perf_counter()\n"
+    "import ddpkit\n"
     "from ddpkit.solvers import kernels\n"
     "t1 = time.perf_counter()\n"
     "kernels.warm_up()\n"
     "t2 = time.perf_counter()\n"
-    "print(json.dumps({'import': t1 - t0, 'warm_up': t2 - t1}))\n"
+    "out = {'import': t1 - t0, 'warm_up': t2 - t1}\n"
+    "for name in ('panda_reaching', 'quadrotor'):\n"
+    "    t = time.perf_counter()\n"
+    "    ddpkit.FDDP(getattr(ddpkit.problems, name)()).solve(maxiter=3)\n"
+    "    out[name] = time.perf_counter() - t\n"
+    "print(json.dumps(out))\n"
 )
 
 
@@ -726,7 +732,9 @@ def _warm_up_subprocess(cache_dir: str | None) -> dict:
 
 
 def _compile_times() -> dict:
-    print("\n=== First call: ddpkit.solvers.kernels.warm_up() in a fresh process ===")
+    print("\n=== First call in a fresh process: kernels.warm_up() (the solver kernels), then "
+          "a first 3-iteration FDDP solve of Panda and of the quadrotor (model kernels, "
+          "robot loading) ===")
     tmp = tempfile.mkdtemp(prefix="ddpkit-numba-cold-")
     try:
         cold = _warm_up_subprocess(tmp)
@@ -739,8 +747,9 @@ def _compile_times() -> dict:
         if "error" in r:
             print(f"  {label:<42} failed: {r['error']}")
         else:
-            print(f"  {label:<42} warm_up {r['warm_up']:7.2f} s   (import ddpkit "
-                  f"{r['import']:.2f} s)")
+            print(f"  {label:<42} warm_up {r['warm_up']:6.2f} s, first Panda solve "
+                  f"{r['panda_reaching']:5.2f} s, first quadrotor solve {r['quadrotor']:5.2f} s"
+                  f"   (import ddpkit {r['import']:.2f} s)")
     print("  Crocoddyl: none (C++ compiled ahead of time)")
     return {"cold": cold, "warm": warm}
 
