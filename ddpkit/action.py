@@ -152,7 +152,7 @@ class ActionModel:
         """Hessian at zero of (dx, du) -> [l(x ⊕ dx, u + du) if with_cost] +
         [lam' (f(x ⊕ dx, u + du) ⊖ f(x, u)) on running nodes], by central differences of
         the analytic gradients, split into its (xx, ux, uu) blocks (None on a terminal)."""
-        state, ndx = self.state, self.state.ndx
+        ndx = self.state.ndx
         probe = data.__dict__.get("hessian_probe")
         if probe is None:
             probe = data.hessian_probe = self.create_data()

@@ -308,7 +308,7 @@ class _Euler(IntegratedActionModel):
         scratch = self._batch_scratch(batch)
         diff = scratch.diff
         self.differential.calc_diff_batch(diff, xs, us)
-        nv, dt, Dx, Du, Fx, Fu = self.nv, self._dt, scratch.Dx, scratch.Du, batch.Fx, batch.Fu
+        dt, Dx, Du, Fx, Fu = self._dt, scratch.Dx, scratch.Du, batch.Fx, batch.Fu
         # Dx, Du (and Fx = I + Dx, Fu = Du on a Euclidean state), dt times the costs'
         # derivatives: the per-node equations of calc_diff, element by element.
         _euler_chain(diff.Fx, diff.Fu, dt, self.semi_implicit, scratch.euclidean, Dx, Du, Fx,

@@ -145,7 +145,6 @@ def main():
     quad_bound = (tail[1:] / tail[:-1] ** 2).max()
     per_c = (tc_ddp / n_c) / (tc_ilqr / n_ci)
     faster = "DDP's" if tc_ddp < tc_ilqr else "ILQR's"
-    floor, costs = ep_full[-500:], np.array(p_ilqr.history.cost)
     alphas = np.array(warm.history.alpha[:-1])
     text = f"""# Convergence rates of ILQR and DDP
 
