@@ -154,7 +154,39 @@ def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
 # -- the backward sweep --------------------------------------------------------------------
 
 # Small products as loops, the innermost one along contiguous rows; the sweep's large
-# products go to BLAS through np.dot (five times faster at ndx = 14 than these loops).
+# products go to BLAS through np.dot (five times faster at ndx = 14 than these loops),
+# its small ones stay loops (a BLAS call costs more than a product of a few dozen terms).
+_BLAS_MIN = 512  # the number of multiply-adds from which a product goes to BLAS
+
+
+@njit(**_JIT)
+def _gemm(A, B, out):
+    """out = A B."""
+    m, q, n = A.shape[0], A.shape[1], B.shape[1]
+    if m * q * n >= _BLAS_MIN:
+        np.dot(A, B, out)
+        return
+    for i in range(m):
+        for j in range(n):
+            s = 0.0
+            for p in range(q):
+                s += A[i, p] * B[p, j]
+            out[i, j] = s
+
+
+@njit(**_JIT)
+def _gemv(A, v, out):
+    """out = A v."""
+    m, q = A.shape[0], A.shape[1]
+    if m * q >= _BLAS_MIN:
+        np.dot(A, v, out)
+        return
+    for i in range(m):
+        s = 0.0
+        for p in range(q):
+            s += A[i, p] * v[p]
+        out[i] = s
+
 
 @njit(**_JIT)
 def _atv(A, v, out):
@@ -255,25 +287,25 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
                 V[i, j] = Vxx_next[i, j]
             if state_reg:
                 V[i, i] += mu
-        np.dot(Fx_t.T, V, FxT_V)
-        np.dot(Fu_t.T, V, FuT_V)
+        _gemm(Fx_t.T, V, FxT_V)
+        _gemm(Fu_t.T, V, FuT_V)
         # Qx = Lx + Fx' Vx_next, Qu = Lu + Fu' Vx_next
-        np.dot(Fx_t.T, Vx_next, Qx)
-        np.dot(Fu_t.T, Vx_next, Qu_t)
+        _gemv(Fx_t.T, Vx_next, Qx)
+        _gemv(Fu_t.T, Vx_next, Qu_t)
         for i in range(ndx):
             Qx[i] = Lx[t, i] + Qx[i]
         for i in range(nu):
             Qu_t[i] = Lu[t, i] + Qu_t[i]
         # Qxx = Lxx + Fx' V Fx (symmetrised), Qux = Lxu' + Fu' V Fx,
         # Quu = Luu + Fu' V Fu (+ mu I for the control regularisation)
-        np.dot(FxT_V, Fx_t, P)
+        _gemm(FxT_V, Fx_t, P)
         for i in range(ndx):
             for j in range(i, ndx):
                 v = 0.5 * ((Lxx[t, i, j] + Lxx[t, j, i]) + (P[i, j] + P[j, i]))
                 Qxx[i, j] = v
                 Qxx[j, i] = v
-        np.dot(FuT_V, Fx_t, Qux)
-        np.dot(FuT_V, Fu_t, Quu_t)
+        _gemm(FuT_V, Fx_t, Qux)
+        _gemm(FuT_V, Fu_t, Quu_t)
         for i in range(nu):
             for j in range(ndx):
                 Qux[i, j] = Lxu[t, j, i] + Qux[i, j]
@@ -331,12 +363,12 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
         _atv(Qux, k[t], Vx_b)
         for i in range(ndx):
             Vx[t, i] = Qx[i] + Vx_a[i] + Vx_b[i]
-        np.dot(Quu_t, K_t, T)
+        _gemm(Quu_t, K_t, T)
         for i in range(nu):
             for j in range(ndx):
                 T[i, j] += Qux[i, j]
-        np.dot(K_t.T, T, Vxx_a)
-        np.dot(Qux.T, K_t, Vxx_b)
+        _gemm(K_t.T, T, Vxx_a)
+        _gemm(Qux.T, K_t, Vxx_b)
         Vxx_t = Vxx[t]
         for i in range(ndx):
             for j in range(i, ndx):
