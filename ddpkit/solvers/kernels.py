@@ -176,16 +176,11 @@ def _gemm(A, B, out):
 
 @njit(**_JIT)
 def _gemv(A, v, out):
-    """out = A v."""
-    m, q = A.shape[0], A.shape[1]
-    if m * q >= _BLAS_MIN:
+    """out = A v, by BLAS for a large A."""
+    if A.shape[0] * A.shape[1] >= _BLAS_MIN:
         np.dot(A, v, out)
-        return
-    for i in range(m):
-        s = 0.0
-        for p in range(q):
-            s += A[i, p] * v[p]
-        out[i] = s
+    else:
+        _mv(A, v, out)
 
 
 @njit(**_JIT)
@@ -209,6 +204,7 @@ def _mv(A, v, out):
         for j in range(m):
             s += A[i, j] * v[j]
         out[i] = s
+
 
 @njit(**_JIT)
 def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gaps,
