@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from ddpkit.solvers.backward import BackwardPass
+
 
 def cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Solve (L L') X = B for a lower-triangular Cholesky factor L."""
@@ -73,29 +75,10 @@ def box_qp(H: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray,
     return BoxQPResult(x, free, _factor(H, free) if free.any() else np.zeros((0, 0)))
 
 
-class NumpyBackwardPass:
-    """Workspace and sweep for a problem of N nodes, state tangent ndx, control nu.
-
-    After :meth:`run`, ``k`` ``K`` ``Vx`` ``Vxx`` ``Qu`` ``Quu`` hold the sweep's results and
-    ``d1 = sum k'Qu``, ``d2 = sum k'Quu k`` the terms of the expected change of the cost.
-    """
-
-    def __init__(self, N: int, ndx: int, nu: int, regularisation: str = "state") -> None:
-        if regularisation not in ("state", "control"):
-            raise ValueError("regularisation: expected 'state' or 'control', "
-                             f"got {regularisation!r}")
-        self.regularisation = regularisation
-        self.N, self.ndx, self.nu = N, ndx, nu
-        self.k = np.zeros((N, nu))
-        self.K = np.zeros((N, nu, ndx))
-        self.Vx = np.zeros((N + 1, ndx))
-        self.Vxx = np.zeros((N + 1, ndx, ndx))
-        self.Qu = np.zeros((N, nu))
-        self.Quu = np.zeros((N, nu, nu))
-        self.d1 = 0.0
-        self.d2 = 0.0
-        self.active = 0
-        self.failed_node = -1
+class NumpyBackwardPass(BackwardPass):
+    """The sweep of :class:`ddpkit.solvers.backward.BackwardPass` (whose workspace it
+    shares: ``k`` ``K`` ``Vx`` ``Vxx`` ``Qu`` ``Quu``, ``d1 = sum k'Qu``, ``d2 = sum
+    k'Quu k`` after :meth:`run`), written again in numpy node by node."""
 
     def run(self, problem, mu: float, gaps: np.ndarray | None = None,
             hessian_terms=None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
