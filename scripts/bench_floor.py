@@ -16,7 +16,6 @@ Crocoddyl is optional (`pip install crocoddyl==3.2.1 pin==4.0.0`).
 import argparse
 import os
 import sys
-import time
 import timeit
 from pathlib import Path
 
@@ -29,7 +28,7 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 import ddpkit as dk  # noqa: E402
-from ddpkit import problems  # noqa: E402
+from ddpkit import bench, problems  # noqa: E402
 
 
 def _per_call(fn, number: int = 300, repeat: int = 9) -> float:
@@ -83,55 +82,27 @@ def _calls(problem, xs, us) -> list:
     return rows
 
 
-def _solvers(name: str, problem):
-    """Timed FDDP solves from BENCHMARKS.md's guess: ddpkit's and, if installed,
-    Crocoddyl's (else None); each returns the seconds per iteration of one solve."""
-    def ours():
-        result = dk.FDDP(problem).solve()
-        return result.solve_time / max(result.iterations, 1)
-
-    try:
-        import crocoddyl
-        from ddpkit.peers import crocoddyl_problems as cp
-    except ImportError:
-        return ours, None
-    cproblem, xs, us = {"quadrotor": cp.quadrotor, "panda": cp.panda_reaching}[name]()[:3]
-    cproblem.nthreads = 1
-    xs, us = list(xs), list(us)
-
-    def theirs():
-        solver = crocoddyl.SolverFDDP(cproblem)
-        solver.th_stop = 1e-9
-        start = time.perf_counter()
-        solver.solve(xs, us, 100, False, np.nan)
-        return (time.perf_counter() - start) / max(solver.iter + 1, 1)
-
-    return ours, theirs
-
-
-def _interleaved_medians(solvers, repeat: int) -> list:
-    """Medians of ``repeat`` rounds that run every solver once (after a warm-up round)."""
-    samples = [[] for _ in solvers]
-    for r in range(repeat + 1):
-        for solve, out in zip(solvers, samples):
-            t = solve()
-            if r:
-                out.append(t)
-    return [float(np.median(s)) for s in samples]
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7,
                         help="solves of each library timed after a warm-up (default 7)")
     args = parser.parse_args(argv)
-    for name, build in (("quadrotor", problems.quadrotor), ("panda", problems.panda_reaching)):
-        problem = build()
+    croc, _ = bench._crocoddyl()
+    for name in ("quadrotor", "panda_reaching"):
+        problem = getattr(problems, name)()
         result = dk.FDDP(problem).solve(maxiter=3)
         rows = _calls(problem, result.xs, result.us)
         floor = sum(t for _, _, t in rows)
-        solvers = [s for s in _solvers(name, problem) if s is not None]
-        ours, croc = (_interleaved_medians(solvers, args.repeat) + [float("nan")])[:2]
+        # Both libraries' FDDP from BENCHMARKS.md's guess, interleaved as in ddpkit bench.
+        xs, us = np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
+        cproblem = None
+        if croc is not None:
+            from ddpkit.peers import crocoddyl_problems
+            cproblem = getattr(crocoddyl_problems, name)()[0]
+        sides = bench._scaling_sides(problem, cproblem, xs, us, croc, bench.MAXITER)
+        bench._interleaved({name: sides}, args.repeat)
+        medians = [side.median("per_iteration") for side in sides]
+        ours, croc_t = medians[0], medians[1] if len(medians) > 1 else float("nan")
         print(f"\n=== {name}: the Pinocchio calls of one FDDP iteration (N = {problem.N}), "
               f"from Python ===")
         for stage, call, t in rows:
@@ -139,10 +110,10 @@ def main(argv=None) -> int:
         print(f"  {'total':<36}{1e3 * floor:8.3f} ms")
         print(f"  ddpkit's whole FDDP iteration (median of {args.repeat}, interleaved with "
               f"Crocoddyl's): {1e3 * ours:.3f} ms")
-        if np.isfinite(croc):
+        if np.isfinite(croc_t):
             print(f"  Crocoddyl's whole FDDP iteration (median of {args.repeat}): "
-                  f"{1e3 * croc:.3f} ms; the calls alone are {floor / croc:.2f}x of it, "
-                  f"ddpkit's iteration {ours / croc:.2f}x")
+                  f"{1e3 * croc_t:.3f} ms; the calls alone are {floor / croc_t:.2f}x of it, "
+                  f"ddpkit's iteration {ours / croc_t:.2f}x")
     return 0
 
 
