@@ -75,14 +75,9 @@ class ActionBatch:
     bound_costs: bool = False
 
 
-class ActionModel:
-    """Base class of discrete-time models ``x+ = f(x, u)`` with cost ``l(x, u)``.
-
-    Subclasses implement :meth:`calc` and :meth:`calc_diff`; ``u`` is ``None`` on the
-    terminal node, where only ``cost``, ``Lx`` and ``Lxx`` are meaningful. A subclass may
-    override :meth:`calc_batch` / :meth:`calc_diff_batch` to evaluate a run of nodes at
-    once; the defaults loop over the nodes.
-    """
+class ControlledModel:
+    """What the discrete- and continuous-time models share: a ``state``, ``nu`` controls
+    and their bounds ``u_lb <= u <= u_ub`` (infinite entries: unbounded)."""
 
     def __init__(self, state: State, nu: int, u_lb=None, u_ub=None) -> None:
         if not isinstance(state, State):
@@ -97,6 +92,16 @@ class ActionModel:
     def has_bounds(self) -> bool:
         """True when some control has a finite bound."""
         return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
+
+
+class ActionModel(ControlledModel):
+    """Base class of discrete-time models ``x+ = f(x, u)`` with cost ``l(x, u)``.
+
+    Subclasses implement :meth:`calc` and :meth:`calc_diff`; ``u`` is ``None`` on the
+    terminal node, where only ``cost``, ``Lx`` and ``Lxx`` are meaningful. A subclass may
+    override :meth:`calc_batch` / :meth:`calc_diff_batch` to evaluate a run of nodes at
+    once; the defaults loop over the nodes.
+    """
 
     def create_data(self) -> ActionData:
         """A fresh data object for one node."""

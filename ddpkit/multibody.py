@@ -56,7 +56,8 @@ from numba import njit
 
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
 from ddpkit._slots import ScalarSlot
-from ddpkit._checks import as_bounds, as_vector
+from ddpkit._checks import as_vector
+from ddpkit.action import ControlledModel
 from ddpkit.actuation import ActuationModel
 from ddpkit.state import State, StateMultibody, bind_rows
 
@@ -113,7 +114,7 @@ class DifferentialBatch:
             bind_rows(self.datas, "_cost", self.cost.reshape(n, 1))
 
 
-class DifferentialActionModel:
+class DifferentialActionModel(ControlledModel):
     """Base class of continuous-time models ``a = f(x, u)`` on ``x = [q, v]`` with cost
     ``l(x, u)``.
 
@@ -124,21 +125,10 @@ class DifferentialActionModel:
     """
 
     def __init__(self, state: State, nu: int, u_lb=None, u_ub=None) -> None:
-        if not isinstance(state, State):
-            raise ValueError(f"state: expected a ddpkit State, got {type(state).__name__}")
-        if state.ndx % 2:
+        if isinstance(state, State) and state.ndx % 2:
             raise ValueError(f"state: expected x = [q, v] with ndx = 2 nv, got ndx={state.ndx}")
-        if int(nu) != nu or nu < 0:
-            raise ValueError(f"nu: expected a non-negative integer, got {nu!r}")
-        self.state = state
+        super().__init__(state, nu, u_lb, u_ub)
         self.nv = state.ndx // 2
-        self.nu = int(nu)
-        self.u_lb, self.u_ub = as_bounds(u_lb, u_ub, self.nu)
-
-    @property
-    def has_bounds(self) -> bool:
-        """True when some control has a finite bound."""
-        return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
 
     def create_data(self) -> DifferentialActionData:
         """A fresh data object for one node."""
