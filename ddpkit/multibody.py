@@ -40,7 +40,7 @@ a Data per node, calc_diff cost 12.8 us per node at N = 50 and 22.7 us at N = 80
 
 A run of running nodes sharing one model is evaluated by :meth:`FreeFwdDynamics.calc_batch`
 and :meth:`FreeFwdDynamics.calc_diff_batch` on a :class:`FreeFwdDynamicsBatch`: the same
-Pinocchio calls node by node, the accelerations of all nodes in one compiled call, the
+Pinocchio calls and one compiled acceleration solve node by node, the
 actuation chain ``Fu = Minv S`` as one batched product (a copy for the identity) and the
 costs by :meth:`ddpkit.costs.CostSum.calc_diff_batch`. The nodes' own data are views into
 those stacks. For the forward pass, :meth:`FreeFwdDynamics.rollout_plan` gives an
@@ -442,10 +442,11 @@ class FreeFwdDynamics(DifferentialActionModel):
         actuation = self.actuation
         qs, vs = xs[:, :nq], xs[:, nq:]
         batch.sync()
-        actuation.calc_diff_batch(batch.adatas, xs, us)
+        readers, armature = batch.readers[1], self._with_armature
+        if not armature:  # with armature, _dynamics_diff chains each node's actuation
+            actuation.calc_diff_batch(batch.adatas, xs, us)
         com = costs is not None and "com" in costs.needs
         S, Fx, Minv, taus, pdatas = batch.S, batch.Fx, batch.Minv, batch.tau, batch.pdatas
-        readers, armature = batch.readers[1], self._with_armature
         derivatives, jacobian_com = pin.computeABADerivatives, pin.jacobianCenterOfMass
         for i, pdata in enumerate(pdatas):
             if armature:
