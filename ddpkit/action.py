@@ -1,78 +1,30 @@
 """Discrete-time action models: x+ = f(x, u), cost l(x, u), and their derivatives.
 
-A model is stateless; its per-node scratch and results live in an :class:`ActionData`.
-The derivative arrays of a data object may be rebound by their owner (a
-:class:`~ddpkit.problem.ShootingProblem` binds them to views into its stacks), so a model
-always writes them in place (``data.Fx[:] = ...``) and never keeps aliases of them.
+A model is stateless; its results live in a stack of nodes (:class:`~ddpkit.stack.Stack`
+with ``xnext cost Fx Fu Lx Lu Lxx Lxu Luu``), and a node's data is a row of it
+(:class:`~ddpkit.stack.Row`, whose arrays are views). A model writes either the per-node
+pair ``calc(data, x, u)`` / ``calc_diff`` or the batch pair ``calc_batch(stack, xs, us)`` /
+``calc_diff_batch``; the other pair is derived when the class is defined
+(:class:`~ddpkit.stack.OnePath`). Results are written in place (``data.Fx[:] = ...``):
+the problem's solver reads the stacks.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ddpkit._checks import as_bounds
-from ddpkit._slots import ScalarSlot
+from ddpkit._law import control
+from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State
 
 #: The derivative arrays of a node, with their shapes as functions of (ndx, nu).
 DERIVATIVES = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
 
-
-class ActionData:
-    """Results of one node: ``xnext``, ``cost`` and the derivatives Fx Fu Lx Lu Lxx Lxu Luu.
-
-    ``Fx`` (ndx, ndx) and ``Fu`` (ndx, nu) are Jacobians of ``f`` in the tangent space;
-    ``Lx`` ``Lu`` the cost gradient; ``Lxx`` ``Lxu`` ``Luu`` its Hessian blocks. ``cost``
-    lives in a one-element array ``_cost`` that a problem binds to its cost stack.
-    """
-
-    def __init__(self, model: "ActionModel") -> None:
-        ndx, nu = model.state.ndx, model.nu
-        self.xnext = np.zeros(model.state.nx)
-        self._cost = np.zeros(1)
-        self.Fx = np.zeros((ndx, ndx))
-        self.Fu = np.zeros((ndx, nu))
-        self.Lx = np.zeros(ndx)
-        self.Lu = np.zeros(nu)
-        self.Lxx = np.zeros((ndx, ndx))
-        self.Lxu = np.zeros((ndx, nu))
-        self.Luu = np.zeros((nu, nu))
-
-    cost = ScalarSlot()
-
-    def bind(self, **views: np.ndarray) -> None:
-        """Replace result arrays by caller-owned views of the same shape."""
-        for name, view in views.items():
-            if view.shape != getattr(self, name).shape:
-                raise ValueError(f"{name}: view of shape {view.shape}, "
-                                 f"expected {getattr(self, name).shape}")
-            setattr(self, name, view)
-
-
-@dataclass
-class ActionBatch:
-    """The stacked results of a run of consecutive nodes that share one model.
-
-    Every array has a leading node axis: ``xnext`` (n, nx), ``cost`` (n,), ``Fx`` (n, ndx, ndx)...
-    They are views into the problem's stacks; ``datas`` are the per-node data objects.
-    ``bound_costs``: every node's ``cost`` is already a view of ``cost[i]`` (a problem
-    binds them so), and a batched evaluation need not copy the costs to the nodes.
-    """
-
-    datas: list
-    xnext: np.ndarray
-    cost: np.ndarray
-    Fx: np.ndarray
-    Fu: np.ndarray
-    Lx: np.ndarray
-    Lu: np.ndarray
-    Lxx: np.ndarray
-    Lxu: np.ndarray
-    Luu: np.ndarray
-    extra: dict = field(default_factory=dict)
-    bound_costs: bool = False
+#: A node's data (a row of its model's stack) and a run of nodes' results (the stack).
+ActionData, ActionBatch = Row, Stack
 
 
 class ControlledModel:
@@ -94,33 +46,64 @@ class ControlledModel:
         return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
 
 
-class ActionModel(ControlledModel):
+class ActionModel(ControlledModel, OnePath):
     """Base class of discrete-time models ``x+ = f(x, u)`` with cost ``l(x, u)``.
 
-    Subclasses implement :meth:`calc` and :meth:`calc_diff`; ``u`` is ``None`` on the
-    terminal node, where only ``cost``, ``Lx`` and ``Lxx`` are meaningful. A subclass may
-    override :meth:`calc_batch` / :meth:`calc_diff_batch` to evaluate a run of nodes at
-    once; the defaults loop over the nodes.
+    Subclasses write :meth:`calc` and :meth:`calc_diff` for one node, or
+    :meth:`calc_batch` and :meth:`calc_diff_batch` for a run of nodes sharing the model
+    (xs (n, nx), us (n, nu)); the other form is derived. ``u`` (``us``) is None on the
+    terminal node, where only ``cost``, ``Lx`` and ``Lxx`` are meaningful.
     """
 
-    def create_data(self) -> ActionData:
-        """A fresh data object for one node."""
-        return ActionData(self)
+    PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
 
-    def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+    def calc(self, data: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
         """Fill ``data.xnext`` (running nodes) and ``data.cost``."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
 
-    def calc_diff(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+    def calc_diff(self, data: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
         """Fill Fx Fu Lx Lu Lxx Lxu Luu (after :meth:`calc` at the same point)."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
+
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
+        """:meth:`calc` on every node of ``stack``: fills ``stack.xnext`` and ``stack.cost``."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray,
+                        us: np.ndarray | None = None) -> None:
+        """:meth:`calc_diff` on every node of ``stack``."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
+
+    @classmethod
+    def defined(cls, written: frozenset) -> None:
+        # A subclass's own equations void its parent's compiled rollout and exact terms.
+        inherited_unless(cls, written, {"calc", "calc_batch"}, "rollout",
+                         ActionModel.rollout)
+        both = {"calc", "calc_batch", "calc_diff", "calc_diff_batch"}
+        inherited_unless(cls, written, both, "dynamics_hessian", ActionModel.dynamics_hessian)
+        inherited_unless(cls, written, both, "exact_cost_hessian", False)
+
+    def create_stack(self, n: int, **views: np.ndarray) -> Stack:
+        """The results of n nodes: ``xnext`` (n, nx), ``cost`` (n,), ``Fx`` (n, ndx, ndx),
+        ``Fu`` (n, ndx, nu), ``Lx`` ... ``Luu``; ``views`` replaces some by a caller's arrays
+        (the problem's stacks). Subclasses add their scratch."""
+        nx, ndx, nu = self.state.nx, self.state.ndx, self.nu
+        shapes = dict(xnext=(nx,), cost=(), Fx=(ndx, ndx), Fu=(ndx, nu), Lx=(ndx,), Lu=(nu,),
+                      Lxx=(ndx, ndx), Lxu=(ndx, nu), Luu=(nu, nu))
+        return Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
+
+    def create_data(self) -> Row:
+        """A fresh data object for one node (a stack of one)."""
+        return self.create_stack(1).row(0)
 
     #: True when calc_diff gives the exact Hessian of the cost (quadratic or analytic
     #: costs); False when it is an approximation (Gauss-Newton cost sums), whose dropped
     #: curvature exact DDP then adds (:meth:`second_order_terms`).
     exact_cost_hessian = False
 
-    def dynamics_hessian(self, data: ActionData, x: np.ndarray, u: np.ndarray,
+    def dynamics_hessian(self, data: Row, x: np.ndarray, u: np.ndarray,
                          lam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The dynamics' second-order terms of exact DDP, contracted with ``lam``:
         (lam·f_xx (ndx, ndx), lam·f_ux (nu, ndx), lam·f_uu (nu, nu)).
@@ -195,46 +178,34 @@ class ActionModel(ControlledModel):
             grad_u += row @ probe.Fu
         return np.concatenate([grad_x, grad_u])
 
-    def rollout_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray,
-                      k: np.ndarray, K: np.ndarray, alpha: float, xs_out: np.ndarray,
-                      us_out: np.ndarray, gaps: np.ndarray | None = None,
-                      bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
-        """The forward pass over the run of nodes of ``batch`` (seed §3.9.5):
-        ``u_i = us_i + alpha k_i + K_i (x_i ⊖ xs_i)`` (clamped into ``bounds``),
-        ``x_{i+1} = f(x_i, u_i)`` (⊕ (alpha - 1) gaps_i when gaps are being closed).
+    def rollout(self, stack: Stack, xs: np.ndarray, us: np.ndarray, k: np.ndarray,
+                K: np.ndarray, alpha: float, xs_out: np.ndarray, us_out: np.ndarray,
+                gaps: np.ndarray | None = None,
+                bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
+        """The forward pass over the nodes of ``stack`` (Mayne 1966; Mastalli et al. 2020
+        for the gaps): ``u_i = us_i + alpha k_i + K_i (x_i ⊖ xs_i)`` (clamped into
+        ``bounds``), ``x_{i+1} = f(x_i, u_i)`` (⊕ (alpha - 1) gaps_i when gaps are being
+        closed).
 
         ``xs_out[0]`` holds the run's first state on entry; ``xs_out[1:]``, ``us_out``,
-        ``batch.xnext`` and ``batch.cost`` (what :meth:`calc` gives at each node) are
-        written. Returns False as soon as a state is not finite.
-        A model may override this with a compiled loop; this default calls :meth:`calc`
-        once per node.
+        ``stack.xnext`` and ``stack.cost`` are written. Returns False as soon as a state is
+        not finite. This default calls :meth:`calc` node after node; a model may give a
+        compiled loop of the same equations.
         """
         state = self.state
-        for i, data in enumerate(batch.datas):
-            u = us[i] + alpha * k[i] + K[i] @ state.diff(xs[i], xs_out[i])
-            if bounds is not None:
-                np.clip(u, bounds[0][i], bounds[1][i], out=u)
+        lb, ub = bounds if bounds is not None else (None, None)
+        for i, data in enumerate(stack.nodes):
+            u = control(us[i], k[i], K[i], state.diff(xs[i], xs_out[i]), alpha,
+                        None if lb is None else lb[i], None if ub is None else ub[i])
             us_out[i] = u
             self.calc(data, xs_out[i], u)
-            batch.cost[i] = data.cost
             if gaps is None:
-                xs_out[i + 1] = data.xnext
+                xs_out[i + 1] = stack.xnext[i]
             else:
-                xs_out[i + 1] = state.integrate(data.xnext, (alpha - 1.0) * gaps[i])
+                xs_out[i + 1] = state.integrate(stack.xnext[i], (alpha - 1.0) * gaps[i])
             if not np.isfinite(xs_out[i + 1]).all():
                 return False
         return True
-
-    def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        """:meth:`calc` on every node of ``batch``; writes ``batch.cost``."""
-        for i, data in enumerate(batch.datas):
-            self.calc(data, xs[i], us[i])
-            batch.cost[i] = data.cost
-
-    def calc_diff_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        """:meth:`calc_diff` on every node of ``batch``."""
-        for i, data in enumerate(batch.datas):
-            self.calc_diff(data, xs[i], us[i])
 
 
 class NumDiff(ActionModel):
@@ -251,13 +222,21 @@ class NumDiff(ActionModel):
         self.eps = float(eps)
         self.eps_hessian = float(eps_hessian)
 
-    def create_data(self) -> ActionData:
-        data = ActionData(self)
-        data.inner = self.model.create_data()
-        data.probe = self.model.create_data()
-        return data
+    @staticmethod
+    def _scratch(data: Row) -> None:
+        """The node's own data of the wrapped model: ``inner`` (the point) and ``probe``
+        (the perturbed points), made on first use."""
+        if "inner" not in data.__dict__:
+            model = data.numdiff_model
+            data.inner, data.probe = model.create_data(), model.create_data()
+
+    def create_stack(self, n: int, **views: np.ndarray) -> Stack:
+        stack = super().create_stack(n, **views)
+        stack.numdiff_model = self.model
+        return stack
 
     def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        self._scratch(data)
         self.model.calc(data.inner, x, u)
         if u is not None:
             data.xnext[:] = data.inner.xnext

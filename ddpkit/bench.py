@@ -518,7 +518,7 @@ def _floating_problems(name: str, N: int, dt: float = 0.01):
     Returns (ddpkit problem, Crocoddyl problem or None, xs, us) with xs = [x0]*(N+1), us = 0."""
     import pinocchio as pin
 
-    from ddpkit.actuation import ActuationFloatingBase
+    from ddpkit.multibody.actuation import ActuationFloatingBase
     from ddpkit.costs import CostSum, ResidualControl, ResidualFramePlacement, ResidualState
     from ddpkit.problems._common import load_robot, multibody_problem
     from ddpkit.state import StateMultibody

@@ -1,8 +1,9 @@
 """The shooting problem: N running nodes and a terminal node, with stacked derivatives.
 
 The problem owns every node's results as arrays stacked over the horizon (``Fx`` of shape
-(N, ndx, ndx), ``Lx`` of shape (N+1, ndx), ...). Each node's :class:`ActionData` holds views
-into those stacks, so a solver reads whole arrays while models write their own node.
+(N, ndx, ndx), ``Lx`` of shape (N+1, ndx), ...). Each run of consecutive nodes that share
+one model object is one of that model's stacks, made of views into the problem's arrays,
+and each node's data is a row of it: a solver reads whole arrays, a model writes its run.
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ from typing import Sequence
 import numpy as np
 
 from ddpkit._checks import as_trajectory
-from ddpkit.action import ActionBatch, ActionData, ActionModel
+from ddpkit.action import ActionModel
+from ddpkit.stack import Row, Stack
 
 
 class ShootingProblem:
@@ -36,7 +38,7 @@ class ShootingProblem:
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
         #: Default states of a multiple-shooting guess: "rollout" (of the controls), "x0"
-        #: (x0 at every node, BENCHMARKS.md's guess) or an (N+1, nx) array.
+        #: (x0 at every node) or an (N+1, nx) array.
         self.default_xs: str | np.ndarray = "rollout"
         self._allocate()
 
@@ -53,23 +55,20 @@ class ShootingProblem:
         self.Luu = np.zeros((N, nu, nu))
         self.u_lb = np.array([m.u_lb for m in self.running_models]).reshape(N, nu)
         self.u_ub = np.array([m.u_ub for m in self.running_models]).reshape(N, nu)
-        self.running_datas: list[ActionData] = []
-        for k, model in enumerate(self.running_models):
-            data = model.create_data()
-            data.bind(xnext=self.xnext[k], _cost=self.costs[k:k + 1], Fx=self.Fx[k],
-                      Fu=self.Fu[k], Lx=self.Lx[k], Lu=self.Lu[k], Lxx=self.Lxx[k],
-                      Lxu=self.Lxu[k], Luu=self.Luu[k])
-            self.running_datas.append(data)
-        self.terminal_data = self.terminal_model.create_data()
-        self.terminal_data.bind(_cost=self.costs[N:], Lx=self.Lx[N], Lxx=self.Lxx[N])
-        self.batches = [(model, start, stop, self._batch(start, stop))
-                        for model, start, stop in _runs(self.running_models)]
-
-    def _batch(self, start: int, stop: int) -> ActionBatch:
-        s = slice(start, stop)
-        return ActionBatch(self.running_datas[s], self.xnext[s], self.costs[s], self.Fx[s],
-                           self.Fu[s], self.Lx[s], self.Lu[s], self.Lxx[s], self.Lxu[s],
-                           self.Luu[s], bound_costs=True)
+        #: (model, start, stop, stack) for each run of nodes sharing one model object.
+        self.runs: list[tuple[ActionModel, int, int, Stack]] = []
+        self.running_datas: list[Row] = []
+        for model, a, b in _runs(self.running_models):
+            s = slice(a, b)
+            stack = model.create_stack(
+                b - a, xnext=self.xnext[s], cost=self.costs[s], Fx=self.Fx[s], Fu=self.Fu[s],
+                Lx=self.Lx[s], Lu=self.Lu[s], Lxx=self.Lxx[s], Lxu=self.Lxu[s],
+                Luu=self.Luu[s])
+            self.runs.append((model, a, b, stack))
+            self.running_datas.extend(stack.nodes)
+        self.terminal_stack = self.terminal_model.create_stack(
+            1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:])
+        self.terminal_data = self.terminal_stack.row(0)
 
     @property
     def x0(self) -> np.ndarray:
@@ -121,30 +120,32 @@ class ShootingProblem:
         no_k, no_K = np.zeros((self.N, self.nu)), np.zeros((self.N, self.nu, self.ndx))
         applied = np.empty_like(us)
         with np.errstate(all="ignore"):
-            for model, a, b, batch in self.batches:  # the forward pass without feedback
-                if not model.rollout_batch(batch, xs[a:b], us[a:b], no_k[a:b], no_K[a:b], 0.0,
-                                           xs[a:b + 1], applied[a:b]):
+            for model, a, b, stack in self.runs:  # the forward pass without feedback
+                if not model.rollout(stack, xs[a:b], us[a:b], no_k[a:b], no_K[a:b], 0.0,
+                                     xs[a:b + 1], applied[a:b]):
                     break
-        self.terminal_model.calc(self.terminal_data, xs[-1], None)
-        self.costs[-1] = self.terminal_data.cost
+            self.calc_terminal(xs[-1])
         return xs
 
     def calc(self, xs: np.ndarray, us: np.ndarray) -> float:
         """Evaluate every node at (xs, us): next states and costs. Returns the total cost."""
-        for model, start, stop, batch in self.batches:
-            model.calc_batch(batch, xs[start:stop], us[start:stop])
-        self.terminal_model.calc(self.terminal_data, xs[-1], None)
-        self.costs[-1] = self.terminal_data.cost
+        for model, start, stop, stack in self.runs:
+            model.calc_batch(stack, xs[start:stop], us[start:stop])
+        self.calc_terminal(xs[-1])
         return float(self.costs.sum())
+
+    def calc_terminal(self, x: np.ndarray) -> None:
+        """The terminal node's cost at x (into ``costs[-1]``)."""
+        self.terminal_model.calc_batch(self.terminal_stack, x[None], None)
 
     def calc_diff(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
         """Derivatives of every node at (xs, us), after :meth:`calc` unless ``recalc=False``
         promises that the last call of :meth:`calc` or :meth:`rollout` was at this point."""
         if recalc:
             self.calc(xs, us)
-        for model, start, stop, batch in self.batches:
-            model.calc_diff_batch(batch, xs[start:stop], us[start:stop])
-        self.terminal_model.calc_diff(self.terminal_data, xs[-1], None)
+        for model, start, stop, stack in self.runs:
+            model.calc_diff_batch(stack, xs[start:stop], us[start:stop])
+        self.terminal_model.calc_diff_batch(self.terminal_stack, xs[-1:], None)
 
     def gaps(self, xs: np.ndarray) -> np.ndarray:
         """Defects ``f(x_k, u_k) ⊖ x_{k+1}`` (N+1, ndx) of the last :meth:`calc`; row 0 is

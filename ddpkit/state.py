@@ -72,14 +72,34 @@ class State:
         """Return ``x`` as a float vector of size nx on the manifold, or raise ValueError."""
         return as_vector(x, self.nx, name)
 
-    # -- batched helpers: a run of n points as (n, nx) / (n, ndx) arrays ------------------
+    # -- stacks of points: (n, nx) / (n, ndx) arrays ------------------------------------
     #
-    # The defaults loop over the per-point methods, so a subclass that overrides those
-    # stays consistent; the library's states replace them by vectorised code that gives
-    # the same numbers.
+    # The library's states write these vectorised; a subclass that redefines a point
+    # operation gets these generic loops over it instead (see __init_subclass__).
 
     #: True when ⊕ and ⊖ are plain + and - (then Jdiff and Jintegrate are ± identities).
     euclidean = False
+
+    #: True when ⊕ and ⊖ are Pinocchio's integrate and difference on q and + and - on v,
+    #: so that a compiled kernel or ``pin.dIntegrate`` may do them in their stead.
+    pinocchio_ops = False
+
+    _POINT_OPS = {"diff": ("diff_batch",), "integrate": ("integrate_batch",),
+                  "Jdiff": (), "Jintegrate": ("Jintegrate_batch",)}
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.__module__ == __name__:
+            return
+        redefined = cls._POINT_OPS.keys() & cls.__dict__.keys()
+        for name in redefined:  # the parent's vectorised forms describe the parent's ops
+            for batch in cls._POINT_OPS[name]:
+                if batch not in cls.__dict__:
+                    setattr(cls, batch, getattr(State, batch))
+        if redefined:
+            for claim in ("euclidean", "pinocchio_ops"):
+                if claim not in cls.__dict__:
+                    setattr(cls, claim, False)
 
     def diff_batch(self, x0s: np.ndarray, x1s: np.ndarray, out: np.ndarray) -> np.ndarray:
         """``out[i] = x1s[i] ⊖ x0s[i]``; x0s may also be one point (nx,). Returns out."""
@@ -99,15 +119,6 @@ class State:
         """``(Jx[i], Jdx[i]) = Jintegrate(xs[i], dxs[i])``, stacks of shape (n, ndx, ndx)."""
         for i in range(xs.shape[0]):
             Jx[i], Jdx[i] = self.Jintegrate(xs[i], dxs[i])
-
-    def diff_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
-        """``out[:] = x1 ⊖ x0`` without a temporary where the state allows it."""
-        out[:] = self.diff(x0, x1)
-
-    def integrate_into(self, x: np.ndarray, dx: np.ndarray, out: np.ndarray) -> None:
-        """``out[:] = x ⊕ dx`` without a temporary where the state allows it (out may be x
-        itself, not dx)."""
-        out[:] = self.integrate(x, dx)
 
 
 class StateVector(State):
@@ -139,39 +150,18 @@ class StateVector(State):
         eye = np.eye(self.ndx)
         return eye, eye.copy()
 
-    @property
-    def euclidean(self) -> bool:
-        # A subclass that redefines the operations is not known to be Euclidean.
-        cls = type(self)
-        return (cls.diff is StateVector.diff and cls.integrate is StateVector.integrate
-                and cls.Jdiff is StateVector.Jdiff and cls.Jintegrate is StateVector.Jintegrate)
+    euclidean = True
 
     def diff_batch(self, x0s: np.ndarray, x1s: np.ndarray, out: np.ndarray) -> np.ndarray:
-        if type(self).diff is not StateVector.diff:
-            return super().diff_batch(x0s, x1s, out)
         return np.subtract(x1s, x0s, out=out)
 
     def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray, out: np.ndarray) -> np.ndarray:
-        if type(self).integrate is not StateVector.integrate:
-            return super().integrate_batch(xs, dxs, out)
         return np.add(xs, dxs, out=out)
 
     def Jintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray, Jx: np.ndarray,
                          Jdx: np.ndarray) -> None:
-        if type(self).Jintegrate is not StateVector.Jintegrate:
-            return super().Jintegrate_batch(xs, dxs, Jx, Jdx)
         Jx[:] = np.eye(self.ndx)
         Jdx[:] = np.eye(self.ndx)
-
-    def diff_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
-        if type(self).diff is not StateVector.diff:
-            return super().diff_into(x0, x1, out)
-        np.subtract(x1, x0, out=out)
-
-    def integrate_into(self, x: np.ndarray, dx: np.ndarray, out: np.ndarray) -> None:
-        if type(self).integrate is not StateVector.integrate:
-            return super().integrate_into(x, dx, out)
-        np.add(x, dx, out=out)
 
 
 class StateMultibody(State):
@@ -203,12 +193,6 @@ class StateMultibody(State):
         self.configuration_euclidean = (
             all(pin_model.joints[j].nq == pin_model.joints[j].nv
                 for j in range(1, pin_model.njoints)) and _vector_space(pin_model))
-        # Which operations are StateMultibody's own (a subclass may redefine them): the
-        # batched helpers take their fast paths only for those.
-        cls = type(self)
-        self._own_ops = frozenset(name for name in ("diff", "integrate", "Jdiff", "Jintegrate")
-                                  if getattr(cls, name) is getattr(StateMultibody, name))
-        self._own_diff, self._own_integrate = "diff" in self._own_ops, "integrate" in self._own_ops
 
     def zero(self) -> np.ndarray:
         return np.concatenate([pin.neutral(self.pin_model), np.zeros(self.nv)])
@@ -254,18 +238,13 @@ class StateMultibody(State):
 
     # -- batched helpers ------------------------------------------------------------------
 
+    pinocchio_ops = True
+
     @property
     def euclidean(self) -> bool:
-        return self.configuration_euclidean and self._own("diff", "integrate", "Jdiff",
-                                                          "Jintegrate")
-
-    def _own(self, *names: str) -> bool:
-        """True when the methods ``names`` are StateMultibody's own (not redefined)."""
-        return self._own_ops.issuperset(names)
+        return self.configuration_euclidean and self.pinocchio_ops
 
     def diff_batch(self, x0s: np.ndarray, x1s: np.ndarray, out: np.ndarray) -> np.ndarray:
-        if not self._own("diff"):
-            return super().diff_batch(x0s, x1s, out)
         nq, nv = self.nq, self.nv
         if self.configuration_euclidean:
             return np.subtract(x1s, x0s, out=out)
@@ -280,8 +259,6 @@ class StateMultibody(State):
         return out
 
     def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray, out: np.ndarray) -> np.ndarray:
-        if not self._own("integrate"):
-            return super().integrate_batch(xs, dxs, out)
         nq, nv = self.nq, self.nv
         if self.configuration_euclidean:
             return np.add(xs, dxs, out=out)
@@ -293,34 +270,12 @@ class StateMultibody(State):
 
     def Jintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray, Jx: np.ndarray,
                          Jdx: np.ndarray) -> None:
-        if not self._own("Jintegrate"):
-            return super().Jintegrate_batch(xs, dxs, Jx, Jdx)
         nv = self.nv
         Jx[:], Jdx[:] = 0.0, 0.0
         diag = np.arange(nv, 2 * nv)
         Jx[:, diag, diag] = 1.0
         Jdx[:, diag, diag] = 1.0
         self.dintegrate_batch(xs, dxs, Jx[:, :nv, :nv], Jdx[:, :nv, :nv])
-
-    def diff_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
-        if not self._own_diff:
-            return super().diff_into(x0, x1, out)
-        if self.configuration_euclidean:
-            np.subtract(x1, x0, out=out)
-            return
-        nq, nv = self.nq, self.nv
-        out[:nv] = pin.difference(self.pin_model, x0[:nq], x1[:nq])
-        np.subtract(x1[nq:], x0[nq:], out=out[nv:])
-
-    def integrate_into(self, x: np.ndarray, dx: np.ndarray, out: np.ndarray) -> None:
-        if not self._own_integrate:
-            return super().integrate_into(x, dx, out)
-        if self.configuration_euclidean:
-            np.add(x, dx, out=out)
-            return
-        nq, nv = self.nq, self.nv
-        out[:nq] = pin.integrate(self.pin_model, x[:nq], dx[:nv])
-        np.add(x[nq:], dx[nv:], out=out[nq:])
 
     def dintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray, Jq: np.ndarray,
                          Jdq: np.ndarray) -> None:

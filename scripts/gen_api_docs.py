@@ -30,8 +30,8 @@ SOURCES = ("ddpkit", "ddpkit.costs", "ddpkit.solvers", "ddpkit.problems", "ddpki
 
 #: The sections, the library's layers bottom up: a name is listed under the module that
 #: defines it, or under the package for the modules of these packages.
-SECTIONS = ("ddpkit.state", "ddpkit.action", "ddpkit.analytic", "ddpkit.actuation",
-            "ddpkit.multibody", "ddpkit.integrator", "ddpkit.costs.residual",
+SECTIONS = ("ddpkit.state", "ddpkit.action", "ddpkit.analytic", "ddpkit.multibody.actuation",
+            "ddpkit.multibody.free_fwd", "ddpkit.multibody.integrators", "ddpkit.costs.residual",
             "ddpkit.costs.frames", "ddpkit.costs.activation", "ddpkit.costs.cost_sum",
             "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.mpc",
             "ddpkit.simulation", "ddpkit.policy", "ddpkit.plot", "ddpkit.viz")

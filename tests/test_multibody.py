@@ -13,9 +13,9 @@ import pytest
 import ddpkit as dk
 from conftest import robot_model
 from ddpkit.action import check_derivatives, relative_error
-from ddpkit.actuation import (ActuationFloatingBase, ActuationFull, ActuationSelect,
+from ddpkit.multibody.actuation import (ActuationFloatingBase, ActuationFull, ActuationSelect,
                               ActuationThrusters, Thruster)
-from ddpkit.integrator import (IntegratedEuler, IntegratedRK4, IntegratedSemiImplicitEuler)
+from ddpkit.multibody.integrators import (IntegratedEuler, IntegratedRK4, IntegratedSemiImplicitEuler)
 from ddpkit.multibody import NEEDS, DifferentialActionModel, FreeFwdDynamics
 
 CARTPOLE_URDF = Path(__file__).parents[1] / "models" / "cartpole.urdf"

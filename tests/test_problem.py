@@ -49,9 +49,9 @@ def test_rollout_calc_and_calc_diff(rng):
 def test_groups_of_shared_models():
     a, b = dk.CartPoleModel(R=0.1), dk.CartPoleModel(R=0.2)
     problem = dk.ShootingProblem(np.zeros(4), [a, a, b, b, b, a], a)
-    runs = [(model, start, stop) for model, start, stop, _ in problem.batches]
+    runs = [(model, start, stop) for model, start, stop, _ in problem.runs]
     assert runs == [(a, 0, 2), (b, 2, 5), (a, 5, 6)]
-    assert problem.batches[1][3].Fx.shape == (3, 4, 4)
+    assert problem.runs[1][3].Fx.shape == (3, 4, 4)
 
 
 def test_gaps_of_an_infeasible_guess():

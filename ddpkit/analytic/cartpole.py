@@ -1,4 +1,5 @@
-"""The analytic cart-pole of BENCHMARKS.md §3, with exact derivatives.
+"""The analytic cart-pole (a point mass on a massless pole, on a cart driven by a horizontal
+force), with exact derivatives.
 
 x = [p, theta, v, omega], theta = 0 upright; a point mass m at the tip of a massless rod of
 length l on a cart of mass M driven by a horizontal force u:
@@ -9,7 +10,7 @@ length l on a cart of mass M driven by a horizontal force u:
 
 Discretised by explicit Euler (q+ = q + dt v, v+ = v + dt a) or semi-implicit Euler
 (v+ = v + dt a, q+ = q + dt v+). The cost of a node is 1/2 (x - x_ref)' Q (x - x_ref)
-+ 1/2 R u^2, with no dt factor (the seed's convention); the terminal node drops the u term.
++ 1/2 R u^2, with no dt factor; the terminal node drops the u term.
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ import math
 import numpy as np
 from numba import njit
 
-from ddpkit.action import ActionBatch, ActionData, ActionModel
+from ddpkit._law import control_law
+from ddpkit.action import ActionModel
+from ddpkit.stack import Stack
 from ddpkit.state import StateVector
 
 INTEGRATORS = ("euler", "semi-implicit")
@@ -59,12 +62,12 @@ class CartPoleModel(ActionModel):
 
     def acceleration(self, theta, omega, u):
         """(pdd, thetadd) for arrays of theta, omega, u."""
-        M, m, l, g = self.M, self.m, self.l, self.g
-        s, c = np.sin(theta), np.cos(theta)
-        D = M + m * s * s
-        pdd = (u + m * s * (l * omega ** 2 - g * c)) / D
-        thetadd = (-u * c - m * l * omega ** 2 * c * s + (M + m) * g * s) / (l * D)
-        return pdd, thetadd
+        theta, omega, u = np.broadcast_arrays(*(np.asarray(a, dtype=float)
+                                                for a in (theta, omega, u)))
+        out = np.empty((2,) + theta.shape)
+        _accelerations(theta.ravel(), omega.ravel(), u.ravel(), self.M, self.m, self.l,
+                       self.g, out.reshape(2, -1))
+        return out[0], out[1]
 
     def acceleration_diff(self, theta, omega, u):
         """Jacobians of (pdd, thetadd) with respect to theta, omega and u, each (2, n)."""
@@ -129,12 +132,9 @@ class CartPoleModel(ActionModel):
 
     # -- discrete model -----------------------------------------------------------------
 
-    def _step(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
-        q, v = xs[:, :2], xs[:, 2:]
-        a = np.stack(self.acceleration(xs[:, 1], xs[:, 3], us[:, 0]), axis=1)
-        v_next = v + self.dt * a
-        q_next = q + self.dt * (v_next if self.integrator == "semi-implicit" else v)
-        return np.hstack([q_next, v_next])
+    def _constants(self) -> tuple:
+        return (self.dt, self.integrator == "semi-implicit", self.M, self.m, self.l, self.g,
+                self.Q, self.R, self.x_ref)
 
     def _jacobians(self, xs, us, Fx, Fu) -> None:
         dt, n = self.dt, len(xs)
@@ -151,82 +151,89 @@ class CartPoleModel(ActionModel):
         else:
             Fu[:, :2, 0] = 0.0
 
-    def _state_cost(self, xs: np.ndarray) -> np.ndarray:
-        e = xs - self.x_ref
-        return 0.5 * np.einsum("ki,ij,kj->k", e, self.Q, e)
-
-    def rollout_batch(self, batch, xs, us, k, K, alpha, xs_out, us_out, gaps=None,
-                      bounds=None) -> bool:
-        """The forward pass over this run of nodes as one compiled loop (the generic loop
-        when a subclass redefines :meth:`calc`)."""
-        if type(self).calc is not CartPoleModel.calc:
-            return super().rollout_batch(batch, xs, us, k, K, alpha, xs_out, us_out, gaps,
-                                         bounds)
+    def rollout(self, stack, xs, us, k, K, alpha, xs_out, us_out, gaps=None,
+                bounds=None) -> bool:
+        """The forward pass over this run of nodes as one compiled loop."""
         none = np.empty((0, 0))
-        return _rollout(xs, us, k, K, float(alpha), xs_out, us_out, batch.xnext, batch.cost,
+        return _rollout(xs, us, k, K, float(alpha), xs_out, us_out, stack.xnext, stack.cost,
                         none if gaps is None else gaps, gaps is not None,
                         none if bounds is None else bounds[0],
                         none if bounds is None else bounds[1], bounds is not None,
-                        self.dt, self.integrator == "semi-implicit", self.M, self.m, self.l,
-                        self.g, self.Q, self.R, self.x_ref)
+                        *self._constants())
 
-    def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        batch.xnext[:] = self._step(xs, us)
-        batch.cost[:] = self._state_cost(xs) + 0.5 * self.R * us[:, 0] ** 2
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
+        _calc(xs, np.empty((0, 1)) if us is None else us, us is not None, stack.xnext,
+              stack.cost, *self._constants())
 
-    def calc_diff_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        self._jacobians(xs, us, batch.Fx, batch.Fu)
-        batch.Lx[:] = (xs - self.x_ref) @ self.Q
-        batch.Lu[:] = self.R * us
-        batch.Lxx[:] = self.Q
-        batch.Lxu[:] = 0.0
-        batch.Luu[:] = self.R
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray,
+                        us: np.ndarray | None = None) -> None:
+        stack.Lx[:] = (xs - self.x_ref) @ self.Q
+        stack.Lxx[:] = self.Q
+        if us is None:
+            return
+        self._jacobians(xs, us, stack.Fx, stack.Fu)
+        stack.Lu[:] = self.R * us
+        stack.Lxu[:] = 0.0
+        stack.Luu[:] = self.R
 
-    def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        data.cost = float(self._state_cost(x[None])[0])
-        if u is not None:
-            data.xnext[:] = self._step(x[None], np.reshape(u, (1, 1)))[0]
-            data.cost += 0.5 * self.R * u[0] * u[0]
 
-    def calc_diff(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        data.Lx[:] = (x - self.x_ref) @ self.Q
-        data.Lxx[:] = self.Q
-        if u is not None:
-            self._jacobians(x[None], np.reshape(u, (1, 1)), data.Fx[None], data.Fu[None])
-            data.Lu[:] = self.R * u
-            data.Lxu[:] = 0.0
-            data.Luu[:] = self.R
+@njit(cache=True, error_model="numpy")
+def _acceleration(theta, omega, u, M, m, l, g):
+    """(pdd, thetadd) of one node: the module docstring's equations."""
+    s, co = math.sin(theta), math.cos(theta)
+    D = M + m * s * s
+    pdd = (u + m * s * (l * omega * omega - g * co)) / D
+    tdd = (-u * co - m * l * omega * omega * co * s + (M + m) * g * s) / (l * D)
+    return pdd, tdd
+
+
+@njit(cache=True, error_model="numpy")
+def _accelerations(theta, omega, u, M, m, l, g, out):
+    for i in range(theta.shape[0]):
+        out[0, i], out[1, i] = _acceleration(theta[i], omega[i], u[i], M, m, l, g)
+
+
+@njit(cache=True, error_model="numpy")
+def _node(x, u, running, f, dt, semi_implicit, M, m, l, g, Q, R, x_ref):
+    """One node: its cost 1/2 (x - x_ref)' Q (x - x_ref) (+ 1/2 R u^2 when running) and,
+    when running, the Euler step f = x+."""
+    c = 0.5 * R * u * u if running else 0.0
+    for a in range(4):
+        for b in range(4):
+            c += 0.5 * (x[a] - x_ref[a]) * Q[a, b] * (x[b] - x_ref[b])
+    if running:
+        pdd, tdd = _acceleration(x[1], x[3], u, M, m, l, g)
+        v, w = x[2] + dt * pdd, x[3] + dt * tdd
+        f[0] = x[0] + dt * (v if semi_implicit else x[2])
+        f[1] = x[1] + dt * (w if semi_implicit else x[3])
+        f[2], f[3] = v, w
+    return c
+
+
+@njit(cache=True, error_model="numpy")
+def _calc(xs, us, running, xnext, cost, dt, semi_implicit, M, m, l, g, Q, R, x_ref):
+    for i in range(xs.shape[0]):
+        u = us[i, 0] if running else 0.0
+        cost[i] = _node(xs[i], u, running, xnext[i] if running else xs[i], dt, semi_implicit,
+                        M, m, l, g, Q, R, x_ref)
 
 
 @njit(cache=True, error_model="numpy")
 def _rollout(xs, us, k, K, alpha, xs_out, us_out, xnext, cost, gaps, use_gaps, lb, ub,
              use_bounds, dt, semi_implicit, M, m, l, g, Q, R, x_ref):
-    """CartPoleModel.rollout_batch compiled: the same equations as acceleration and
-    _step, node after node."""
+    """CartPoleModel.rollout compiled: the control law and _node, node after node."""
+    dx = np.empty(4)
     for i in range(us.shape[0]):
         x = xs_out[i]
-        u = us[i, 0] + alpha * k[i, 0]
         for j in range(4):
-            u += K[i, 0, j] * (x[j] - xs[i, j])
-        if use_bounds:
-            u = min(max(u, lb[i, 0]), ub[i, 0])
-        us_out[i, 0] = u
-        c = 0.5 * R * u * u
-        for a in range(4):
-            for b in range(4):
-                c += 0.5 * (x[a] - x_ref[a]) * Q[a, b] * (x[b] - x_ref[b])
-        cost[i] = c
-        s, co = math.sin(x[1]), math.cos(x[1])
-        D = M + m * s * s
-        pdd = (u + m * s * (l * x[3] * x[3] - g * co)) / D
-        tdd = (-u * co - m * l * x[3] * x[3] * co * s + (M + m) * g * s) / (l * D)
-        v, w = x[2] + dt * pdd, x[3] + dt * tdd
-        f = xnext[i]
-        f[0] = x[0] + dt * (v if semi_implicit else x[2])
-        f[1] = x[1] + dt * (w if semi_implicit else x[3])
-        f[2], f[3] = v, w
+            dx[j] = x[j] - xs[i, j]
+        control_law(us[i], k[i], K[i], dx, alpha, lb[i] if use_bounds else dx[:0],
+                    ub[i] if use_bounds else dx[:0], use_bounds, us_out[i])
+        cost[i] = _node(x, us_out[i, 0], True, xnext[i], dt, semi_implicit, M, m, l, g, Q, R,
+                        x_ref)
         for j in range(4):
-            xs_out[i + 1, j] = f[j] + (alpha - 1.0) * gaps[i, j] if use_gaps else f[j]
+            xs_out[i + 1, j] = xnext[i, j] + (alpha - 1.0) * gaps[i, j] if use_gaps \
+                else xnext[i, j]
             if not math.isfinite(xs_out[i + 1, j]):
                 return False
     return True

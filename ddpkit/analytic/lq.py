@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ddpkit.action import ActionBatch, ActionData, ActionModel
+from ddpkit.action import ActionModel
+from ddpkit.stack import Stack
 from ddpkit.state import StateVector
 
 
@@ -61,34 +62,23 @@ class LQModel(ActionModel):
         n, m = self.state.ndx, self.nu
         return np.zeros((n, n)), np.zeros((m, n)), np.zeros((m, m))
 
-    def calc(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        data.cost = 0.5 * x @ self.Q @ x + self.q @ x
-        if u is not None:
-            data.xnext[:] = self.A @ x + self.B @ u + self.c
-            data.cost += x @ self.S @ u + 0.5 * u @ self.R @ u + self.r @ u
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
+        stack.cost[:] = 0.5 * np.einsum("ki,ij,kj->k", xs, self.Q, xs) + xs @ self.q
+        if us is None:
+            return
+        stack.xnext[:] = xs @ self.A.T + us @ self.B.T + self.c
+        stack.cost[:] += (np.einsum("ki,ij,kj->k", xs, self.S, us)
+                          + 0.5 * np.einsum("ki,ij,kj->k", us, self.R, us) + us @ self.r)
 
-    def calc_diff(self, data: ActionData, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        data.Lx[:] = self.Q @ x + self.q
-        data.Lxx[:] = self.Q
-        if u is not None:
-            data.Lx += self.S @ u
-            data.Fx[:] = self.A
-            data.Fu[:] = self.B
-            data.Lu[:] = self.R @ u + self.S.T @ x + self.r
-            data.Lxu[:] = self.S
-            data.Luu[:] = self.R
-
-    def calc_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        batch.xnext[:] = xs @ self.A.T + us @ self.B.T + self.c
-        batch.cost[:] = (0.5 * np.einsum("ki,ij,kj->k", xs, self.Q, xs) + xs @ self.q
-                         + np.einsum("ki,ij,kj->k", xs, self.S, us)
-                         + 0.5 * np.einsum("ki,ij,kj->k", us, self.R, us) + us @ self.r)
-
-    def calc_diff_batch(self, batch: ActionBatch, xs: np.ndarray, us: np.ndarray) -> None:
-        batch.Fx[:] = self.A
-        batch.Fu[:] = self.B
-        batch.Lx[:] = xs @ self.Q + us @ self.S.T + self.q
-        batch.Lu[:] = us @ self.R + xs @ self.S + self.r
-        batch.Lxx[:] = self.Q
-        batch.Lxu[:] = self.S
-        batch.Luu[:] = self.R
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray,
+                        us: np.ndarray | None = None) -> None:
+        stack.Lxx[:] = self.Q
+        if us is None:
+            stack.Lx[:] = xs @ self.Q + self.q
+            return
+        stack.Fx[:] = self.A
+        stack.Fu[:] = self.B
+        stack.Lx[:] = xs @ self.Q + us @ self.S.T + self.q
+        stack.Lu[:] = us @ self.R + xs @ self.S + self.r
+        stack.Lxu[:] = self.S
+        stack.Luu[:] = self.R

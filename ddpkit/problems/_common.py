@@ -11,10 +11,10 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_vector
-from ddpkit.actuation import ActuationModel, LinearActuation
+from ddpkit.multibody.actuation import ActuationModel, LinearActuation
 from ddpkit.costs import CostSum
 from ddpkit.costs.frames import resolve_frame
-from ddpkit.integrator import (IntegratedActionModel, IntegratedEuler, IntegratedRK4,
+from ddpkit.multibody.integrators import (IntegratedActionModel, IntegratedEuler, IntegratedRK4,
                                IntegratedSemiImplicitEuler)
 from ddpkit.multibody import FreeFwdDynamics
 from ddpkit.problem import ShootingProblem

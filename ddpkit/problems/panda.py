@@ -6,7 +6,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ddpkit.actuation import ActuationFull
+from ddpkit.multibody.actuation import ActuationFull
 from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
                           ResidualFrameTranslation, ResidualState)
 from ddpkit.problem import ShootingProblem

@@ -7,7 +7,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from ddpkit.actuation import ActuationThrusters, Thruster
+from ddpkit.multibody.actuation import ActuationThrusters, Thruster
 from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
                           ResidualFramePlacement, ResidualState)
 from ddpkit.problem import ShootingProblem

@@ -1,4 +1,4 @@
-"""The forward pass: a nonlinear rollout under the policy of the backward pass (seed §3.9.5).
+"""The forward pass: a nonlinear rollout under the policy of the backward pass (Mayne 1966; Mastalli et al. 2020 for the gaps).
 
     u_k = u_bar_k + alpha k_k + K_k (x_k ⊖ x_bar_k)        (K is not scaled by alpha)
     x_{k+1} = f(x_k, u_k)
@@ -31,14 +31,13 @@ def _rollout(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp) -> float
     else:
         xs_out[0] = problem.state.integrate(xs[0], alpha * gaps[0])
     closing = gaps is not None and alpha != 1.0
-    for model, a, b, batch in problem.batches:
-        ok = model.rollout_batch(
-            batch, xs[a:b], us[a:b], k[a:b], K[a:b], alpha, xs_out[a:b + 1], us_out[a:b],
+    for model, a, b, stack in problem.runs:
+        ok = model.rollout(
+            stack, xs[a:b], us[a:b], k[a:b], K[a:b], alpha, xs_out[a:b + 1], us_out[a:b],
             gaps[a + 1:b + 1] if closing else None,
             (problem.u_lb[a:b], problem.u_ub[a:b]) if clamp else None)
         if not ok:
             return np.inf
-    problem.terminal_model.calc(problem.terminal_data, xs_out[-1], None)
-    problem.costs[-1] = problem.terminal_data.cost
+    problem.calc_terminal(xs_out[-1])
     cost = float(problem.costs.sum())
     return cost if np.isfinite(cost) else np.inf

@@ -2,8 +2,8 @@
 
 An actuation model gives ``tau(x, u)`` and its Jacobians ``dtau_du`` (nv, nu) and
 ``dtau_dx`` (nv, ndx). Every model here is linear and constant, ``tau = S u``: the
-selection or allocation matrix ``S`` is built once at construction and copied into each
-data object, so :meth:`ActuationModel.calc_diff` has nothing left to do.
+selection or allocation matrix ``S`` is built once at construction and written into each
+stack, so :meth:`LinearActuation.calc_diff_batch` has nothing left to do.
 """
 
 from __future__ import annotations
@@ -15,29 +15,32 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
 SPINS = ("cw", "ccw")
 
 
-class ActuationData:
-    """Results of an actuation model: ``tau`` (nv), ``dtau_du`` (nv, nu), ``dtau_dx`` (nv, ndx)."""
-
-    def __init__(self, model: "ActuationModel") -> None:
-        nv, ndx = model.nv, model.state.ndx
-        self.tau = np.zeros(nv)
-        self.dtau_du = np.zeros((nv, model.nu))
-        self.dtau_dx = np.zeros((nv, ndx))
-
-
-class ActuationModel:
-    """Base class of actuation models ``tau = tau(x, u)``.
+class ActuationModel(OnePath):
+    """Base class of actuation models ``tau = tau(x, u)``, written per node (``calc(data,
+    x, u)`` filling ``data.tau``, ``calc_diff`` filling ``data.dtau_du``, ``data.dtau_dx``)
+    or for a stack of nodes (``calc_batch(stack, xs, us)``, ``calc_diff_batch``).
 
     ``depends_on_x`` is False when ``dtau_dx`` is identically zero, which lets the dynamics
     skip the product ``Minv dtau_dx``.
     """
 
+    PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
+
     depends_on_x = True
+
+    #: ``S`` when ``dtau_du`` is the constant matrix S and ``dtau_dx`` is zero (then the
+    #: dynamics chain the actuation with one product), else None.
+    constant_dtau_du: np.ndarray | None = None
+
+    #: True when calc gives exactly ``tau = S u`` with S = constant_dtau_du, so that a
+    #: compiled forward pass may compute the product itself.
+    computes_S_u = False
 
     def __init__(self, state: State, nu: int) -> None:
         if not isinstance(state, State):
@@ -48,39 +51,40 @@ class ActuationModel:
         self.nv = state.ndx // 2
         self.nu = int(nu)
 
-    def create_data(self) -> ActuationData:
-        """A fresh data object."""
-        return ActuationData(self)
+    @classmethod
+    def defined(cls, written: frozenset) -> None:
+        # A subclass's own equations void the claims that let the dynamics bypass them.
+        inherited_unless(cls, written, {"calc", "calc_batch"}, "computes_S_u", False)
+        inherited_unless(cls, written, {"calc_diff", "calc_diff_batch"}, "constant_dtau_du",
+                         None)
+        inherited_unless(cls, written, {"calc_diff", "calc_diff_batch"}, "depends_on_x", True)
 
-    def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
+    def create_stack(self, n: int) -> Stack:
+        """``tau`` (n, nv), ``dtau_du`` (n, nv, nu), ``dtau_dx`` (n, nv, ndx)."""
+        return Stack(n, tau=(self.nv,), dtau_du=(self.nv, self.nu),
+                     dtau_dx=(self.nv, self.state.ndx))
+
+    def create_data(self) -> Row:
+        """A fresh data object for one node."""
+        return self.create_stack(1).row(0)
+
+    def calc(self, data: Row, x: np.ndarray, u: np.ndarray) -> None:
         """Fill ``data.tau``."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
 
-    def calc_diff(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
+    def calc_diff(self, data: Row, x: np.ndarray, u: np.ndarray) -> None:
         """Fill ``data.dtau_du`` and ``data.dtau_dx`` (after :meth:`calc`)."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
 
-    # -- a run of nodes at once ------------------------------------------------------------
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
+        """:meth:`calc` on every node of ``stack``: fills ``stack.tau``."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
 
-    #: ``S`` when ``dtau_du`` is the constant matrix S and ``dtau_dx`` is zero (then the
-    #: batched dynamics chain the actuation with one product), else None.
-    constant_dtau_du: np.ndarray | None = None
-
-    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
-                   us: np.ndarray) -> None:
-        """:meth:`calc` on a run of nodes: ``taus`` (n, nv) receives every node's tau.
-
-        The nodes' ``datas[i].tau`` may be views of ``taus[i]``; this default calls
-        :meth:`calc` per node and copies its result in.
-        """
-        for i, data in enumerate(datas):
-            self.calc(data, xs[i], us[i])
-            taus[i] = data.tau  # a no-op copy when data.tau is a view of taus[i]
-
-    def calc_diff_batch(self, datas: list, xs: np.ndarray, us: np.ndarray) -> None:
-        """:meth:`calc_diff` on a run of nodes (after :meth:`calc_batch`)."""
-        for i, data in enumerate(datas):
-            self.calc_diff(data, xs[i], us[i])
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
+        """:meth:`calc_diff` on every node of ``stack``."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -104,10 +108,11 @@ class LinearActuation(ActuationModel):
     """Constant linear actuation ``tau = S u`` with a fixed (nv, nu) matrix S.
 
     The Jacobians are constant (``dtau_du = S``, ``dtau_dx = 0``) and written once in
-    :meth:`create_data`.
+    :meth:`create_stack`.
     """
 
     depends_on_x = False
+    computes_S_u = True
 
     def __init__(self, state: State, S: np.ndarray) -> None:
         S = np.array(S, dtype=float)
@@ -117,75 +122,48 @@ class LinearActuation(ActuationModel):
         self.S = S
         self.S.setflags(write=False)
 
-    def create_data(self) -> ActuationData:
-        data = ActuationData(self)
-        data.dtau_du[:] = self.S
-        return data
-
-    def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
-        linear_torque(self.S, u, data.tau)
-
-    def calc_diff(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
-        pass  # dtau_du = S and dtau_dx = 0 were written by create_data
-
     @property
-    def constant_dtau_du(self) -> np.ndarray | None:
-        # A subclass with its own calc_diff may have Jacobians that vary.
-        return self.S if type(self).calc_diff is LinearActuation.calc_diff else None
+    def constant_dtau_du(self) -> np.ndarray:
+        return self.S
 
-    @property
-    def computes_S_u(self) -> bool:
-        """True when :meth:`calc` gives exactly ``tau = S u`` (the selections here copy u,
-        which S u reproduces to the bit for finite u), so that a compiled forward pass may
-        compute the product itself; False for a subclass with its own calc."""
-        return type(self).calc in _S_U_CALCS
+    def create_stack(self, n: int) -> Stack:
+        stack = super().create_stack(n)
+        stack.dtau_du[:] = self.S
+        return stack
 
-    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
-                   us: np.ndarray) -> None:
-        if type(self).calc is not LinearActuation.calc:
-            return super().calc_batch(datas, taus, xs, us)
-        _linear_torques(self.S, us, taus)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
+        _linear_torques(self.S, us, stack.tau)
 
-    def calc_diff_batch(self, datas: list, xs: np.ndarray, us: np.ndarray) -> None:
-        if type(self).calc_diff is not LinearActuation.calc_diff:
-            super().calc_diff_batch(datas, xs, us)
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
+        pass  # dtau_du = S and dtau_dx = 0 were written by create_stack
 
 
 class ActuationFull(LinearActuation):
     """Every velocity dof driven: ``tau = u`` (nu = nv)."""
 
+    computes_S_u = True  # S = I: a copy of u is S u to the bit
+
     def __init__(self, state: State) -> None:
         # A non-State gets an empty S and is then rejected by ActuationModel's check.
         super().__init__(state, np.eye(getattr(state, "ndx", 0) // 2))
 
-    def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
-        data.tau[:] = u
-
-    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
-                   us: np.ndarray) -> None:
-        if type(self).calc is not ActuationFull.calc:
-            return super().calc_batch(datas, taus, xs, us)
-        taus[:] = us
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
+        stack.tau[:] = us
 
 
 class ActuationFloatingBase(LinearActuation):
     """A free-flyer base left unactuated: ``tau = [0_6; u]`` (nu = nv - 6)."""
+
+    computes_S_u = True  # S = [0; I]
 
     def __init__(self, state: StateMultibody) -> None:
         _require_free_flyer(state, type(self).__name__)
         nv = state.nv
         super().__init__(state, np.vstack([np.zeros((6, nv - 6)), np.eye(nv - 6)]))
 
-    def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
-        data.tau[:6] = 0.0
-        data.tau[6:] = u
-
-    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
-                   us: np.ndarray) -> None:
-        if type(self).calc is not ActuationFloatingBase.calc:
-            return super().calc_batch(datas, taus, xs, us)
-        taus[:, :6] = 0.0
-        taus[:, 6:] = us
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
+        stack.tau[:, :6] = 0.0
+        stack.tau[:, 6:] = us
 
 
 @dataclass(frozen=True)
@@ -263,21 +241,11 @@ class ActuationSelect(LinearActuation):
         self.joints = tuple(names)
         self.dofs = np.array(columns)
 
-    def calc(self, data: ActuationData, x: np.ndarray, u: np.ndarray) -> None:
-        data.tau[:] = 0.0
-        data.tau[self.dofs] = u
+    computes_S_u = True  # S selects: a scatter of u is S u to the bit
 
-    def calc_batch(self, datas: list, taus: np.ndarray, xs: np.ndarray,
-                   us: np.ndarray) -> None:
-        if type(self).calc is not ActuationSelect.calc:
-            return super().calc_batch(datas, taus, xs, us)
-        taus[:] = 0.0
-        taus[:, self.dofs] = us
-
-
-#: The calc methods that compute tau = S u (see LinearActuation.computes_S_u).
-_S_U_CALCS = (LinearActuation.calc, ActuationFull.calc, ActuationFloatingBase.calc,
-              ActuationSelect.calc)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
+        stack.tau[:] = 0.0
+        stack.tau[:, self.dofs] = us
 
 
 def _require_multibody(state, owner: str) -> None:

@@ -1,7 +1,10 @@
-"""The batched paths (calc_batch, calc_diff_batch, rollout_batch of the integrators over
-FreeFwdDynamics and CostSum, and the batched state helpers) against the per-node path on
-Panda, hector and solo12: the same numbers to ~1e-12, every node's data left as the
-per-node path leaves them, and FDDP's iterations unchanged."""
+"""One evaluation path: every model is written once, per node or for a stack, and the other
+form is derived when its class is defined. Checked here: the contract itself (TypeError for
+both forms, derived forms, claims dropped by a subclass), a node as a batch of one against
+the problem's stacks on Panda, hector and solo12 (the same numbers to ~1e-12), user
+subclasses written per node evaluated through their own methods everywhere (calc, calc_diff,
+the forward pass, FDDP), a per-node user residual inside the node loop, and the compiled
+forward pass against the generic loop."""
 
 from __future__ import annotations
 
@@ -13,9 +16,9 @@ import ddpkit as dk
 import ddpkit.costs as dc
 from conftest import robot_model
 from ddpkit.action import ActionModel
-from ddpkit.actuation import (ActuationFloatingBase, ActuationFull, ActuationSelect,
+from ddpkit.multibody.actuation import (ActuationFloatingBase, ActuationFull, ActuationSelect,
                               ActuationThrusters, LinearActuation, Thruster)
-from ddpkit.integrator import IntegratedEuler, IntegratedRK4, IntegratedSemiImplicitEuler
+from ddpkit.multibody.integrators import IntegratedEuler, IntegratedRK4, IntegratedSemiImplicitEuler
 from ddpkit.multibody import FreeFwdDynamics
 from ddpkit.solvers.forward import forward_pass
 
@@ -131,7 +134,7 @@ def assert_matches_per_node(problem, xs, us, tol=TOL):
     return ref
 
 
-# -- the batched paths against the per-node path -------------------------------------------
+# -- a node as a batch of one, against the problem's stacks -------------------------------------------
 
 @pytest.mark.parametrize("integrator", list(INTEGRATORS))
 @pytest.mark.parametrize("name", ROBOTS)
@@ -355,39 +358,10 @@ def test_subclasses_with_their_own_calc_keep_it(name, rng):
             x = data.xnext.copy()
 
 
-class PlainCosts:
-    """Costs with the CostSum interface but no batch methods: a quadratic on the hand."""
-
-    def __init__(self, state, nu):
-        self.state, self.nu, self.needs = state, nu, frozenset({"frames", "jacobians"})
-        self.fid = state.pin_model.getFrameId("panda_hand")
-
-    def create_data(self, pin_data):
-        ndx, nu = self.state.ndx, self.nu
-        from types import SimpleNamespace
-        return SimpleNamespace(pinocchio=pin_data, cost=0.0, Lx=np.zeros(ndx), Lu=np.zeros(nu),
-                               Lxx=np.zeros((ndx, ndx)), Lxu=np.zeros((ndx, nu)),
-                               Luu=np.zeros((nu, nu)), p=np.zeros(3))
-
-    def calc(self, cdata, x, u):
-        cdata.p = cdata.pinocchio.oMf[self.fid].translation.copy()
-        cdata.cost = 0.5 * float(cdata.p @ cdata.p)
-
-    def calc_diff(self, cdata, x, u):
-        J = pin.getFrameJacobian(self.state.pin_model, cdata.pinocchio, self.fid,
-                                 pin.LOCAL_WORLD_ALIGNED)[:3]
-        nv = self.state.nv
-        cdata.Lx[:nv] = J.T @ cdata.p
-        cdata.Lxx[:nv, :nv] = J.T @ J
-
-
-def test_costs_without_batch_methods_run_node_by_node(rng):
+def test_costs_must_be_a_cost_sum():
     state = dk.StateMultibody(robot_model("panda"))
-    actuation = ActuationFull(state)
-    model = IntegratedEuler(FreeFwdDynamics(state, actuation, PlainCosts(state, 7)), 0.02)
-    terminal = IntegratedEuler(FreeFwdDynamics(state, actuation, PlainCosts(state, 7)), 0.02)
-    problem = dk.ShootingProblem(state.zero(), [model] * N, terminal)
-    assert_matches_per_node(problem, *random_point(problem, rng))
+    with pytest.raises(ValueError, match="costs: expected a ddpkit.costs.CostSum"):
+        FreeFwdDynamics(state, ActuationFull(state), object())
 
 
 def test_several_runs_and_models(rng):
@@ -400,58 +374,27 @@ def test_several_runs_and_models(rng):
     terminal = IntegratedSemiImplicitEuler(
         FreeFwdDynamics(state, actuation, rich_costs(state, 4, "base_link", rng, True)), 0.01)
     problem = dk.ShootingProblem(state.zero(), [a] * 3 + [b] * 2 + [c] * 2 + [a] * 2, terminal)
-    assert len(problem.batches) == 4
+    assert len(problem.runs) == 4
     assert_matches_per_node(problem, *random_point(problem, rng))
-
-
-def test_cost_sum_batch_on_terminal_nodes(rng):
-    """CostSum.calc_batch / calc_diff_batch with us=None, as calc and calc_diff on terminal
-    nodes (Lu, Lxu, Luu zero)."""
-    state = dk.StateMultibody(robot_model("solo12"))
-    costs = rich_costs(state, 12, "FL_FOOT", rng, terminal=True)
-    model = state.pin_model
-    xs = np.array([state.rand(rng) for _ in range(4)])
-    pdatas = [model.createData() for _ in xs]
-    cdatas = [costs.create_data(pd) for pd in pdatas]
-    refs = []
-    for x, pd in zip(xs, pdatas):
-        q, v = x[:state.nq], x[state.nq:]
-        pin.computeForwardKinematicsDerivatives(model, pd, q, v, np.zeros(state.nv))
-        pin.updateFramePlacements(model, pd)
-        pin.centerOfMass(model, pd, q, v)
-        pin.jacobianCenterOfMass(model, pd, q)
-        ref = costs.create_data(pd)
-        costs.calc(ref, x, None)
-        costs.calc_diff(ref, x, None)
-        refs.append(ref)
-    batch = costs.create_batch(cdatas)
-    costs.calc_batch(batch, xs, None)
-    costs.calc_diff_batch(batch, xs, None)
-    for i, ref in enumerate(refs):
-        assert batch.cost[i] == pytest.approx(ref.cost, rel=TOL)
-        assert cdatas[i].cost == pytest.approx(ref.cost, rel=TOL)
-        for name in ("Lx", "Lu", "Lxx", "Lxu", "Luu"):
-            assert_close(getattr(cdatas[i], name), getattr(ref, name), what=name)
-    assert not batch.Lu.any() and not batch.Luu.any()
 
 
 # -- the forward pass ------------------------------------------------------------------------
 
 def default_rollout(problem, xs, us, k, K, alpha, gaps, clamp):
-    """forward_pass with every model's rollout_batch replaced by ActionModel's loop."""
+    """forward_pass with every model's rollout replaced by ActionModel's generic loop."""
     saved = []
     for model in {id(m): m for m in problem.running_models}.values():
-        saved.append((model, model.__dict__.get("rollout_batch")))
-        model.rollout_batch = ActionModel.rollout_batch.__get__(model)
+        saved.append((model, model.__dict__.get("rollout")))
+        model.rollout = ActionModel.rollout.__get__(model)
     try:
         xs_out, us_out = np.zeros_like(xs), np.zeros_like(us)
         cost = forward_pass(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp)
         return cost, xs_out, us_out, problem.costs.copy(), problem.xnext.copy()
     finally:
         for model, method in saved:
-            del model.rollout_batch
+            del model.rollout
             if method is not None:
-                model.rollout_batch = method
+                model.rollout = method
 
 
 @pytest.mark.parametrize("clamp", [False, True])
@@ -532,19 +475,17 @@ def test_problem_rollout_matches_node_by_node_calc(name, integrator, rng):
         x = data.xnext.copy()
 
 
-# -- solvers: unchanged by the batched paths --------------------------------------------------
+# -- solvers: a per-node subclass solves as the stacks do --------------------------------------------------
 
-class _PerNode:
-    """Mixin restoring ActionModel's per-node loops for calc_batch, calc_diff_batch and
-    rollout_batch."""
+class PerNodeSemiImplicit(IntegratedSemiImplicitEuler):
+    """The integrator written per node by a user (calling the library's node forms): its
+    batch forms become loops over its calc and calc_diff, its rollout the generic loop."""
 
-    calc_batch = ActionModel.calc_batch
-    calc_diff_batch = ActionModel.calc_diff_batch
-    rollout_batch = ActionModel.rollout_batch
+    def calc(self, data, x, u=None):
+        super().calc(data, x, u)
 
-
-class PerNodeSemiImplicit(_PerNode, IntegratedSemiImplicitEuler):
-    pass
+    def calc_diff(self, data, x, u=None):
+        super().calc_diff(data, x, u)
 
 
 def per_node_problem(problem: dk.ShootingProblem) -> dk.ShootingProblem:
@@ -569,7 +510,7 @@ def test_fddp_iterations_and_cost_unchanged(build):
     np.testing.assert_allclose(ours.xs, theirs.xs, atol=1e-8)
 
 
-# -- batched state helpers -----------------------------------------------------------------
+# -- states on stacks -----------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ROBOTS + ("vector",))
 def test_state_batch_helpers_match_the_per_point_methods(name, rng):
@@ -592,11 +533,6 @@ def test_state_batch_helpers_match_the_per_point_methods(name, rng):
         ref = state.Jintegrate(x0s[i], dxs[i])
         assert_close(Jx[i], ref[0])
         assert_close(Jdx[i], ref[1])
-    d, x = np.zeros(state.ndx), np.zeros(state.nx)
-    state.diff_into(x0s[1], x1s[2], d)
-    assert_close(d, state.diff(x0s[1], x1s[2]))
-    state.integrate_into(x0s[1], dxs[2], x)
-    assert_close(x, state.integrate(x0s[1], dxs[2]))
 
 
 def test_euclidean_flags():
@@ -610,7 +546,7 @@ def test_euclidean_flags():
             return super().integrate(x, 2 * dx)
 
     odd = Odd(2)
-    assert not odd.euclidean
+    assert not odd.euclidean and not odd.pinocchio_ops
     out = np.zeros((1, 2))
     odd.integrate_batch(np.zeros((1, 2)), np.ones((1, 2)), out)
     assert out.tolist() == [[2.0, 2.0]]  # the subclass's own integrate
@@ -634,28 +570,106 @@ class ResidualHandHeight(dc.Residual):
         rdata.Rx[0, :self.state.nv] = J[2]
 
 
-def test_batches_share_one_pinocchio_data_unless_a_term_reads_its_own(rng):
-    """The built-in terms read a node's kinematics through their hooks, so a batch computes
-    every node's in one shared workspace; an active user residual that reads
-    rdata.pinocchio in calc sends the batch back to each node's own data. Both paths give
-    the per-node results, through calc, calc_diff and the forward pass."""
+def test_a_per_node_residual_runs_inside_the_node_loop(rng):
+    """A user residual written per node (reading rdata.pinocchio) runs right after each
+    node's Pinocchio calls, in the stack's one workspace: the results match the per-node
+    path and the built-in translation residual's z row, through calc, calc_diff and the
+    forward pass; no node keeps a pinocchio.Data of its own."""
     problem = rich_problem("panda", "semi-implicit", rng)
+    costs = problem.running_models[0].differential.costs
+    costs.add("height", ResidualHandHeight(problem.state, problem.nu), 0.7)
+    costs.add("hand", dc.ResidualFrameTranslation(problem.state, "panda_hand", np.zeros(3),
+                                                  problem.nu), 0.0)
     xs, us = random_point(problem, rng)
     assert_matches_per_node(problem, xs, us)
-    (model, _, _, batch), = problem.batches
-    diff = batch.extra["euler"].diff
-    assert diff.shared and all(pdata is diff.workspace for pdata in diff.pdatas)
-    costs = model.differential.costs
-    costs.add("height", ResidualHandHeight(problem.state, problem.nu), 0.7)
-    assert not costs.terms["height"].residual.shares_data
-    assert_matches_per_node(problem, xs, us)
-    own = [data.differential.pinocchio for data in problem.running_datas]
-    assert not diff.shared and all(p is q for p, q in zip(diff.pdatas, own))
+    (model, _, _, stack), = problem.runs
+    for k, data in enumerate(problem.running_datas):
+        terms = data.differential.costs.terms
+        assert terms["height"].residual.r[0] == terms["hand"].residual.r[2]
+        np.testing.assert_array_equal(terms["height"].residual.Rx[0],
+                                      terms["hand"].residual.Rx[2])
+        assert data.differential.pinocchio is stack.differential.pinocchio
     assert_rollout_matches_the_per_node_loop(problem, rng)
     costs.set_active("height", False)
     assert_matches_per_node(problem, xs, us)
-    assert diff.shared
-    assert_rollout_matches_the_per_node_loop(problem, rng)
+
+
+def test_a_class_writes_one_form_of_each_method():
+    with pytest.raises(TypeError, match="defines both calc and calc_batch"):
+        class Both(ActionModel):
+            def calc(self, data, x, u=None):
+                pass
+
+            def calc_batch(self, stack, xs, us=None):
+                pass
+    with pytest.raises(TypeError, match="defines both calc_diff and calc_diff_batch"):
+        class BothResidual(dc.Residual):
+            def calc_diff(self, rdata, x, u):
+                pass
+
+            def calc_diff_batch(self, stack, xs, us):
+                pass
+
+
+def test_data_fields_are_views_that_cannot_be_rebound():
+    model = dk.CartPoleModel()
+    data = model.create_data()
+    with pytest.raises(AttributeError, match="write it in place"):
+        data.Fx = np.eye(4)
+    data.Fx[:] = np.eye(4)
+    data.cost = 3.0
+    assert data.cost == 3.0 and data.stack.cost[0] == 3.0
+    data.note = "a node's own scratch"
+    assert data.note == "a node's own scratch"
+
+
+class HeavyCartPole(dk.CartPoleModel):
+    """A user's cart-pole written per node: the library's dynamics, ten times the cost."""
+
+    def calc(self, data, x, u=None):
+        super().calc(data, x, u)
+        data.cost *= 10.0
+
+    def calc_diff(self, data, x, u=None):
+        super().calc_diff(data, x, u)
+        for name in ("Lx", "Lu", "Lxx", "Lxu", "Luu"):
+            getattr(data, name)[...] *= 10.0
+
+
+class ShiftedLQ(dk.LQModel):
+    """A user's LQ model written per node: the next state shifted by one."""
+
+    def calc(self, data, x, u=None):
+        super().calc(data, x, u)
+        if u is not None:
+            data.xnext += 1.0
+
+
+def test_analytic_subclasses_are_solved_as_written():
+    """A user subclass of CartPoleModel or LQModel that writes calc / calc_diff is what the
+    problem evaluates, rolls out and line-searches (its parent's compiled rollout and
+    exact second-order terms are dropped at definition)."""
+    assert HeavyCartPole.rollout is ActionModel.rollout
+    assert HeavyCartPole.dynamics_hessian is ActionModel.dynamics_hessian
+    assert not HeavyCartPole.exact_cost_hessian
+    running, terminal = HeavyCartPole(R=0.01), HeavyCartPole(Q=[1e3, 1e4, 1e2, 1e3], R=0.0)
+    problem = dk.ShootingProblem([0.0, np.pi, 0.0, 0.0], [running] * 60, terminal)
+    result = dk.FDDP(problem).solve(maxiter=300)
+    assert result.converged, result.status
+    own = 0.0
+    for k in range(problem.N):
+        data = running.create_data()
+        running.calc(data, result.xs[k], result.us[k])
+        np.testing.assert_allclose(data.xnext, result.xs[k + 1], atol=1e-9)
+        own += data.cost
+    data = terminal.create_data()
+    terminal.calc(data, result.xs[-1])
+    assert result.cost == pytest.approx(own + data.cost, rel=1e-12)
+    A, B = np.eye(2), np.array([[0.0], [1.0]])
+    lq = dk.ShootingProblem(np.zeros(2), [ShiftedLQ(A, B, Q=np.eye(2), R=np.eye(1))] * 5,
+                            dk.LQModel.terminal(np.eye(2)))
+    xs = lq.rollout(np.zeros((5, 1)))
+    np.testing.assert_allclose(xs[:, 0], np.arange(6.0))
 
 
 class DoubledFull(ActuationFull):
@@ -663,6 +677,9 @@ class DoubledFull(ActuationFull):
 
     def calc(self, data, x, u):
         data.tau[:] = 2.0 * u
+
+    def calc_diff(self, data, x, u):
+        data.dtau_du[:] = 2.0 * np.eye(self.nv)
 
 
 @pytest.mark.parametrize("name, actuation, compiled", [
@@ -674,7 +691,7 @@ def test_forward_pass_compiles_tau_equal_S_u(name, actuation, compiled, rng):
     subclass with its own calc the per-node one; both match the per-node loop."""
     problem = rich_problem(name, "semi-implicit", rng, actuation=actuation)
     problem.calc(*random_point(problem, rng))
-    (model, _, _, batch), = problem.batches
-    plan = model.differential.rollout_plan(batch.extra["euler"].diff)
+    (model, _, _, stack), = problem.runs
+    plan = model.differential.affine_plan(stack.differential)
     assert (plan is not None) == compiled
     assert_rollout_matches_the_per_node_loop(problem, rng)

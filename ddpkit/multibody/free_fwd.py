@@ -1,0 +1,360 @@
+"""Continuous-time multibody dynamics ``a = f(x, u)`` with a cost ``l(x, u)``, evaluated on
+stacks of nodes.
+
+A :class:`DifferentialActionModel` gives the acceleration ``xout`` (nv) of ``x = [q, v]``,
+its Jacobians ``Fx = da/dx`` (nv, ndx) and ``Fu = da/du`` (nv, nu), and a cost with its
+derivatives; an integrator (:mod:`ddpkit.multibody.integrators`) makes it a discrete-time
+action model.
+
+:class:`FreeFwdDynamics` is the free forward dynamics of a Pinocchio model,
+``(M(q) + diag(armature)) a = tau(x, u) - b(q, v)``: M from ``pin.crba``, b (and the
+forward kinematics) from ``pin.nonLinearEffects``, a compiled Cholesky solve
+(:func:`affine_acceleration`); derivatives from ``pin.computeABADerivatives`` or, with
+armature, the RNEA derivatives, as Crocoddyl does. Not ``pin.aba``: Pinocchio's Python
+bindings of aba, computeABADerivatives' siblings and the cholesky module copy the whole
+``pinocchio.Model`` on every call (a mimic-joint check), 2 to 16 us for the robots here;
+CRBA + NLE + Cholesky costs about half of ``pin.aba`` from Python and agrees with it to
+rounding.
+
+The node loop (:mod:`ddpkit.multibody.kinematics`): a stack computes its nodes' Pinocchio
+quantities one node after the other in ONE workspace ``pinocchio.Data`` (a horizon of Data,
+135 KB each for the Panda, does not stay in the caches), and right after node i's calls
+hands them to every cost term (the cost sum's readers, a per-node user residual included).
+What is left, the costs' batch phase and the actuation chain ``Fu = Minv S``, works on the
+stacks. A node's ``data.pinocchio`` is that workspace: after a pass it holds the last
+node's kinematics; call ``model.calc(data, x, u)`` to see one node's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from ddpkit._checks import as_vector
+from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
+from ddpkit.action import ControlledModel
+from ddpkit.multibody.actuation import ActuationModel
+from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls, read_calls
+from ddpkit.stack import OnePath, Row, Stack, inherited_unless
+from ddpkit.state import State, StateMultibody
+
+
+class DifferentialActionModel(ControlledModel, OnePath):
+    """Base class of continuous-time models ``a = f(x, u)`` on ``x = [q, v]`` with cost
+    ``l(x, u)``, written per node (``calc(data, x, u, with_cost=True)``, ``calc_diff``) or
+    for a stack (``calc_batch(stack, xs, us, with_cost=True)``, ``calc_diff_batch``).
+
+    ``u`` is None on a terminal node (only the cost and Lx, Lxx). ``with_cost=False`` lets
+    a caller that only needs the dynamics (RK4's inner stages) skip the cost terms and the
+    kinematics they need. calc_diff follows calc at the same point and may reuse it.
+    """
+
+    PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
+
+    def __init__(self, state: State, nu: int, u_lb=None, u_ub=None) -> None:
+        if isinstance(state, State) and state.ndx % 2:
+            raise ValueError(f"state: expected x = [q, v] with ndx = 2 nv, got ndx={state.ndx}")
+        super().__init__(state, nu, u_lb, u_ub)
+        self.nv = state.ndx // 2
+
+    @classmethod
+    def defined(cls, written: frozenset) -> None:
+        # The control-affine form describes the parent's equations, not a subclass's.
+        inherited_unless(cls, written, {"calc", "calc_batch"}, "affine_plan",
+                         DifferentialActionModel.affine_plan)
+
+    def create_stack(self, n: int, **views: np.ndarray) -> Stack:
+        """``xout`` (n, nv), ``cost`` (n,), ``Fx`` (n, nv, ndx), ``Fu`` (n, nv, nu) and the
+        cost derivatives ``Lx`` ... ``Luu``; ``views`` replaces some by a caller's arrays."""
+        nv, ndx, nu = self.nv, self.state.ndx, self.nu
+        shapes = dict(xout=(nv,), cost=(), Fx=(nv, ndx), Fu=(nv, nu), Lx=(ndx,), Lu=(nu,),
+                      Lxx=(ndx, ndx), Lxu=(ndx, nu), Luu=(nu, nu))
+        return Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
+
+    def create_data(self) -> Row:
+        """A fresh data object for one node (a stack of one)."""
+        return self.create_stack(1).row(0)
+
+    def calc(self, data: Row, x: np.ndarray, u: np.ndarray | None = None,
+             with_cost: bool = True) -> None:
+        """Fill ``data.xout`` (running nodes) and ``data.cost``."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+
+    def calc_diff(self, data: Row, x: np.ndarray, u: np.ndarray | None = None,
+                  with_cost: bool = True) -> None:
+        """Fill Fx Fu (running nodes) and the cost derivatives, after :meth:`calc`."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
+
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+                   with_cost: bool = True) -> None:
+        """:meth:`calc` on every node of ``stack``: ``stack.xout`` and ``stack.cost``."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+                        with_cost: bool = True) -> None:
+        """:meth:`calc_diff` on every node of ``stack`` (after :meth:`calc_batch`)."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
+
+    def affine_plan(self, stack: Stack) -> "AffinePlan | None":
+        """The control-affine form ``M a = S u - b`` of the nodes of ``stack`` for an
+        integrator's compiled forward pass, or None (this default: no such form)."""
+        return None
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def affine_acceleration(M, b, tau, armature, L, a):
+    """a = (M + diag(armature))^-1 (tau - b), M symmetric positive definite (its lower
+    triangle is read), by the Cholesky factor L (nv, nv) that it leaves behind. False
+    (a unset) when M + diag(armature) is not positive definite (a non-finite state)."""
+    n = a.shape[0]
+    for r in range(n):
+        for c in range(r + 1):
+            L[r, c] = M[r, c]
+        L[r, r] += armature[r]
+    if not cholesky(L, n, L):
+        return False
+    for r in range(n):
+        a[r] = tau[r] - b[r]
+    cho_solve_inplace(L, n, a.reshape((n, 1)), 1)
+    return True
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _store_derivatives(i, da_dq, da_dv, Minv, Fx, Minvs):
+    """Node i's ABA derivatives into the stacks: Fx[i] = [da_dq, da_dv], Minvs[i] = Minv."""
+    nv = da_dq.shape[0]
+    for r in range(nv):
+        for c in range(nv):
+            Fx[i, r, c] = da_dq[r, c]
+            Fx[i, r, nv + c] = da_dv[r, c]
+            Minvs[i, r, c] = Minv[r, c]
+
+
+class AffinePlan:
+    """The control-affine form ``(M(q) + diag(armature)) a = S u - b(q, v)`` of a stack's
+    nodes, for an integrator's compiled forward pass: ``kinematics(pinocchio, q, v)`` makes
+    node i's Pinocchio calls (M into ``M``, b into ``b``, the workspace's arrays); the
+    integrator then computes, compiled, ``tau = S u`` into ``tau[i]`` and the acceleration
+    into ``acceleration[i]`` (its factor into ``chol[i]``) and calls ``read(i, x, u,
+    pinocchio)`` (the costs' readers, when not None); :meth:`finish` runs the costs' batch
+    phase."""
+
+    def __init__(self, model: "FreeFwdDynamics", stack: Stack) -> None:
+        self.model, self.stack = model, stack
+        self.S = np.ascontiguousarray(model.actuation.constant_dtau_du)
+        self.armature = model.armature
+        self.tau, self.chol, self.acceleration = stack.actuation.tau, stack.chol, stack.xout
+        pdata = stack.pinocchio
+        self.M, self.b = pdata.M, pdata.nle
+        calls, read = model._loop(stack, "calc", running=True)
+        self.kinematics = calls  # kinematics(data, q, v): node i's calls before its kernel
+        self.read = read         # read(i, x, u, data): the costs' readers after it, or None
+        self.pinocchio = pdata
+
+    def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
+        """After the rollout through ``xs`` (n, nx) under ``us`` (n, nu): the costs."""
+        self.model._costs(self.stack, xs, us, "calc_batch")
+
+
+class FreeFwdDynamics(DifferentialActionModel):
+    """Free forward dynamics ``a = (M(q) + diag(armature))^-1 (tau(x, u) - b(q, v))``.
+
+    Parameters
+    ----------
+    state: a :class:`~ddpkit.state.StateMultibody`.
+    actuation: an :class:`~ddpkit.multibody.actuation.ActuationModel` on the same model
+        (sets nu).
+    costs: a ``ddpkit.costs.CostSum`` (None: zero cost).
+    armature: nv non-negative rotor inertias added to the diagonal of M (None: zero).
+    u_lb, u_ub: optional control bounds (default unbounded).
+    """
+
+    def __init__(self, state: StateMultibody, actuation: ActuationModel, costs=None,
+                 armature=None, u_lb=None, u_ub=None) -> None:
+        if not isinstance(state, StateMultibody):
+            raise ValueError(f"state: expected a StateMultibody, got {type(state).__name__}")
+        if not isinstance(actuation, ActuationModel):
+            raise ValueError("actuation: expected an ActuationModel, "
+                             f"got {type(actuation).__name__}")
+        if (actuation.state.nx, actuation.nv) != (state.nx, state.nv):
+            raise ValueError(f"actuation: built on a state with nx={actuation.state.nx}, "
+                             f"nv={actuation.nv}, expected nx={state.nx}, nv={state.nv}")
+        super().__init__(state, actuation.nu, u_lb, u_ub)
+        self.pin_model = state.pin_model
+        self.actuation = actuation
+        self.costs = _check_costs(costs, state, actuation.nu)
+        self.armature = armature
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Rotor inertias (nv) added to the diagonal of the mass matrix."""
+        return self._armature
+
+    @armature.setter
+    def armature(self, value) -> None:
+        arm = np.zeros(self.nv) if value is None else as_vector(value, self.nv, "armature")
+        if (arm < 0).any():
+            raise ValueError(f"armature: expected non-negative values, got {arm.tolist()}")
+        self._armature = arm
+        self._armature.setflags(write=False)
+        # Without armature the derivatives are Pinocchio's ABA derivatives.
+        self._with_armature = bool(arm.any())
+
+    def create_stack(self, n: int, **views: np.ndarray) -> Stack:
+        """The base fields, with the cost derivatives those of the cost sum's stack
+        ``costs``; the actuation's stack ``actuation``; ``chol`` (n, nv, nv), the Cholesky
+        factors of M + diag(armature) of the last calc; ``Minv`` (n, nv, nv) (the stack
+        ``Fu`` itself when the actuation is the identity); the workspace ``pinocchio``."""
+        nv = self.nv
+        pdata = self.pin_model.createData()
+        if self.costs is not None:
+            cstack = self.costs.create_stack(n, pdata)
+            views = dict(dict(cost=cstack.cost, Lx=cstack.Lx, Lu=cstack.Lu, Lxx=cstack.Lxx,
+                              Lxu=cstack.Lxu, Luu=cstack.Luu), **views)
+        stack = super().create_stack(n, **views)
+        if self.costs is not None:
+            stack.add("costs", cstack)
+        stack.pinocchio = pdata
+        stack.add("actuation", self.actuation.create_stack(n))
+        stack.add("chol", (nv, nv))
+        S = self.actuation.constant_dtau_du
+        identity = S is not None and S.shape == (nv, nv) and np.array_equal(S, np.eye(nv))
+        stack.identity = identity
+        stack.add("Minv", stack.Fu if identity else (nv, nv))
+        return stack
+
+    def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
+        """(calls, read) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls for
+        ``phase`` ("calc" or "calc_diff", see :mod:`ddpkit.multibody.kinematics`), ``read(i,
+        x, u, data)`` the costs' readers (None without)."""
+        costs = self.costs if with_cost else None
+        needs, frames, read = frozenset(), False, None
+        if costs is not None:
+            needs, frames = costs.needs, costs.frames_in_loop
+            read = read_calls(costs.readers(stack.costs, phase))
+        make = calc_calls if phase == "calc" else diff_calls
+        return make(self.pin_model, needs, frames, running), read
+
+    def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None, method: str,
+               with_cost: bool = True) -> None:
+        """The costs' batch phase (``method`` "calc_batch" or "calc_diff_batch")."""
+        if with_cost and self.costs is not None:
+            getattr(self.costs, method)(stack.costs, xs, us, read=False)
+        elif method == "calc_batch":
+            stack.cost[:] = 0.0
+
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+                   with_cost: bool = True) -> None:
+        """Node by node the Pinocchio calls, the costs' readers and the compiled
+        acceleration; then the costs' batch phase."""
+        nq, pdata = self.state.nq, stack.pinocchio
+        running = us is not None
+        calls, read = self._loop(stack, "calc", running, with_cost)
+        if not running:
+            if read is not None or (with_cost and self.costs is not None and self.costs.needs):
+                for i, x in enumerate(xs):
+                    calls(pdata, x[:nq], x[nq:])
+                    if read is not None:
+                        read(i, x, None, pdata)
+            self._costs(stack, xs, None, "calc_batch", with_cost)
+            return
+        self.actuation.calc_batch(stack.actuation, xs, us)
+        arm, taus, Ls, accelerations = (self._armature, stack.actuation.tau, stack.chol,
+                                        stack.xout)
+        M, b = pdata.M, pdata.nle
+        for i, x in enumerate(xs):
+            calls(pdata, x[:nq], x[nq:])
+            if not affine_acceleration(M, b, taus[i], arm, Ls[i], accelerations[i]):
+                accelerations[i] = np.nan
+            if read is not None:
+                read(i, x, us[i], pdata)
+        self._costs(stack, xs, us, "calc_batch", with_cost)
+
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+                        with_cost: bool = True) -> None:
+        """Node by node the dynamics derivatives (ABA's, or RNEA's with armature), the
+        costs' kinematics and readers; then the actuation chain and the costs' batch
+        phase (Gauss-Newton sums) on the stacks."""
+        nq, pdata = self.state.nq, stack.pinocchio
+        running = us is not None
+        calls, read = self._loop(stack, "calc_diff", running, with_cost)
+        if not running:
+            if read is not None or (with_cost and self.costs is not None and self.costs.needs):
+                for i, x in enumerate(xs):
+                    calls(pdata, x[:nq], x[nq:])
+                    if read is not None:
+                        read(i, x, None, pdata)
+            self._costs(stack, xs, None, "calc_diff_batch", with_cost)
+            return
+        model, actuation, armature = self.pin_model, self.actuation, self._with_armature
+        astack = stack.actuation
+        actuation.calc_diff_batch(astack, xs, us)
+        S, Fx, Fu, Minv, taus = actuation.constant_dtau_du, stack.Fx, stack.Fu, stack.Minv, \
+            astack.tau
+        derivatives = pin.computeABADerivatives
+        for i, x in enumerate(xs):
+            q, v = x[:nq], x[nq:]
+            if armature:
+                self._armature_diff(stack, i, q, v)
+            else:  # views of pdata.ddq_dq, ddq_dv and Minv (symmetric), copied at once
+                _store_derivatives(i, *derivatives(model, pdata, q, v, taus[i]), Fx, Minv)
+            if calls is not None:
+                calls(pdata, q, v)
+            if read is not None:
+                read(i, x, us[i], pdata)
+        if armature:  # da/dx = Minv (dtau/dx - d rnea/dx), Fu = Minv dtau/du
+            if actuation.depends_on_x:
+                Fx += np.matmul(Minv, astack.dtau_dx)
+            np.matmul(Minv, astack.dtau_du, out=Fu)
+        elif S is None:
+            if actuation.depends_on_x:
+                Fx += np.matmul(Minv, astack.dtau_dx)
+            np.matmul(Minv, astack.dtau_du, out=Fu)
+        elif not stack.identity:  # Fu = Minv S; with S = I it is Minv, written above
+            np.matmul(Minv, S, out=Fu)
+        self._costs(stack, xs, us, "calc_diff_batch", with_cost)
+
+    def _armature_diff(self, stack: Stack, i: int, q: np.ndarray, v: np.ndarray) -> None:
+        """Node i's ``Fx[i] = -Minv d rnea(q, v, a)/d(q, v)`` and ``Minv[i]`` with
+        ``Minv = (M + diag(armature))^-1`` from calc's factor: a solves
+        (M + diag(armature)) a = tau - b, so differentiating at fixed a,
+        (M + diag(armature)) da/dx = dtau/dx - d rnea/dx (dtau/dx added by the caller)."""
+        nv, pdata = self.nv, stack.pinocchio
+        Minv = stack.Minv[i]
+        inverse_from_factor(stack.chol[i], Minv)
+        pin.computeRNEADerivatives(self.pin_model, pdata, q, v, stack.xout[i])
+        dtau_dx = np.empty((nv, 2 * nv))
+        np.negative(pdata.dtau_dq, out=dtau_dx[:, :nv])
+        np.negative(pdata.dtau_dv, out=dtau_dx[:, nv:])
+        np.matmul(Minv, dtau_dx, out=stack.Fx[i])
+
+    def affine_plan(self, stack: Stack) -> AffinePlan | None:
+        """The control-affine form of the stack's nodes (see :class:`AffinePlan`), or None
+        when the actuation is not a constant ``tau = S u``."""
+        actuation = self.actuation
+        if not actuation.computes_S_u or actuation.constant_dtau_du is None:
+            return None
+        return AffinePlan(self, stack)
+
+
+def _check_costs(costs, state: State, nu: int):
+    """``costs`` if it is a CostSum on ``state`` for ``nu`` controls, else ValueError."""
+    if costs is None:
+        return None
+    from ddpkit.costs import CostSum  # the costs layer sits below; imported late for cycles
+    if not isinstance(costs, CostSum):
+        raise ValueError(f"costs: expected a ddpkit.costs.CostSum or None, "
+                         f"got {type(costs).__name__}")
+    cstate = costs.state
+    if (cstate.nx, cstate.ndx) != (state.nx, state.ndx):
+        raise ValueError(f"costs: built on a state with (nx, ndx) = {(cstate.nx, cstate.ndx)}, "
+                         f"expected {(state.nx, state.ndx)}")
+    if costs.nu != nu:
+        raise ValueError(f"costs: built for nu={costs.nu}, the actuation has nu={nu}")
+    unknown = set(costs.needs) - NEEDS
+    if unknown:
+        raise ValueError(f"costs: needs {sorted(unknown)}, expected a subset of {sorted(NEEDS)}")
+    return costs
