@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 
@@ -67,7 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--weights", choices=["upright", "seed"], default="upright",
                       help="terminal weights: 'upright' reaches the top, 'seed' is §3's")
     sub.add_parser("bench", add_help=False,
-                   help="benchmark against Crocoddyl (see 'ddpkit bench --help')")
+                   help="benchmark against Crocoddyl, from a source checkout (see "
+                        "'ddpkit bench --help')")
     sub.add_parser("list", help="list the built-in problems and solvers")
     return parser
 
@@ -150,6 +152,20 @@ def _write_json(path: str, result) -> None:
     print(f"  solution written to {path}")
 
 
+def _bench(argv: list[str]) -> int:
+    """Run benchmarks/bench.py of the source checkout this ddpkit is imported from: the
+    benchmark is not installed, so an installed (non-editable) ddpkit has none."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "benchmarks" / "bench.py").is_file():
+        return _error("bench", "the benchmark is not installed with ddpkit; run it from a "
+                               "source checkout: python scripts/bench.py")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    from benchmarks import bench
+
+    return bench.main(argv)
+
+
 def _error(command: str, message: str) -> int:
     print(f"ddpkit {command}: error: {message}", file=sys.stderr)
     return 2
@@ -159,9 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ddpkit`` command; returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["bench"]:  # the benchmark parses its own options
-        from ddpkit import bench
-
-        return bench.main(argv[1:])
+        return _bench(argv[1:])
     args = _parser().parse_args(argv)
     if args.command == "solve":
         return _solve(args)

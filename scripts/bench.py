@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""ddpkit against Crocoddyl on the problems of shared BENCHMARKS.md: see ddpkit/bench.py.
+"""ddpkit against Crocoddyl on the problems of shared BENCHMARKS.md: see benchmarks/bench.py.
 
     python scripts/bench.py [--problems panda quadrotor cartpole] [--repeat 7]
                             [--scaling | --no-scaling] [--quick] [--json FILE]
@@ -17,7 +17,7 @@ for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ddpkit.bench import main  # noqa: E402
+from benchmarks.bench import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

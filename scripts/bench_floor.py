@@ -28,7 +28,8 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 import ddpkit as dk  # noqa: E402
-from ddpkit import bench, problems  # noqa: E402
+from benchmarks import bench  # noqa: E402
+from ddpkit import problems  # noqa: E402
 
 
 def _per_call(fn, number: int = 300, repeat: int = 9) -> float:
@@ -97,7 +98,8 @@ def main(argv=None) -> int:
         xs, us = np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
         cproblem = None
         if croc is not None:
-            from ddpkit.peers import crocoddyl_problems
+            from benchmarks import crocoddyl_problems
+
             cproblem = getattr(crocoddyl_problems, name)()[0]
         sides = bench._scaling_sides(problem, cproblem, xs, us, croc, bench.MAXITER)
         bench._interleaved({name: sides}, args.repeat)

@@ -18,7 +18,7 @@ from _tables import DOCS, markdown_table, median_times, sci
 import numpy as np  # noqa: E402  (after _tables has set OPENBLAS_NUM_THREADS)
 
 import ddpkit as dk  # noqa: E402
-from ddpkit.peers import crocoddyl_problems as cp  # noqa: E402
+from benchmarks import crocoddyl_problems as cp  # noqa: E402
 from ddpkit.problems import distance_to_target  # noqa: E402
 
 MAXITER = 1000
@@ -137,7 +137,7 @@ each solver starting from the initial guess of the shared BENCHMARKS.md
 (`xs = [x0]*(N+1)`; `us = 0` for the quadrotor and the cart-pole, `us = g(q0)` for Panda),
 with at most {MAXITER} iterations. The FDDP rows solve Panda without the box, for
 reference. Crocoddyl's cart-pole is the URDF model with the exact
-Python actuation `tau = [u, 0]` (`ddpkit/peers/crocoddyl_problems.py`), so its time
+Python actuation `tau = [u, 0]` (`benchmarks/crocoddyl_problems.py`), so its time
 includes a Python callback per node; its other problems are all C++.
 
 {table(rows.values())}

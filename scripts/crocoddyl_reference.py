@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Reproduce Crocoddyl's reference numbers of shared BENCHMARKS.md.
 
-Builds the three benchmark problems in Crocoddyl 3.2.1 (ddpkit.peers.crocoddyl_problems),
+Builds the three benchmark problems in Crocoddyl 3.2.1 (benchmarks/crocoddyl_problems.py),
 solves them from the BENCHMARKS initial guess and prints, for every run, the
 iterations, the final cost, the task error and the BENCHMARKS value it should
 match.  Needs `pip install crocoddyl==3.2.1 pin==4.0.0 example-robot-data`.
@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ddpkit.peers import crocoddyl_problems as cp  # noqa: E402
+from benchmarks import crocoddyl_problems as cp  # noqa: E402
 
 
 def _hand_error(res):

@@ -1,12 +1,20 @@
-"""Shared fixtures: robot models from example-robot-data, loaded once per session."""
+"""Shared fixtures: robot models from example-robot-data, loaded once per session; the
+checkout's root on sys.path for benchmarks/."""
 
 from __future__ import annotations
 
 import functools
+import sys
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+
+# The benchmark package (benchmarks/, not installed) imports from the checkout's root.
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 
 @functools.lru_cache(maxsize=None)

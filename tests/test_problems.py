@@ -136,7 +136,7 @@ def test_derivatives(name, integrator, rng):
 @pytest.fixture(scope="module")
 def crocoddyl_problems():
     pytest.importorskip("crocoddyl", reason="the comparison needs crocoddyl==3.2.1")
-    from ddpkit.peers import crocoddyl_problems as cp
+    from benchmarks import crocoddyl_problems as cp
 
     return {"panda": cp.panda_reaching()[0], "quadrotor": cp.quadrotor()[0]}
 

@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 #: The cart-pole URDF shipped in the repository (models/cartpole.urdf).
-CARTPOLE_URDF = Path(__file__).resolve().parents[2] / "models" / "cartpole.urdf"
+CARTPOLE_URDF = Path(__file__).resolve().parents[1] / "models" / "cartpole.urdf"
 
 _INSTALL_HINT = "pip install crocoddyl==3.2.1 pin==4.0.0"
 
@@ -80,11 +80,11 @@ def _require(module: str, needed_by: str):
 
 
 def _crocoddyl():
-    return _require("crocoddyl", "ddpkit.peers.crocoddyl_problems")
+    return _require("crocoddyl", "benchmarks.crocoddyl_problems")
 
 
 def _pinocchio():
-    return _require("pinocchio", "ddpkit.peers.crocoddyl_problems")
+    return _require("pinocchio", "benchmarks.crocoddyl_problems")
 
 
 def _example_robot_data():

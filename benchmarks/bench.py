@@ -25,7 +25,7 @@ Crocoddyl is optional: install it beside ddpkit with
 (Crocoddyl 3.2.1's frame residuals crash next to pin 4.1.0). Without it ddpkit runs alone.
 
 Conventions: Crocoddyl's "iterations" are the passes it ran (``solver.iter + 1`` when it
-stopped inside its loop, as ddpkit.peers.crocoddyl_problems.solve); ddpkit's are its
+stopped inside its loop, as benchmarks.crocoddyl_problems.solve); ddpkit's are its
 forward passes (its last backward pass, the stopping test, has none). Both stop at
 1e-9 (ddpkit's tol_stop, Crocoddyl's th_stop, set explicitly since Crocoddyl's box solvers
 default to 5e-5). Crocoddyl runs single-threaded, as ddpkit: the 3.2.1 wheel has OpenMP
@@ -263,7 +263,7 @@ def _set_one_thread(problem) -> str:
 
 def _croc_threads_note() -> str:
     """Crocoddyl's default ShootingProblem.nthreads, for the header."""
-    from ddpkit.peers import crocoddyl_problems as cp
+    from benchmarks import crocoddyl_problems as cp
     try:
         default = cp.cartpole(N=1, model="urdf", actuation="penalty")[0].nthreads
     except Exception as exc:  # pragma: no cover
@@ -330,7 +330,7 @@ def _build_cases(names, pairs, croc, maxiter) -> list:
     from ddpkit import problems
     cp = None
     if croc is not None:
-        from ddpkit.peers import crocoddyl_problems as cp
+        from benchmarks import crocoddyl_problems as cp
 
     solver_classes = {"fddp": dk.FDDP, "ilqr": dk.ILQR, "boxfddp": dk.BoxFDDP}
     cases = []
@@ -623,7 +623,7 @@ def _scaling_horizon(croc, ns, repeat) -> dict:
     from ddpkit import problems
     cp = None
     if croc is not None:
-        from ddpkit.peers import crocoddyl_problems as cp
+        from benchmarks import crocoddyl_problems as cp
     print(f"\n=== Scaling with the horizon: Panda FDDP, maxiter = {SCALING_MAXITER}, "
           f"median of {repeat} after a warm-up, every N solved in each round ===")
     print(f"{'N':>6}{'iters dk/croc':>15}{'ddpkit ms/it':>14}{'Croc ms/it':>13}{'ratio':>8}"
@@ -659,7 +659,7 @@ def _scaling_dofs(croc, repeat) -> dict:
     from ddpkit import problems
     cp = None
     if croc is not None:
-        from ddpkit.peers import crocoddyl_problems as cp
+        from benchmarks import crocoddyl_problems as cp
     print(f"\n=== Scaling with the dofs: FDDP, N = {DOFS_N}, maxiter = {DOFS_MAXITER}, median "
           f"of {repeat} after a warm-up, every robot solved in each round (solo12, talos: "
           f"floating base, no contacts) ===")

@@ -1,1 +1,0 @@
-"""Reference ("peer") implementations of the benchmark problems in other libraries."""
