@@ -24,9 +24,10 @@ from __future__ import annotations
 import functools
 import math
 import time
-from pathlib import Path
 
 import numpy as np
+
+from ddpkit.models import CARTPOLE_URDF
 
 __all__ = [
     "CARTPOLE_URDF",
@@ -36,9 +37,6 @@ __all__ = [
     "quadrotor",
     "solve",
 ]
-
-#: The cart-pole URDF shipped in the repository (models/cartpole.urdf).
-CARTPOLE_URDF = Path(__file__).resolve().parents[1] / "models" / "cartpole.urdf"
 
 _INSTALL_HINT = "pip install crocoddyl==3.2.1 pin==4.0.0"
 
@@ -415,7 +413,7 @@ def cartpole(
 ):
     """Cart-pole swing-up (BENCHMARKS.md §3) in Crocoddyl.
 
-    ``model="urdf"``: models/cartpole.urdf through Pinocchio,
+    ``model="urdf"``: ddpkit/models/cartpole.urdf through Pinocchio,
     ``DifferentialActionModelFreeFwdDynamics`` and ``IntegratedActionModelEuler``.
     Crocoddyl multiplies the running cost by dt, so the control weight is
     ``0.01/dt``, which makes the per-node cost exactly ``½·0.01·u²``.

@@ -3,7 +3,7 @@ standalone HTML file that opens offline.
 
 :func:`show` and :func:`export_html` take a ddpkit problem (its ``robot_model``,
 ``visual_model``, ``dt``, and the goals of its terminal frame costs as markers; the
-analytic cart-pole problem is drawn with models/cartpole.urdf, see
+analytic cart-pole problem is drawn with ddpkit/models/cartpole.urdf, see
 :func:`cartpole_models`) or a pair ``(robot_model, visual_model)``.
 
 meshcat and Pinocchio's visualizer are imported only when a function here is called. The
@@ -33,14 +33,13 @@ import pinocchio as pin
 
 from ddpkit.analytic import CartPoleModel
 from ddpkit.costs import ResidualFramePlacement, ResidualFrameTranslation
+from ddpkit.models import CARTPOLE_URDF
 from ddpkit.problem import ShootingProblem
 from ddpkit.problems._common import check_dt
 
 if TYPE_CHECKING:
     from pinocchio.visualize import MeshcatVisualizer
 
-#: The cart-pole URDF, beside the package in the source tree (see :func:`cartpole_models`).
-CARTPOLE_URDF = Path(__file__).resolve().parents[1] / "models" / "cartpole.urdf"
 
 #: Started in a subprocess: meshcat's server with its web server bound to 127.0.0.1 (its
 #: ZeroMQ socket is already local; the web server's ``listen`` has no address by default).
@@ -70,12 +69,12 @@ class _Scene:
 
 
 def cartpole_models() -> tuple[pin.Model, pin.GeometryModel]:
-    """(robot_model, visual_model) of models/cartpole.urdf: joints ``cart_joint``
+    """(robot_model, visual_model) of ddpkit/models/cartpole.urdf: joints ``cart_joint``
     (prismatic x) and ``pole_joint`` (revolute y); its configuration [p, theta] is the
     analytic cart-pole's x[:2]."""
     if not CARTPOLE_URDF.is_file():
-        raise FileNotFoundError(f"{CARTPOLE_URDF} not found: the cart-pole URDF ships "
-                                "with ddpkit's source tree (install it editable)")
+        raise FileNotFoundError(f"{CARTPOLE_URDF} not found: the cart-pole URDF is package "
+                                "data of ddpkit; reinstall ddpkit with its package data")
     model, visual_model = pin.buildModelsFromUrdf(str(CARTPOLE_URDF),
                                                   geometry_types=pin.GeometryType.VISUAL)
     return model, visual_model

@@ -1,18 +1,18 @@
-"""The cart-pole URDF (models/cartpole.urdf) matches BENCHMARKS.md section 3.
+"""The cart-pole URDF (ddpkit/models/cartpole.urdf) matches BENCHMARKS.md section 3.
 
 Checks, with Pinocchio's ABA, that the URDF reproduces the analytic cart-pole
 equations (theta = 0 upright, positive u pushes the cart to +x and makes theta
 decrease) and that one semi-implicit Euler step agrees with the analytic one.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from ddpkit.models import CARTPOLE_URDF
+
 pin = pytest.importorskip("pinocchio")
 
-URDF = Path(__file__).parents[1] / "models" / "cartpole.urdf"
+URDF = CARTPOLE_URDF
 
 M_CART, M_POLE, LENGTH, GRAVITY = 1.0, 0.1, 1.0, 9.81
 DT = 0.02

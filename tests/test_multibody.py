@@ -3,7 +3,6 @@ Euler / RK4, checked against finite differences, the analytic cart-pole and Croc
 
 from __future__ import annotations
 
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -16,9 +15,9 @@ from ddpkit.action import check_derivatives, relative_error
 from ddpkit.actuation import (ActuationFloatingBase, ActuationFull, ActuationSelect,
                               ActuationThrusters, Thruster)
 from ddpkit.integrator import (IntegratedEuler, IntegratedRK4, IntegratedSemiImplicitEuler)
+from ddpkit.models import CARTPOLE_URDF
 from ddpkit.multibody import NEEDS, DifferentialActionModel, FreeFwdDynamics
 
-CARTPOLE_URDF = Path(__file__).parents[1] / "models" / "cartpole.urdf"
 ROBOTS = ("panda", "hector", "solo12")
 INTEGRATORS = (IntegratedEuler, IntegratedSemiImplicitEuler, IntegratedRK4)
 #: Random points per robot: NumDiff on solo12 (ndx = 36) is the expensive part.
@@ -436,8 +435,6 @@ def test_bounds_come_from_the_differential_model():
 @pytest.mark.parametrize("integrator, scheme", [(IntegratedSemiImplicitEuler, "semi-implicit"),
                                                 (IntegratedEuler, "euler")])
 def test_cartpole_urdf_matches_analytic(integrator, scheme, rng):
-    if not CARTPOLE_URDF.is_file():
-        pytest.skip(f"{CARTPOLE_URDF} is absent (written by the cart-pole engineer)")
     state = dk.StateMultibody(pin.buildModelFromUrdf(str(CARTPOLE_URDF)))
     model = integrator(FreeFwdDynamics(state, ActuationSelect(state, ["cart_joint"])), 0.02)
     analytic = dk.CartPoleModel(dt=0.02, integrator=scheme, R=0.0)
