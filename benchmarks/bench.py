@@ -345,7 +345,7 @@ def _build_cases(names, pairs, croc, maxiter) -> list:
             elif name == "quadrotor":
                 p = problems.quadrotor(bounded=box)
                 if key == "ilqr":  # from zero thrust single shooting falls into another minimum
-                    us = np.tile(p.quasi_static, (p.N, 1))
+                    us = np.tile(p.info.quasi_static, (p.N, 1))
                     guess = "us = hover thrust"
                 else:
                     us = p.initial_us()

@@ -97,9 +97,12 @@ def _solve(args) -> int:
                                 "boxddp": "BoxDDP", "boxfddp": "BoxFDDP"}[args.solver])
     problem, xs0, us0 = build_problem(args.problem, bounded=solver_class.box)
     if args.init_us == "quasi-static":
-        if not hasattr(problem, "quasi_static"):
+        from ddpkit.problems import problem_info
+
+        quasi_static = problem_info(problem).quasi_static
+        if quasi_static is None:
             return _error("solve", f"--init-us quasi-static: {args.problem} has none")
-        us0 = np.tile(problem.quasi_static, (problem.N, 1))
+        us0 = np.tile(quasi_static, (problem.N, 1))
     options = {} if args.tol_grad is None else {"tol_grad": args.tol_grad}
     solver = solver_class(problem, **options)
     result = solver.solve(xs0, us0, maxiter=args.maxiter, verbose=not args.quiet)
@@ -134,10 +137,11 @@ def _report(args, problem, result) -> None:
     if args.problem == "cartpole":
         print(f"  final angle {result.xs[-1, 1]:+.5f} rad")
     else:
-        from ddpkit.problems import distance_to_target
+        from ddpkit.problems import distance_to_target, problem_info
 
-        print(f"  {problem.frame} ends {1e3 * distance_to_target(problem, result.xs[-1]):.3f}"
-              f" mm from the target {problem.target.tolist()}")
+        info = problem_info(problem)
+        print(f"  {info.frame} ends {1e3 * distance_to_target(problem, result.xs[-1]):.3f}"
+              f" mm from the target {info.target.tolist()}")
 
 
 def _write_json(path: str, result) -> None:

@@ -48,7 +48,7 @@ def plot_convergence(history: History | SolverResult, path: str | Path | None = 
 
 def plot_trajectory(problem: ShootingProblem, result_or_xs_us, path: str | Path | None = None,
                     title: str = "trajectory"):
-    """States and controls of a trajectory of ``problem`` against time (``problem.dt``
+    """States and controls of a trajectory of ``problem`` against time (``problem.info.dt``
     or its first node's ``dt``; the node index if neither exists), the controls' finite
     bounds dashed. ``result_or_xs_us``: a SolverResult or a pair ``(xs, us)`` of shapes
     (N+1, nx) and (N, nu). A multibody state is split into configuration and velocity."""

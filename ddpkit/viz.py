@@ -1,8 +1,9 @@
 """Display in meshcat: a robot's trajectory, animated live in the browser or exported as a
 standalone HTML file that opens offline.
 
-:func:`show` and :func:`export_html` take a ddpkit problem (its ``robot_model``,
-``visual_model``, ``dt``, and the goals of its terminal frame costs as markers; the
+:func:`show` and :func:`export_html` take a ddpkit problem (the ``robot_model``,
+``visual_model`` and ``dt`` of its ``problem.info``, and the goals of its terminal frame
+costs as markers; the
 analytic cart-pole problem is drawn with ddpkit/models/cartpole.urdf, see
 :func:`cartpole_models`) or a pair ``(robot_model, visual_model)``.
 
@@ -36,6 +37,7 @@ from ddpkit.costs import ResidualFramePlacement, ResidualFrameTranslation
 from ddpkit.models import CARTPOLE_URDF
 from ddpkit.problem import ShootingProblem
 from ddpkit.problems._common import check_dt
+from ddpkit.problems.info import problem_info
 
 if TYPE_CHECKING:
     from pinocchio.visualize import MeshcatVisualizer
@@ -81,9 +83,9 @@ def cartpole_models() -> tuple[pin.Model, pin.GeometryModel]:
 
 
 def time_step(problem: ShootingProblem) -> float | None:
-    """The time step of ``problem``'s nodes: ``problem.dt`` (set by the multibody
-    builders) or its first running model's ``dt``; None if neither exists."""
-    return getattr(problem, "dt", None) or getattr(problem.running_models[0], "dt", None)
+    """The time step of ``problem``'s nodes: ``problem.info.dt`` (set by the builders) or
+    its first running model's ``dt``; None if neither exists."""
+    return problem_info(problem).dt or getattr(problem.running_models[0], "dt", None)
 
 
 def show(problem_or_models, xs, dt: float | None = None,
@@ -226,8 +228,9 @@ def _scene(source, xs, dt, markers) -> _Scene:
 
 
 def _problem_models(problem: ShootingProblem) -> tuple:
-    if hasattr(problem, "robot_model"):
-        return problem.robot_model, getattr(problem, "visual_model", None)
+    info = problem_info(problem)
+    if info.robot_model is not None:
+        return info.robot_model, info.visual_model
     if isinstance(problem.terminal_model, CartPoleModel):
         return cartpole_models()
     raise ValueError("problem_or_models: this problem carries no robot_model to draw; "

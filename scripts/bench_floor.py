@@ -44,11 +44,12 @@ def _calls(problem, xs, us) -> list:
     model = problem.state.pin_model
     data = model.createData()
     nq, nv, N = model.nq, model.nv, problem.N
-    fid = problem.frame_id
+    info = problem.info
+    fid = info.frame_id
     lie = model.nq != model.nv
     qs, vs = xs[:N, :nq], xs[:N, nq:]
     tau = np.zeros(nv)
-    M_ref = pin.SE3(np.eye(3), np.asarray(problem.target, dtype=float))
+    M_ref = pin.SE3(np.eye(3), np.asarray(info.target, dtype=float))
     rows = []
 
     def add(stage, name, fn):  # N times the mean over three nodes of a call's time
@@ -67,14 +68,14 @@ def _calls(problem, xs, us) -> list:
         add("forward", "difference (feedback)", lambda i: pin.difference(model, qs[i], qs[i]))
         add("forward", "integrate (step)", lambda i: pin.integrate(model, qs[i], vs[i]))
         add("forward", "difference (state cost)", lambda i: pin.difference(model, qs[0], qs[i]))
-    if problem.frame == "base_link":  # the quadrotor's placement cost: log6(M_ref^-1 oMf)
+    if info.frame == "base_link":  # the quadrotor's placement cost: log6(M_ref^-1 oMf)
         add("forward", "SE3.actInv", lambda i: M_ref.actInv(oMf[i]))
         add("forward", "log6", lambda i: pin.log6(oMf[i]))
     add("calc_diff", "computeABADerivatives",
         lambda i: pin.computeABADerivatives(model, data, qs[i], vs[i], tau))
-    frame = pin.LOCAL if problem.frame == "base_link" else pin.LOCAL_WORLD_ALIGNED
+    frame = pin.LOCAL if info.frame == "base_link" else pin.LOCAL_WORLD_ALIGNED
     add("calc_diff", "getFrameJacobian", lambda i: pin.getFrameJacobian(model, data, fid, frame))
-    if problem.frame == "base_link":
+    if info.frame == "base_link":
         add("calc_diff", "Jlog6", lambda i: pin.Jlog6(oMf[i]))
     if lie:
         add("calc_diff", "dIntegrate", lambda i: pin.dIntegrate(model, qs[i], vs[i]))

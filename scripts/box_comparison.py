@@ -96,7 +96,7 @@ def prepare(name, library, solver, options):
                     grad=check.history.qu_inf[0], recost=check.cost,
                     first_active=first_active,
                     distance=(distance_to_target(problem, xs[-1])
-                              if hasattr(problem, "target") else None))
+                              if problem.info.target is not None else None))
 
     return solve, describe
 

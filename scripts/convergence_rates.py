@@ -69,7 +69,7 @@ def terminal_curvature(problem, x):
     """Eigenvalues of the joint-position block of the terminal cost's Hessian at ``x``:
     the Gauss-Newton one the solvers use, and the exact one (central differences of the
     gradient)."""
-    model, data, nq = problem.terminal_model, problem.terminal_data, problem.robot_model.nv
+    model, data, nq = problem.terminal_model, problem.terminal_data, problem.info.robot_model.nv
 
     def gradient(dx):
         xp = problem.state.integrate(x, dx)

@@ -43,7 +43,7 @@ def set_target(problem: dk.ShootingProblem, target: np.ndarray) -> None:
     models = {id(m): m for m in [*problem.running_models, problem.terminal_model]}
     for model in models.values():
         model.differential.costs.terms["hand"].residual.p_ref = target
-    problem.target = target
+    problem.info.target = target
 
 
 def main(argv=None) -> None:
@@ -62,7 +62,7 @@ def main(argv=None) -> None:
 
     problem = dk.problems.panda_reaching(target=circle(args.lead, args.period), N=args.horizon,
                                          bounded=args.solver.startswith("box"))
-    dt = problem.dt
+    dt = problem.info.dt
     mpc = MPC(problem, SOLVERS[args.solver], maxiter=args.maxiter)
     first = mpc.solver.solve(maxiter=100)  # start from a converged plan to the first target
     mpc.reset(first.xs, first.us)

@@ -72,16 +72,16 @@ def main(argv=None) -> None:
         parser.error("the gust must start after step 0 and end before the last step")
 
     problem = dk.problems.quadrotor(target=TARGET, bounded=args.solver.startswith("box"))
-    dt, N = problem.dt, problem.N
-    mass = pin.computeTotalMass(problem.robot_model)
+    dt, N = problem.info.dt, problem.N
+    mass = pin.computeTotalMass(problem.info.robot_model)
     x0 = problem.state.zero()
     x0[:3] = TARGET  # at rest at the target, level
     problem.x0 = x0
     if args.hover_reference:
         problem.running_models[0].differential.costs.terms["control"].residual.u_ref = (
-            problem.quasi_static)
+            problem.info.quasi_static)
     mpc = MPC(problem, SOLVERS[args.solver], maxiter=args.maxiter)
-    first = mpc.solver.solve([x0] * (N + 1), [problem.quasi_static] * N, maxiter=100)
+    first = mpc.solver.solve([x0] * (N + 1), [problem.info.quasi_static] * N, maxiter=100)
     mpc.reset(first.xs, first.us)  # start from the converged hover
     force = np.array([0.0, args.force, 0.0])
     run = simulate_closed_loop(mpc, problem.running_models[0], x0, args.steps, rti=args.rti,

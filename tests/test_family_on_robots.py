@@ -41,7 +41,7 @@ def test_quadrotor_every_unconstrained_solver_reaches_the_optimum(solver):
     5 m and ILQR (like Crocoddyl's DDP) settles in another local minimum (cost 0.00725).
     DDP's exact Hessian finds the optimum from zero thrust too."""
     problem = dk.problems.quadrotor()
-    us = np.tile(problem.quasi_static, (problem.N, 1)) if solver is dk.ILQR else None
+    us = np.tile(problem.info.quasi_static, (problem.N, 1)) if solver is dk.ILQR else None
     result = solver(problem).solve(*benchmark_guess(problem, us), maxiter=200)
     assert result.converged, result.status
     assert result.cost == pytest.approx(QUADROTOR_OPTIMUM, rel=1e-6)

@@ -58,7 +58,7 @@ def ilqr_quadrotor(problems):
     # local minimum (cost 0.00725, also Crocoddyl's DDP there: 0.0133), where the last
     # control snaps the pose into place with a huge pitch torque. Hover thrust avoids it.
     problem = problems["quadrotor"]
-    return solve(dk.ILQR, problem, init_us=np.tile(problem.quasi_static, (problem.N, 1)))
+    return solve(dk.ILQR, problem, init_us=np.tile(problem.info.quasi_static, (problem.N, 1)))
 
 
 @pytest.fixture(scope="module")
@@ -70,31 +70,36 @@ def fddp_quadrotor(problems):
 
 def test_panda_problem_is_benchmark_1(problems):
     problem = problems["panda"]
-    model = problem.robot_model
+    info = problem.info
+    model = info.robot_model
     assert (model.nq, model.nv, problem.nu, problem.N) == (7, 7, 7, 100)
-    assert problem.dt == 0.01 and problem.frame == "panda_hand"
-    np.testing.assert_array_equal(problem.target, [0.4, 0.2, 0.4])
-    np.testing.assert_array_equal(problem.x0, np.r_[problem.q0, np.zeros(7)])
-    assert problem.weights == {"hand": 1.0, "state": 1.0, "control": 0.01,
-                               "terminal_hand": 1e4, "terminal_velocity": 1e2}
-    np.testing.assert_array_equal(problem.initial_us(), np.tile(problem.quasi_static, (100, 1)))
+    assert info.name == "panda_reaching" and info.robot.name == "panda"
+    assert info.dt == 0.01 and info.frame == "panda_hand"
+    assert model.frames[info.frame_id].name == "panda_hand"
+    np.testing.assert_array_equal(info.target, [0.4, 0.2, 0.4])
+    np.testing.assert_array_equal(problem.x0, np.r_[info.q0, np.zeros(7)])
+    assert info.weights == {"hand": 1.0, "state": 1.0, "control": 0.01,
+                            "terminal_hand": 1e4, "terminal_velocity": 1e2}
+    np.testing.assert_array_equal(problem.initial_us(), np.tile(info.quasi_static, (100, 1)))
     assert not problem.has_bounds
-    assert {g.parentJoint for g in problem.visual_model.geometryObjects} <= set(range(8))
+    assert {g.parentJoint for g in info.visual_model.geometryObjects} <= set(range(8))
 
 
 def test_quadrotor_problem_is_benchmark_2(problems):
     problem = problems["quadrotor"]
     assert (problem.nx, problem.ndx, problem.nu, problem.N) == (13, 12, 4, 33)
-    assert problem.dt == 3e-2 and problem.frame == "base_link"
+    info = problem.info
+    assert info.name == "quadrotor" and info.robot.name == "hector"
+    assert info.dt == 3e-2 and info.frame == "base_link"
     np.testing.assert_array_equal(problem.x0, problem.state.zero())
     np.testing.assert_array_equal(problem.initial_us(), np.zeros((33, 4)))
-    np.testing.assert_allclose(problem.quasi_static, 1.477 * 9.81 / 4, rtol=1e-3)
+    np.testing.assert_allclose(info.quasi_static, 1.477 * 9.81 / 4, rtol=1e-3)
 
 
 @pytest.mark.parametrize("name", BUILDERS)
 def test_quasi_static_controls_hold_x0(problems, name):
     problem = problems[name]
-    xs = problem.rollout(np.tile(problem.quasi_static, (problem.N, 1)))
+    xs = problem.rollout(np.tile(problem.info.quasi_static, (problem.N, 1)))
     np.testing.assert_allclose(xs, np.tile(problem.x0, (problem.N + 1, 1)), atol=1e-10)
 
 
@@ -114,6 +119,7 @@ def test_weights_override_and_own_objects():
     costs = a.running_models[0].differential.costs
     assert costs.terms["control"].weight == 0.5 and costs.terms["hand"].weight == 1.0
     assert b.running_models[0].differential.costs.terms["control"].weight == 0.01
+    a, b = a.info, b.info
     assert a.robot_model is not b.robot_model and a.visual_model is not b.visual_model
     a.robot_model.gravity.linear[:] = 0.0  # a user's change stays in its own problem
     assert b.robot_model.gravity.linear[2] == pytest.approx(-9.81)

@@ -91,8 +91,9 @@ def test_browser_draws_the_cartpole(cartpole, tmp_path):
 @needs_chromium
 def test_browser_draws_the_panda(panda, panda_html, tmp_path):
     problem, xs = panda
-    empty = viz.export_html((problem.robot_model, pin.GeometryModel()), xs,
-                            tmp_path / "empty.html", dt=problem.dt, markers=[problem.target])
+    info = problem.info
+    empty = viz.export_html((info.robot_model, pin.GeometryModel()), xs,
+                            tmp_path / "empty.html", dt=info.dt, markers=[info.target])
     assert _robot_pixels(panda_html, empty) > 1500
 
 

@@ -1,9 +1,11 @@
-"""Builders of the reference problems: each returns a ShootingProblem."""
+"""Builders of the reference problems: each returns a ShootingProblem whose ``info`` (a
+ProblemInfo, read with problem_info) says what it carries."""
 
 from ddpkit.problems._common import distance_to_target, frame_position
 from ddpkit.problems.cartpole import cartpole_swingup
+from ddpkit.problems.info import ProblemInfo, RobotSource, problem_info
 from ddpkit.problems.panda import panda_reaching
 from ddpkit.problems.quadrotor import quadrotor
 
-__all__ = ["cartpole_swingup", "distance_to_target", "frame_position", "panda_reaching",
-           "quadrotor"]
+__all__ = ["ProblemInfo", "RobotSource", "cartpole_swingup", "distance_to_target",
+           "frame_position", "panda_reaching", "problem_info", "quadrotor"]

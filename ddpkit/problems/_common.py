@@ -18,6 +18,7 @@ from ddpkit.integrator import (IntegratedActionModel, IntegratedEuler, Integrate
                                IntegratedSemiImplicitEuler)
 from ddpkit.multibody import FreeFwdDynamics
 from ddpkit.problem import ShootingProblem
+from ddpkit.problems.info import ProblemInfo, RobotSource, describe, problem_info
 from ddpkit.state import StateMultibody
 
 #: The integrators a builder accepts, by name.
@@ -159,26 +160,47 @@ def multibody_problem(state: StateMultibody, actuation: ActuationModel, running:
     return ShootingProblem(x0, [running_model] * N, terminal_model)
 
 
-def annotate(problem: ShootingProblem, robot: Robot, frame_id: int, target: np.ndarray,
-             weights: dict[str, float]) -> ShootingProblem:
-    """Attach what users and displays need to ``problem`` (see the builders' docstrings):
-    ``robot_model``, ``visual_model``, ``frame``, ``frame_id``, ``target``, ``dt`` and
-    ``weights``."""
-    problem.robot_model, problem.visual_model = robot.model, robot.visual_model
-    problem.frame, problem.frame_id = robot.model.frames[frame_id].name, frame_id
-    problem.target, problem.weights = target, weights
-    problem.dt = problem.running_models[0].dt
+def annotate(problem: ShootingProblem, name: str, robot: Robot, source: RobotSource,
+             frame_id: int, target: np.ndarray, weights: dict[str, float],
+             **more) -> ShootingProblem:
+    """Attach to ``problem``, as ``problem.info``, what users and displays need (see the
+    builders' docstrings): the robot (its visual model by ``source``, loaded when drawn),
+    the task's frame and target, the weights used, ``dt`` and ``more`` fields."""
+    problem.info = ProblemInfo(name=name, robot_model=robot.model, robot=source,
+                               frame=robot.model.frames[frame_id].name, frame_id=frame_id,
+                               target=target, weights=weights,
+                               dt=problem.running_models[0].dt, **more)
     return problem
 
 
+def _task(problem: ShootingProblem, needs: tuple[str, ...]) -> ProblemInfo:
+    """``problem_info(problem)``, or a ValueError naming the problem if it lacks ``needs``."""
+    info = problem_info(problem)
+    missing = [key for key in needs if getattr(info, key) is None]
+    if missing:
+        raise ValueError(f"problem: {describe(problem)}, it carries no frame/target "
+                         f"(problem.info has no {', '.join(missing)}); build it with "
+                         "panda_reaching() or quadrotor(), or attach a ProblemInfo with "
+                         "robot_model, frame_id and target as problem.info")
+    return info
+
+
 def frame_position(problem: ShootingProblem, x) -> np.ndarray:
-    """World position (3,) of the problem's frame (``problem.frame``) at the state ``x``."""
-    model = problem.robot_model
+    """World position (3,) of the problem's frame (``problem.info.frame``) at the state
+    ``x``: where a reaching task's hand or a flight's base ends up."""
+    info = _task(problem, ("robot_model", "frame_id"))
+    model = info.robot_model
+    q = np.asarray(x, dtype=float).ravel()
+    if q.size < model.nq:
+        raise ValueError(f"x: expected a state of {model.nq + model.nv} values (or a "
+                         f"configuration of {model.nq}), got {q.size}")
     data = model.createData()
-    pin.framesForwardKinematics(model, data, np.asarray(x, dtype=float)[:model.nq])
-    return np.array(data.oMf[problem.frame_id].translation)
+    pin.framesForwardKinematics(model, data, q[:model.nq])
+    return np.array(data.oMf[info.frame_id].translation)
 
 
 def distance_to_target(problem: ShootingProblem, x) -> float:
-    """Distance (m) from the problem's frame at the state ``x`` to ``problem.target``."""
-    return float(np.linalg.norm(frame_position(problem, x) - problem.target))
+    """Distance (m) from the problem's frame at the state ``x`` to ``problem.info.target``:
+    how far a solution ends from its task's goal."""
+    info = _task(problem, ("robot_model", "frame_id", "target"))
+    return float(np.linalg.norm(frame_position(problem, x) - info.target))

@@ -6,6 +6,7 @@ import numpy as np
 
 from ddpkit.analytic import CartPoleModel
 from ddpkit.problem import ShootingProblem
+from ddpkit.problems.info import ProblemInfo
 
 #: The seed's weights: terminal diag(100, 100, 10, 10), control 0.01. Their optimum
 #: (cost 25.65760487) stops short of upright, at theta_N ~ 0.199 rad.
@@ -24,6 +25,10 @@ def cartpole_swingup(N: int = 100, dt: float = 0.02, weights: str = "upright",
     ``"upright"`` (default) raises the terminal weights on theta and omega so that the
     optimum ends upright. ``terminal_weights`` (4 values) and ``control_weight`` override
     either set. ``u_bound`` adds the box |u| <= u_bound for the box solvers.
+
+    ``problem.info`` (a :class:`ProblemInfo`) gives its ``name``, ``dt`` and the
+    ``weights`` used ("terminal", 4 values, and "control"); no robot model: the display
+    draws the analytic cart-pole with :func:`ddpkit.viz.cartpole_models`.
     """
     sets = {"seed": SEED_WEIGHTS, "upright": UPRIGHT_WEIGHTS}
     if weights not in sets:
@@ -37,4 +42,6 @@ def cartpole_swingup(N: int = 100, dt: float = 0.02, weights: str = "upright",
     terminal = CartPoleModel(dt=dt, integrator=integrator, Q=Qf, R=0.0)
     problem = ShootingProblem(np.asarray(x0, dtype=float), [running] * int(N), terminal)
     problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node, zero force
+    weights_used = {"terminal": tuple(float(w) for w in np.ravel(Qf)), "control": float(R)}
+    problem.info = ProblemInfo(name="cartpole_swingup", dt=running.dt, weights=weights_used)
     return problem

@@ -12,6 +12,7 @@ from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
 from ddpkit.problem import ShootingProblem
 from ddpkit.problems._common import (annotate, check_frame, check_target, load_robot,
                                      merge_weights, multibody_problem, quasi_static_controls)
+from ddpkit.problems.info import RobotSource
 from ddpkit.state import StateMultibody
 
 #: The cost weights of BENCHMARKS.md §1.
@@ -49,11 +50,12 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
     integrator: "semi-implicit" (Crocoddyl's Euler), "euler" or "rk4".
     frame: the frame that reaches (a name or an id of the reduced model).
 
-    The returned problem also carries: ``robot_model`` (the reduced ``pin.Model``, a copy
-    of its own), ``visual_model`` (the reduced ``pin.GeometryModel`` for display),
-    ``frame`` (name) and ``frame_id``, ``target`` (3,), ``q0``, ``quasi_static`` (g(q0),
-    the controls that hold the arm still at q0, also the control cost's reference), ``dt``
-    and ``weights`` (the ones used). ``default_xs`` is "x0" (x0 at every node) and ``default_us``
+    The returned problem also carries ``problem.info``, a :class:`ProblemInfo` with:
+    ``robot_model`` (the reduced ``pin.Model``, a copy of its own), ``visual_model`` (the
+    reduced ``pin.GeometryModel`` for display, loaded when first read), ``frame`` (name)
+    and ``frame_id``, ``target`` (3,), ``q0``, ``quasi_static`` (g(q0), the controls that
+    hold the arm still at q0, also the control cost's reference), ``dt`` and ``weights``
+    (the ones used). ``default_xs`` is "x0" (x0 at every node) and ``default_us``
     is ``quasi_static`` at every node: the initial guess of BENCHMARKS.md.
     """
     weights = merge_weights(PANDA_WEIGHTS, weights)
@@ -83,5 +85,6 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
                                 *bounds)
     problem.default_us = np.tile(u_ref, (problem.N, 1))
     problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node
-    problem.q0, problem.quasi_static = q0, u_ref
-    return annotate(problem, robot, frame_id, target, weights)
+    return annotate(problem, "panda_reaching", robot,
+                    RobotSource("panda", PANDA_LOCKED_JOINTS, "default"), frame_id, target,
+                    weights, quasi_static=u_ref, q0=q0)

@@ -13,6 +13,7 @@ from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
 from ddpkit.problem import ShootingProblem
 from ddpkit.problems._common import (annotate, check_frame, check_target, load_robot,
                                      merge_weights, multibody_problem, quasi_static_controls)
+from ddpkit.problems.info import RobotSource
 from ddpkit.state import StateMultibody
 
 #: The cost weights of BENCHMARKS.md §2.
@@ -61,8 +62,9 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
     bounded: add the box 0.1 <= u <= 5 on every thrust for the box solvers.
     integrator: "semi-implicit" (Crocoddyl's Euler), "euler" or "rk4".
 
-    The returned problem also carries ``robot_model``, ``visual_model``, ``frame``
-    ("base_link"), ``frame_id``, ``target`` (3,), ``dt``, ``weights`` (the ones used) and
+    The returned problem also carries ``problem.info``, a :class:`ProblemInfo` with
+    ``robot_model``, ``visual_model`` (loaded when first read), ``frame`` ("base_link"),
+    ``frame_id``, ``target`` (3,), ``dt``, ``weights`` (the ones used) and
     ``quasi_static``, the hover thrusts (m g / 4 each). Its ``default_us`` (zero thrust)
     and ``default_xs`` ("x0": x0 at every node) are BENCHMARKS.md's guess, which multiple-shooting
     solvers (FDDP) start from by default. Single shooting (ILQR, DDP)
@@ -95,5 +97,6 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
                                 integrator, *bounds)
     problem.default_us = np.zeros((problem.N, nu))
     problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node
-    problem.quasi_static = quasi_static_controls(actuation, state.zero()[:model.nq])
-    return annotate(problem, robot, frame_id, target, weights)
+    hover = quasi_static_controls(actuation, state.zero()[:model.nq])
+    return annotate(problem, "quadrotor", robot, RobotSource("hector"), frame_id, target,
+                    weights, quasi_static=hover)
