@@ -11,10 +11,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-# The benchmark package (benchmarks/, not installed) imports from the checkout's root.
+# The benchmark package (benchmarks/, not installed) imports from the checkout's root;
+# appended, so that the ddpkit under test stays the one sys.path already finds.
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+    sys.path.append(str(ROOT))
 
 
 @functools.lru_cache(maxsize=None)
