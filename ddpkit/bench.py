@@ -225,7 +225,7 @@ def _dk_side(label, problem, solver_cls, xs, us, maxiter, inner=3) -> Side:
         gaps = p.gaps(xs0) if solver.multiple_shooting else None
         if gaps is not None and not np.abs(gaps).max() > 0:
             gaps = None  # what the solver does on a feasible guess
-        bounds = solver._bounds(us0)
+        bounds = solver.step_bounds(us0)
         mu = 0.0
         while not bp.run(p, mu, gaps, None, bounds):
             mu = max(1e-6, 10.0 * mu)
@@ -233,8 +233,8 @@ def _dk_side(label, problem, solver_cls, xs, us, maxiter, inner=3) -> Side:
                 break
         out["backward"] = _time_call(lambda: bp.run(p, mu, gaps, None, bounds), inner)
         if solver.box:  # the solver's own loop: sweeps repeated as the active set grows
-            out["backward_loop"] = _time_call(
-                lambda: solver._run_backward(us0, mu, gaps, None, bounds), inner)
+            solver.linearize(xs0, us0, recalc=False)
+            out["backward_loop"] = _time_call(lambda: solver.compute_direction(mu), inner)
         out["forward"] = _time_call(lambda: forward_pass(p, xs0, us0, bp.k, bp.K, 1.0, xs_try,
                                                          us_try, gaps, clamp=solver.box), inner)
         return out

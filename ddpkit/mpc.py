@@ -186,10 +186,9 @@ class MPC:
             self._policy_step()
             self._shift()
         problem.x0 = self.xs[0]
-        self._mu = solver.linearize(self.xs, self.us, self._mu)
-        ok = bool(np.isfinite(self._mu))
-        if not ok:
-            self._mu = solver.mu0
+        solver.linearize(self.xs, self.us)
+        ok = solver.compute_direction(self._mu)
+        self._mu = solver.mu if ok else solver.mu0
         self.last_stats = StepStats(1, time.perf_counter() - start, ok,
                                     float(problem.costs.sum()))
 
@@ -198,27 +197,34 @@ class MPC:
         x0: the full step (alpha = 1) of the real-time iteration. When the full step
         diverges or raises the cost more than tenfold (a linearisation far from valid), the
         solver's line search chooses the step instead; if that fails too, the previous
-        trajectory is kept."""
-        solver, bp, problem = self.solver, self.solver.backward, self.problem
+        trajectory is kept.
+
+        The full step rolls out from the measured x0 itself (all gaps closed); the line
+        search starts from the linearised point of :meth:`prepare`, with its gaps taken
+        again for the moved x0."""
+        solver, problem = self.solver, self.problem
         before = problem.calc(self.xs, self.us)
-        full = forward_pass(problem, self.xs, self.us, bp.k, bp.K, 1.0, self._xs_next,
-                            self._us_next, clamp=solver.box)
+        full = forward_pass(problem, self.xs, self.us, solver.k, solver.K, 1.0,
+                            self._xs_next, self._us_next, clamp=solver.box)
+        step_xs, step_us = self._xs_next, self._us_next
+        solver.reset_mu(self._mu)  # the schedule restarts at each step (Delta = 1)
         if not (np.isfinite(full) and full <= 10.0 * max(before, 1e-12)):
-            gaps = problem.gaps(self.xs) if solver.multiple_shooting else None
-            alpha, _ = solver._line_search(self.xs, self.us, gaps, before)
+            solver.refresh_gaps()
+            alpha, _ = solver.line_search(before)
             if alpha == 0.0:  # keep the trajectory, prepare the next step more cautiously
-                self._mu = solver._raise_mu(self._mu, 1.0)[0]
+                self._mu = solver.increase_mu()
                 return
-        self._mu = solver._lower_mu(self._mu, 1.0)[0]
-        self.xs[:], self.us[:] = self._xs_next, self._us_next
+            step_xs, step_us = solver.xs_try, solver.us_try
+        self._mu = solver.decrease_mu()
+        self.xs[:], self.us[:] = step_xs, step_us
 
     def feedback(self, x) -> np.ndarray:
         """The feedback phase: ``u = u_bar_0 + k_0 + K_0 (x ⊖ x_bar_0)`` from the last
         :meth:`prepare`, clamped to the bounds for box solvers."""
         start = time.perf_counter()
-        problem, bp = self.problem, self.solver.backward
+        problem, solver = self.problem, self.solver
         x = problem.state.check(x, "x")
-        u = self.us[0] + bp.k[0] + bp.K[0] @ problem.state.diff(self.xs[0], x)
+        u = self.us[0] + solver.k[0] + solver.K[0] @ problem.state.diff(self.xs[0], x)
         if not np.isfinite(u).all():  # a failed preparation: fall back to the plan
             u = self.us[0].copy()
         if self.solver.box:

@@ -167,7 +167,7 @@ the feedforward step k, subject to bounds, with the projected-Newton QP of Tassa
 and Todorov (2014); the feedback K acts on the free controls only (zero rows for the
 clamped ones). The forward pass applies `u + alpha k + K dx` and, in both libraries,
 clamps it into the box. The two formulations differ in which steps k the QP bounds
-(`SolverDDPFamily._bounds` and `SolverDDPFamily._run_backward` in `ddpkit/solvers/ddp.py`):
+(`SolverDDPFamily.step_bounds` and `SolverDDPFamily.compute_direction` in `ddpkit/solvers/ddp.py`):
 
 - **`box_bounds="all"`: Tassa 2014 and Crocoddyl.** Every k_k lies in
   `[u_lb − u_k, u_ub − u_k]`, at every node. (Crocoddyl 3.2.1 does so once the iterate is

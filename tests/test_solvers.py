@@ -150,3 +150,86 @@ def test_box_qp_matches_a_general_solver(rng):
         assert (x >= lb).all() and (x <= ub).all()
         grad = H @ x + g
         assert np.abs(grad[free]).max(initial=0.0) < 1e-8
+
+
+def hand_written_loop(solver, iterations, init_xs=None):
+    """solve()'s iteration from the public steps alone: linearize, compute_direction,
+    line_search and the mu schedule. Returns the accepted iterates, the costs and the mu
+    of each iteration."""
+    problem = solver.problem
+    xs, us = solver.initial_guess(init_xs, None)
+    cost = problem.calc(xs, us)
+    solver.reset_mu()
+    iterates, costs, mus, fresh = [(xs.copy(), us.copy())], [], [], True
+    for _ in range(iterations):
+        solver.linearize(xs, us, recalc=not fresh)
+        assert solver.compute_direction()
+        costs.append(cost)
+        mus.append(solver.mu)
+        alpha, new_cost = solver.line_search(cost)
+        fresh = alpha > 0
+        if fresh:
+            xs, us, cost = solver.xs_try.copy(), solver.us_try.copy(), new_cost
+            iterates.append((xs.copy(), us.copy()))
+            solver.decrease_mu()
+        else:
+            assert solver.increase_mu() <= solver.mu_max
+    solver.linearize(xs, us, recalc=not fresh)  # where solve() stopped: its last policy
+    assert solver.compute_direction()
+    return iterates, costs, mus
+
+
+@pytest.mark.parametrize("solver", [dk.ILQR, dk.DDP, dk.FDDP, dk.BoxDDP, dk.BoxFDDP])
+def test_the_public_steps_reproduce_solve_exactly(solver):
+    problem = dk.problems.cartpole_swingup(weights="seed", u_bound=10.0)
+    init_xs = None
+    if solver.multiple_shooting:  # an infeasible guess: the gaps are in play
+        init_xs = np.linspace(problem.x0, np.zeros(4), problem.N + 1)
+    seen = []
+    result = solver(problem).solve(init_xs=init_xs, maxiter=300,
+                                   callback=lambda i, xs, us: seen.append((xs.copy(), us.copy())))
+    assert result.converged and result.iterations > 5
+    stepper = solver(problem)
+    iterates, costs, mus = hand_written_loop(stepper, result.iterations, init_xs)
+    assert len(iterates) == len(seen)
+    for (xs, us), (xs_ref, us_ref) in zip(iterates, seen):
+        assert np.array_equal(xs, xs_ref) and np.array_equal(us, us_ref)
+    n = result.iterations
+    assert np.array_equal(costs, np.array(result.history.cost)[:n])
+    assert np.array_equal(mus, np.array(result.history.mu)[:n])
+    assert np.array_equal(stepper.k, result.k) and np.array_equal(stepper.K, result.K)
+
+
+def test_the_steps_check_their_order_and_guard_their_results():
+    problem = dk.problems.cartpole_swingup(N=20)
+    solver = dk.FDDP(problem)
+    with pytest.raises(RuntimeError, match="linearize"):
+        solver.compute_direction()
+    xs, us = solver.initial_guess(None, None)
+    solver.linearize(xs, us)
+    with pytest.raises(RuntimeError, match="compute_direction"):
+        solver.try_step(1.0)
+    assert solver.compute_direction(0.0)
+    for view in (solver.k, solver.K, solver.xs_try, solver.us_try):
+        with pytest.raises(ValueError):
+            view[...] = 1.0
+    cost = solver.try_step(1.0)
+    d1, d2 = solver.expected_terms
+    assert d1 < 0 and np.isfinite(cost)
+    assert np.array_equal(solver.xs_try[0], problem.x0)
+    solver.linearize(xs, us)  # a new point: the old direction no longer applies
+    with pytest.raises(RuntimeError, match="compute_direction"):
+        solver.line_search(cost)
+
+
+def test_the_mu_schedule_is_tassas():
+    solver = dk.ILQR(dk.problems.cartpole_swingup(N=10), mu_min=1e-6, Delta0=2.0)
+    solver.reset_mu(0.0)
+    assert solver.increase_mu() == 1e-6 and solver.Delta == 2.0  # from 0: mu_min
+    assert solver.increase_mu() == 4e-6 and solver.Delta == 4.0  # Delta grows too
+    assert solver.decrease_mu() == 2e-6 and solver.Delta == 0.5  # Delta restarts below 1
+    assert solver.decrease_mu() == 0.0 and solver.Delta == 0.25  # 5e-7 < mu_min: plain Newton
+    solver.reset_mu(1.0)
+    assert (solver.mu, solver.Delta) == (1.0, 1.0)
+    with pytest.raises(ValueError, match="mu"):
+        solver.reset_mu(-1.0)

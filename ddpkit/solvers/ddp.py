@@ -66,8 +66,25 @@ class SolverDDPFamily:
       (closing gaps may cost), a step is accepted if the actual increase is at most
       ``z_increase`` (2) times the predicted one.
     - ``box_bounds`` ("active"): which controls the box solvers' backward pass bounds, see
-      :meth:`_bounds`.
+      :meth:`step_bounds`.
     - ``verbose`` (False): print one row per iteration.
+
+    The solver's steps (Crocoddyl's calcDiff / computeDirection / tryStep), public so that
+    MPC and benchmarks drive the solver without its internals; :meth:`solve` is the loop
+    of these same steps:
+
+    1. :meth:`linearize` ``(xs, us)``: the derivatives at the point and, for multiple
+       shooting, its gaps f(x_k, u_k) ⊖ x_{k+1}; the point is remembered (referenced, not
+       copied: leave the arrays alone until the next linearisation).
+    2. :meth:`compute_direction` ``(mu)``: the backward pass there with regularisation mu,
+       raised by the schedule until every Quu is positive definite; the policy is then in
+       :attr:`k`, :attr:`K` and the expected change alpha d1 + alpha^2 d2 / 2 in
+       :attr:`expected_terms` (box bounds handled inside).
+    3. :meth:`try_step` ``(alpha)``: one forward pass u = ū + alpha k + K (x ⊖ x̄) from the
+       point into :attr:`xs_try`, :attr:`us_try`; returns its cost.
+    4. :meth:`line_search` ``(cost)``: :meth:`try_step` over ``alphas`` until
+       :meth:`accept` passes; then :meth:`decrease_mu` after a step, :meth:`increase_mu`
+       after a failure (Tassa's schedule on the attributes ``mu`` and ``Delta``).
     """
 
     exact_hessian = False
@@ -107,6 +124,14 @@ class SolverDDPFamily:
         self._xs_try = np.zeros((problem.N + 1, problem.nx))
         self._us_try = np.zeros((problem.N, problem.nu))
         self._d1 = self._d2 = 0.0
+        self._k, self._K = _read_only(self.backward.k), _read_only(self.backward.K)
+        #: The regularisation and its schedule's factor (Tassa 2012), see increase_mu.
+        self.mu, self.Delta = self.mu0, 1.0
+        # The linearised point, its gaps (None when closed or single shooting) and their
+        # largest entry, and whether compute_direction left a policy for it.
+        self._xs = self._us = self._gaps = None
+        self._gap_norm = 0.0
+        self._direction = False
 
     # -- the pieces of one iteration that the configuration selects ---------------------
 
@@ -142,7 +167,7 @@ class SolverDDPFamily:
 
         return terms
 
-    def _bounds(self, us):
+    def step_bounds(self, us: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Bounds of the control step in the backward pass (None without a box).
 
         "all" (Tassa, Mansard, Todorov 2014; Crocoddyl): every step k_k lies in
@@ -205,16 +230,129 @@ class SolverDDPFamily:
             Qu = us - np.clip(us - Qu, self.problem.u_lb, self.problem.u_ub)
         return float(np.abs(Qu).max())
 
+    # -- the steps ----------------------------------------------------------------------
+
+    @property
+    def k(self) -> np.ndarray:
+        """Feedforward steps k_k (N, nu) of the last :meth:`compute_direction` (read-only)."""
+        return self._k
+
+    @property
+    def K(self) -> np.ndarray:
+        """Feedback gains K_k (N, nu, ndx) of the last :meth:`compute_direction`
+        (read-only)."""
+        return self._K
+
+    @property
+    def expected_terms(self) -> tuple[float, float]:
+        """(d1, d2) of the last :meth:`compute_direction`: a step alpha is expected to
+        change the cost by alpha d1 + alpha^2 d2 / 2 (:meth:`expected_change`)."""
+        return self._d1, self._d2
+
+    @property
+    def xs_try(self) -> np.ndarray:
+        """States of the last :meth:`try_step` (read-only; overwritten by the next one)."""
+        return _read_only(self._xs_try)
+
+    @property
+    def us_try(self) -> np.ndarray:
+        """Controls of the last :meth:`try_step` (read-only; overwritten by the next one)."""
+        return _read_only(self._us_try)
+
+    @property
+    def gap_norm(self) -> float:
+        """Largest gap entry at the linearised point (0 for single shooting)."""
+        return self._gap_norm
+
+    def reset_mu(self, mu: float | None = None) -> None:
+        """Restart the regularisation schedule at ``mu`` (default ``mu0``), Delta = 1."""
+        self.mu = self.mu0 if mu is None else _number(mu, "mu", allow_zero=True)
+        self.Delta = 1.0
+
+    def increase_mu(self) -> float:
+        """Tassa's quadratic increase, after a failed backward pass or line search:
+        Delta = max(Delta0, Delta Delta0), mu = max(mu_min, mu Delta). Returns mu, which
+        may pass mu_max (the caller's test of giving up)."""
+        self.Delta = max(self.Delta0, self.Delta * self.Delta0)
+        self.mu = max(self.mu_min, self.mu * self.Delta)
+        return self.mu
+
+    def decrease_mu(self) -> float:
+        """Tassa's quadratic decrease, after an accepted step: Delta = min(1/Delta0,
+        Delta/Delta0), mu = mu Delta, set to 0 below mu_min (plain Newton steps near the
+        solution). Returns mu."""
+        self.Delta = min(1.0 / self.Delta0, self.Delta / self.Delta0)
+        mu = self.mu * self.Delta
+        self.mu = mu if mu >= self.mu_min else 0.0
+        return self.mu
+
+    def linearize(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
+        """Derivatives of the problem at (xs, us) and, for multiple shooting, the gaps
+        f(x_k, u_k) ⊖ x_{k+1} there: the point of the next :meth:`compute_direction` and
+        :meth:`try_step`. ``recalc=False`` skips the model values when ``problem.calc``
+        has just run at exactly (xs, us) (the accepted trial of a line search).
+
+        The arrays are referenced, not copied. A zero gap vector counts as feasible: plain
+        rollouts and Tassa's expected change, as for single shooting."""
+        self.problem.calc_diff(xs, us, recalc=recalc)
+        self._xs, self._us = xs, us
+        self._direction = False
+        self.refresh_gaps()
+
+    def refresh_gaps(self) -> None:
+        """Recompute the gaps at the linearised point without new derivatives: after
+        ``problem.x0`` moved (the measurement of a real-time iteration), gap_0 = x0 ⊖ x_0
+        changed while the linearisation is still the one to use."""
+        self._require("linearize")
+        gaps = self.problem.gaps(self._xs) if self.multiple_shooting else None
+        self._gap_norm = 0.0 if gaps is None else float(np.abs(gaps).max())
+        self._gaps = None if gaps is None or self._gap_norm == 0.0 else gaps
+
+    def compute_direction(self, mu: float | None = None) -> bool:
+        """The backward pass at the linearised point; True once it succeeded.
+
+        ``mu`` restarts the schedule there (:meth:`reset_mu`); None continues from the
+        current ``self.mu`` and ``self.Delta`` (the loop of :meth:`solve`). While some Quu
+        is not positive definite, mu is raised (:meth:`increase_mu`); False when it passes
+        ``mu_max``. On success the policy is in :attr:`k`, :attr:`K`, the expected change
+        in :attr:`expected_terms`, and ``self.mu`` is the mu used."""
+        self._require("linearize")
+        if mu is not None:
+            self.reset_mu(mu)
+        xs, us, gaps = self._xs, self._us, self._gaps
+        hessian, bounds = self._hessian_terms(xs, us), self.step_bounds(us)
+        while not self._run_backward(us, self.mu, gaps, hessian, bounds):
+            if self.increase_mu() > self.mu_max:
+                return False
+        self._d1, self._d2 = self._expected_terms(xs, us, gaps)
+        self._direction = True
+        return True
+
+    def try_step(self, alpha: float) -> float:
+        """One forward pass at step ``alpha`` from the linearised point under the last
+        direction, u_k = ū_k + alpha k_k + K_k (x_k ⊖ x̄_k) (clamped for box solvers; for
+        multiple shooting a fraction alpha of each gap closed), into :attr:`xs_try`,
+        :attr:`us_try`. Returns its cost, inf if the rollout diverged."""
+        self._require("compute_direction")
+        return forward_pass(self.problem, self._xs, self._us, self.backward.k,
+                            self.backward.K, alpha, self._xs_try, self._us_try, self._gaps,
+                            clamp=self.box)
+
+    def line_search(self, cost: float) -> tuple[float, float]:
+        """Backtracking over ``alphas`` from the linearised point, whose cost is ``cost``:
+        (the first alpha that :meth:`accept` passes, its cost), with its trajectory in
+        :attr:`xs_try`, :attr:`us_try`; (0, cost) if none passes."""
+        for alpha in self.alphas:
+            trial = self.try_step(alpha)
+            if self.accept(trial - cost, self.expected_change(alpha), cost):
+                return float(alpha), trial
+        return 0.0, cost
+
+    def _require(self, step: str) -> None:
+        if self._xs is None or (step == "compute_direction" and not self._direction):
+            raise RuntimeError(f"call {step}() first: the step needs its result")
+
     # -- the loop -----------------------------------------------------------------------
-
-    def _raise_mu(self, mu: float, Delta: float) -> tuple[float, float]:
-        Delta = max(self.Delta0, Delta * self.Delta0)
-        return max(self.mu_min, mu * Delta), Delta
-
-    def _lower_mu(self, mu: float, Delta: float) -> tuple[float, float]:
-        Delta = min(1.0 / self.Delta0, Delta / self.Delta0)
-        mu = mu * Delta
-        return (mu if mu >= self.mu_min else 0.0), Delta
 
     def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
               verbose: bool | None = None, callback=None,
@@ -223,7 +361,9 @@ class SolverDDPFamily:
 
         ``callback(iteration, xs, us)``, if given, sees every iterate (read-only views),
         the initial guess as iteration 0. ``time_limit`` (seconds) stops the solver before
-        an iteration that would start past it (the MPC budget).
+        an iteration that would start past it (the MPC budget). Each iteration is
+        :meth:`linearize`, :meth:`compute_direction`, the stopping test, :meth:`line_search`
+        and the mu schedule.
         """
         if isinstance(maxiter, bool) or int(maxiter) != maxiter or maxiter < 0:
             raise ValueError(f"maxiter: expected a non-negative integer, got {maxiter!r}")
@@ -237,7 +377,7 @@ class SolverDDPFamily:
         cost = problem.calc(xs, us)
         if not np.isfinite(cost):
             raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
-        mu, Delta = self.mu0, 1.0
+        self.reset_mu()
         history = History()
         status, converged, stalled, fresh, iterations = "", False, False, True, 0
         if verbose:
@@ -245,19 +385,14 @@ class SolverDDPFamily:
         if callback is not None:
             callback(0, _read_only(xs), _read_only(us))
         for it in range(maxiter + 1):
-            problem.calc_diff(xs, us, recalc=not fresh)
-            gaps = problem.gaps(xs) if self.multiple_shooting else None
-            gap_norm = 0.0 if gaps is None else float(np.abs(gaps).max())
-            if gaps is not None and gap_norm == 0.0:
-                gaps = None  # feasible: plain rollout and Tassa's expected change
-            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=mu,
-                       gaps=gap_norm, active=0)
-            mu, Delta, ok = self._backward(xs, us, gaps, mu, Delta)
-            row["mu"] = mu
+            self.linearize(xs, us, recalc=not fresh)
+            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=self.mu,
+                       gaps=self._gap_norm, active=0)
+            ok = self.compute_direction()
+            row["mu"] = self.mu
             if not ok:
                 status = f"regularisation mu exceeded mu_max = {self.mu_max:g}"
             else:
-                self._d1, self._d2 = self._expected_terms(xs, us, gaps)
                 row.update(stop=abs(self.expected_change(1.0)), qu_inf=self.gradient_norm(us),
                            active=bp.active)
                 out_of_time = (time_limit is not None
@@ -266,7 +401,7 @@ class SolverDDPFamily:
             if status:
                 self._record(history, row, verbose)
                 break
-            alpha, new_cost = self._line_search(xs, us, gaps, cost)
+            alpha, new_cost = self.line_search(cost)
             iterations += 1
             row["alpha"] = alpha
             self._record(history, row, verbose)
@@ -275,13 +410,12 @@ class SolverDDPFamily:
                 us, self._us_try = self._us_try, us
                 stalled = abs(cost - new_cost) < self.tol_cost * max(1.0, abs(cost))
                 cost, fresh = new_cost, True
-                mu, Delta = self._lower_mu(mu, Delta)
+                self.decrease_mu()
                 if callback is not None:
                     callback(iterations, _read_only(xs), _read_only(us))
             else:
                 fresh = False
-                mu, Delta = self._raise_mu(mu, Delta)
-                if mu > self.mu_max:
+                if self.increase_mu() > self.mu_max:
                     status = f"line search failed with mu beyond mu_max = {self.mu_max:g}"
                     break
         if not fresh:
@@ -293,31 +427,6 @@ class SolverDDPFamily:
                             status=status, history=history,
                             solve_time=time.perf_counter() - start,
                             gaps=float(np.abs(problem.gaps(xs)).max()))
-
-    def linearize(self, xs: np.ndarray, us: np.ndarray, mu: float | None = None) -> float:
-        """Derivatives and one backward pass at (xs, us), raising mu (from ``mu``, default
-        ``mu0``) until it succeeds: the preparation of a real-time iteration. The policy is
-        then in ``self.backward.k`` and ``self.backward.K``. Returns the mu used (inf if it
-        passed mu_max)."""
-        problem = self.problem
-        problem.calc_diff(xs, us)
-        gaps = problem.gaps(xs) if self.multiple_shooting else None
-        if gaps is not None and not np.abs(gaps).max() > 0:
-            gaps = None
-        mu, _, ok = self._backward(xs, us, gaps, self.mu0 if mu is None else mu, 1.0)
-        if not ok:
-            return np.inf
-        self._d1, self._d2 = self._expected_terms(xs, us, gaps)
-        return mu
-
-    def _backward(self, xs, us, gaps, mu, Delta) -> tuple[float, float, bool]:
-        """Run the backward pass, raising mu until every Quu is positive definite."""
-        hessian, bounds = self._hessian_terms(xs, us), self._bounds(us)
-        while not self._run_backward(us, mu, gaps, hessian, bounds):
-            mu, Delta = self._raise_mu(mu, Delta)
-            if mu > self.mu_max:
-                return mu, Delta, False
-        return mu, Delta, True
 
     def _run_backward(self, us, mu, gaps, hessian, bounds) -> bool:
         """One backward pass; with "active" box bounds, repeated (at most nu N times, in
@@ -355,16 +464,6 @@ class SolverDDPFamily:
         if out_of_time:
             return "time limit reached", False
         return "", False
-
-    def _line_search(self, xs, us, gaps, cost) -> tuple[float, float]:
-        """Backtracking over alphas: (accepted alpha or 0, its cost)."""
-        bp = self.backward
-        for alpha in self.alphas:
-            trial = forward_pass(self.problem, xs, us, bp.k, bp.K, alpha, self._xs_try,
-                                 self._us_try, gaps, clamp=self.box)
-            if self.accept(trial - cost, self.expected_change(alpha), cost):
-                return float(alpha), trial
-        return 0.0, cost
 
     @staticmethod
     def _record(history: History, row: dict, verbose: bool) -> None:
