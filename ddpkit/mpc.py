@@ -22,6 +22,7 @@ import numpy as np
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers.ddp import FDDP, SolverDDPFamily
 from ddpkit.solvers.forward import forward_pass
+from ddpkit.solvers.policy import apply_policy, control_law
 
 TAILS = ("repeat", "zero")
 STATE_SHIFTS = ("shift", "rollout")
@@ -153,7 +154,9 @@ class MPC:
         self._initialised = True
         self.last_stats = StepStats(result.iterations, result.solve_time, result.converged,
                                     result.cost)
-        u = result.us[0] + result.K[0] @ problem.state.diff(result.xs[0], problem.x0)
+        # u = ū_0 + K_0 (x ⊖ x̄_0), clamped like the forward pass for the box solvers
+        u = apply_policy(problem.state, problem.x0, result.xs[0], result.us[0], None,
+                         result.K[0], bounds=self._box(0))
         self._shift()
         return u
 
@@ -165,6 +168,12 @@ class MPC:
         if np.isfinite(cost):
             return self._xs_next, self._us_next
         return None, self.us
+
+    def _box(self, node: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The control bounds of ``node`` for a box solver (None otherwise)."""
+        if not self.solver.box:
+            return None
+        return self.problem.u_lb[node], self.problem.u_ub[node]
 
     # -- real-time iteration ------------------------------------------------------------
 
@@ -224,11 +233,13 @@ class MPC:
         start = time.perf_counter()
         problem, solver = self.problem, self.solver
         x = problem.state.check(x, "x")
-        u = self.us[0] + solver.k[0] + solver.K[0] @ problem.state.diff(self.xs[0], x)
-        if not np.isfinite(u).all():  # a failed preparation: fall back to the plan
-            u = self.us[0].copy()
-        if self.solver.box:
-            np.clip(u, problem.u_lb[0], problem.u_ub[0], out=u)
+        u = np.empty(problem.nu)
+        dx = problem.state.diff(self.xs[0], x)
+        if not control_law(self.us[0], solver.k[0], solver.K[0], dx, 1.0, problem.u_lb[0],
+                           problem.u_ub[0], solver.box, u):
+            u[:] = self.us[0]  # a failed preparation: fall back to the plan
+            if solver.box:
+                np.clip(u, problem.u_lb[0], problem.u_ub[0], out=u)
         self._measured = x
         self.feedback_latency = time.perf_counter() - start
         return u

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ddpkit.problem import ShootingProblem
+from ddpkit.solvers.policy import apply_policy
 from ddpkit.solvers.result import SolverResult
 
 
@@ -25,9 +26,10 @@ def simulate_policy(problem: ShootingProblem, result: SolverResult, x0,
     xs[0] = x
     datas = {}
     for k, model in enumerate(plant):
-        u = result.us[k].copy()
-        if feedback:
-            u += result.K[k] @ state.diff(result.xs[k], xs[k])
+        if feedback:  # u_k = u*_k + K_k (x_k ⊖ x*_k): the control law without a step k
+            u = apply_policy(state, xs[k], result.xs[k], result.us[k], None, result.K[k])
+        else:
+            u = result.us[k].copy()
         data = datas.setdefault(id(model), model.create_data())
         model.calc(data, xs[k], u)
         us[k], xs[k + 1] = u, data.xnext
