@@ -11,10 +11,10 @@ from ddpkit.costs import (ActivationQuad, ActivationQuadBarrier, ActivationWeigh
                           ResidualFrameTranslation, ResidualFrameVelocity, ResidualState)
 from ddpkit.integrator import (IntegratedActionModel, IntegratedEuler, IntegratedRK4,
                                IntegratedSemiImplicitEuler)
-from ddpkit.mpc import MPC
+from ddpkit.control.mpc import MPC
 from ddpkit.multibody import DifferentialActionModel, FreeFwdDynamics
 from ddpkit.problem import ShootingProblem
-from ddpkit.simulation import simulate_closed_loop
+from ddpkit.control.simulation import simulate_closed_loop
 from ddpkit.solvers import DDP, FDDP, ILQR, BoxDDP, BoxFDDP, History, SolverResult
 from ddpkit.state import State, StateMultibody, StateVector
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ddpkit.plot import plot_convergence
-from ddpkit.policy import simulate_policy
+from ddpkit.control.simulation import simulate_policy
 from ddpkit.problems import cartpole_swingup
 from ddpkit.solvers import ILQR
 

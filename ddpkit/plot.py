@@ -13,7 +13,7 @@ import numpy as np
 
 from ddpkit.problem import ShootingProblem
 from ddpkit.problems._common import check_dt
-from ddpkit.simulation import ClosedLoopResult
+from ddpkit.control.simulation import ClosedLoopResult
 from ddpkit.solvers.result import History, SolverResult
 from ddpkit.viz import time_step
 

@@ -4,9 +4,8 @@
     python scripts/gen_api_docs.py --check    # exit 1 if docs/api.md differs from the code
 
 The public names are ``ddpkit.__all__`` (modules excepted), the ``__all__`` of
-``ddpkit.costs``, ``ddpkit.solvers`` and ``ddpkit.problems``, and the public classes and
-functions of ``ddpkit.mpc``, ``ddpkit.simulation``, ``ddpkit.policy``, ``ddpkit.plot`` and
-``ddpkit.viz``. Each is documented once, under the module that defines it, in source
+``ddpkit.costs``, ``ddpkit.solvers``, ``ddpkit.problems`` and ``ddpkit.control``, and the
+public classes and functions of ``ddpkit.plot`` and ``ddpkit.viz``. Each is documented once, under the module that defines it, in source
 order: its signature, its docstring, and for a class the first docstring paragraph of
 each public method or property it defines (or inherits from a private base). The output
 depends only on the code: tests/test_docs.py checks that docs/api.md equals it.
@@ -25,17 +24,17 @@ ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / "docs" / "api.md"
 
 #: Where the public names come from, in the order their access paths are preferred.
-SOURCES = ("ddpkit", "ddpkit.costs", "ddpkit.solvers", "ddpkit.problems", "ddpkit.mpc",
-           "ddpkit.simulation", "ddpkit.policy", "ddpkit.plot", "ddpkit.viz")
+SOURCES = ("ddpkit", "ddpkit.costs", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
+           "ddpkit.plot", "ddpkit.viz")
 
 #: The sections, the library's layers bottom up: a name is listed under the module that
 #: defines it, or under the package for the modules of these packages.
 SECTIONS = ("ddpkit.state", "ddpkit.action", "ddpkit.analytic", "ddpkit.actuation",
             "ddpkit.multibody", "ddpkit.integrator", "ddpkit.costs.residual",
             "ddpkit.costs.frames", "ddpkit.costs.activation", "ddpkit.costs.cost_sum",
-            "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.mpc",
-            "ddpkit.simulation", "ddpkit.policy", "ddpkit.plot", "ddpkit.viz")
-PACKAGES = ("ddpkit.analytic", "ddpkit.solvers", "ddpkit.problems")
+            "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
+            "ddpkit.plot", "ddpkit.viz")
+PACKAGES = ("ddpkit.analytic", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control")
 
 _ROLE = re.compile(r":(?:class|meth|func|attr|data|mod|obj|exc):`(~?)([^`]+)`")
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")

@@ -23,9 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 import ddpkit as dk  # noqa: E402
-from ddpkit.mpc import MPC  # noqa: E402
+from ddpkit.control.mpc import MPC  # noqa: E402
 from ddpkit.problems import frame_position  # noqa: E402
-from ddpkit.simulation import simulate_closed_loop  # noqa: E402
+from ddpkit.control.simulation import simulate_closed_loop  # noqa: E402
 
 SOLVERS = {"ilqr": dk.ILQR, "ddp": dk.DDP, "fddp": dk.FDDP, "boxddp": dk.BoxDDP,
            "boxfddp": dk.BoxFDDP}

@@ -34,7 +34,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import ddpkit as dk  # noqa: E402
-from ddpkit.mpc import MPC  # noqa: E402
+from ddpkit.control.mpc import MPC  # noqa: E402
 
 DT, N = 0.02, 100  # the 2 s horizon of the demos
 HANGING = np.array([0.0, np.pi, 0.0, 0.0])
@@ -361,7 +361,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
         "# MPC report",
         "",
         "The experiments of the seed's §3.9.10 (online iLQR, warm-started MPC, real-time "
-        "iteration) on the cart-pole, measured with `ddpkit.mpc.MPC`, then the outcomes of "
+        "iteration) on the cart-pole, measured with `ddpkit.control.mpc.MPC`, then the outcomes of "
         "the three MPC demos on the cart-pole, the Panda and the quadrotor. This page is "
         "generated: `python scripts/mpc_report.py` reruns everything and rewrites it with "
         f"its plots ({seconds:.0f} s for this run).",

@@ -6,7 +6,7 @@ import pytest
 import scipy.linalg
 
 import ddpkit as dk
-from ddpkit.policy import simulate_policy
+from ddpkit.control.simulation import simulate_policy
 
 SEED_OPTIMUM = 25.65760487  # Crocoddyl and trajax agree (BENCHMARKS.md §3)
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import ddpkit as dk
-from ddpkit.mpc import MPC
-from ddpkit.simulation import simulate_closed_loop
+from ddpkit.control.mpc import MPC
+from ddpkit.control.simulation import simulate_closed_loop
 
 X0 = [0.0, 0.05, 0.0, 0.0]  # near upright: a balance task
 

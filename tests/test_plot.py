@@ -7,7 +7,7 @@ import pytest
 
 import ddpkit as dk
 from ddpkit.plot import plot_closed_loop, plot_convergence, plot_trajectory
-from ddpkit.simulation import ClosedLoopResult
+from ddpkit.control.simulation import ClosedLoopResult
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 DT = 0.05
