@@ -66,6 +66,7 @@ def collect() -> dict[str, list[tuple[str, object]]]:
         module = importlib.import_module(source)
         for name in _public_names(module):
             obj = getattr(module, name)
+            obj = getattr(obj, "py_func", obj)  # a numba kernel: its Python function
             if not (inspect.isclass(obj) or inspect.isfunction(obj)) or id(obj) in seen:
                 continue
             seen.add(id(obj))

@@ -16,7 +16,9 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy")
-def control_law(u_bar, k, K, dx, alpha, lb, ub, clamp, out):
+def control_law(u_bar: np.ndarray, k: np.ndarray, K: np.ndarray, dx: np.ndarray,
+                alpha: float, lb: np.ndarray, ub: np.ndarray, clamp: bool,
+                out: np.ndarray) -> bool:
     """out[r] = (u_bar[r] + alpha k[r]) + sum_c K[r, c] dx[c], then
     min(max(out[r], lb[r]), ub[r]) when ``clamp``; returns False if some control was not
     finite before the clamp (a diverged policy that clamping would hide).
