@@ -5,10 +5,11 @@
 
 The public names are ``ddpkit.__all__`` (modules excepted), the ``__all__`` of
 ``ddpkit.costs``, ``ddpkit.solvers``, ``ddpkit.problems`` and ``ddpkit.control``, and the
-public classes and functions of ``ddpkit.plot`` and ``ddpkit.viz``. Each is documented once, under the module that defines it, in source
-order: its signature, its docstring, and for a class the first docstring paragraph of
-each public method or property it defines (or inherits from a private base). The output
-depends only on the code: tests/test_docs.py checks that docs/api.md equals it.
+public classes and functions of ``ddpkit.plot`` and ``ddpkit.viz``. Each is documented
+once, under the module that defines it, in source order: its signature, its docstring,
+and for a class the first docstring paragraph of each public method or property it
+defines (or inherits from a private base). The output depends only on the code:
+tests/test_docs.py checks that docs/api.md equals it.
 """
 
 from __future__ import annotations
