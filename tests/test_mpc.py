@@ -147,3 +147,22 @@ def test_mpc_input_errors():
         MPC(problem).step([0.0, np.nan, 0.0, 0.0])
     with pytest.raises(ValueError, match="plant"):
         simulate_closed_loop(MPC(problem), "plant", X0, 10)
+
+
+def test_feedback_needs_a_preparation():
+    """Without prepare() the feedback phase has no policy for the stored plan: it says so
+    instead of returning the zero control."""
+    problem = dk.problems.cartpole_swingup(N=30)
+    mpc = MPC(problem, dk.FDDP, initial_maxiter=20)
+    with pytest.raises(RuntimeError, match=r"prepare\(\)"):
+        mpc.feedback(problem.x0)
+    mpc.prepare()
+    u = mpc.feedback(problem.x0)
+    assert np.isfinite(u).all() and np.abs(u).max() > 0
+    mpc.feedback(problem.x0)  # the same preparation serves again (a repeated measurement)
+    mpc.reset()
+    with pytest.raises(RuntimeError, match=r"prepare\(\)"):
+        mpc.feedback(problem.x0)
+    mpc.step(problem.x0)  # step() moves the plan on: the prepared policy no longer fits
+    with pytest.raises(RuntimeError, match=r"prepare\(\)"):
+        mpc.feedback(problem.x0)

@@ -99,6 +99,7 @@ class MPC:
         self._no_k = np.zeros((problem.N, problem.nu))
         self._initialised = False
         self._measured = None  # the last measurement given to feedback()
+        self._prepared = False  # a policy from prepare() matches the stored plan
         self._mu = self.solver.mu0  # the real-time iteration's regularisation
         #: Statistics of the last control step (or preparation).
         self.last_stats: StepStats | None = None
@@ -112,6 +113,7 @@ class MPC:
         from the problem's default one)."""
         self._initialised = False
         self._measured = None
+        self._prepared = False
         if us is not None:
             self.us[:] = self.problem.check_us(us, "us")
             self.xs[:] = (self.problem.check_xs(xs, "xs") if xs is not None
@@ -137,6 +139,7 @@ class MPC:
     def step(self, x) -> np.ndarray:
         """Solve from the measured state ``x`` within the budget; return the control."""
         problem, solver = self.problem, self.solver
+        self._prepared = False  # the plan moves on: a prepared policy no longer fits it
         problem.x0 = x
         init_xs, init_us = None, None
         if self._initialised and self.warm_start:
@@ -198,6 +201,7 @@ class MPC:
         solver.linearize(self.xs, self.us)
         ok = solver.compute_direction(self._mu)
         self._mu = solver.mu if ok else solver.mu0
+        self._prepared = True
         self.last_stats = StepStats(1, time.perf_counter() - start, ok,
                                     float(problem.costs.sum()))
 
@@ -229,7 +233,14 @@ class MPC:
 
     def feedback(self, x) -> np.ndarray:
         """The feedback phase: ``u = u_bar_0 + k_0 + K_0 (x ⊖ x_bar_0)`` from the last
-        :meth:`prepare`, clamped to the bounds for box solvers."""
+        :meth:`prepare`, clamped to the bounds for box solvers.
+
+        Raises RuntimeError without a preparation since the last :meth:`reset` or
+        :meth:`step`: the policy would then be another plan's (or all zeros), and the
+        control it gives silently wrong."""
+        if not self._prepared:
+            raise RuntimeError("feedback: call prepare() first (after creating the MPC, "
+                               "reset() or step(), there is no prepared policy)")
         start = time.perf_counter()
         problem, solver = self.problem, self.solver
         x = problem.state.check(x, "x")
