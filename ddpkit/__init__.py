@@ -8,14 +8,14 @@ from ddpkit.costs import (Activation, ActivationQuad, ActivationQuadBarrier,
                           Residual, ResidualCoMPosition, ResidualControl,
                           ResidualFramePlacement, ResidualFrameRotation,
                           ResidualFrameTranslation, ResidualFrameVelocity, ResidualState)
-from ddpkit.mpc import MPC
+from ddpkit.control.mpc import MPC
+from ddpkit.control.simulation import simulate_closed_loop
 from ddpkit.multibody import (ActuationFloatingBase, ActuationFull, ActuationModel,
                               ActuationSelect, ActuationThrusters, DifferentialActionModel,
                               FreeFwdDynamics, IntegratedActionModel, IntegratedEuler,
                               IntegratedRK4, IntegratedSemiImplicitEuler, LinearActuation,
                               Thruster)
 from ddpkit.problem import ShootingProblem
-from ddpkit.simulation import simulate_closed_loop
 from ddpkit.solvers import DDP, FDDP, ILQR, BoxDDP, BoxFDDP, History, SolverResult
 from ddpkit.stack import Row, Stack
 from ddpkit.state import State, StateMultibody, StateVector

@@ -22,6 +22,7 @@ import numpy as np
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers.ddp import FDDP, SolverDDPFamily
 from ddpkit.solvers.forward import forward_pass
+from ddpkit.solvers.policy import apply_policy, control_law
 
 TAILS = ("repeat", "zero")
 STATE_SHIFTS = ("shift", "rollout")
@@ -98,6 +99,7 @@ class MPC:
         self._no_k = np.zeros((problem.N, problem.nu))
         self._initialised = False
         self._measured = None  # the last measurement given to feedback()
+        self._prepared = False  # a policy from prepare() matches the stored plan
         self._mu = self.solver.mu0  # the real-time iteration's regularisation
         #: Statistics of the last control step (or preparation).
         self.last_stats: StepStats | None = None
@@ -111,6 +113,7 @@ class MPC:
         from the problem's default one)."""
         self._initialised = False
         self._measured = None
+        self._prepared = False
         if us is not None:
             self.us[:] = self.problem.check_us(us, "us")
             self.xs[:] = (self.problem.check_xs(xs, "xs") if xs is not None
@@ -136,6 +139,7 @@ class MPC:
     def step(self, x) -> np.ndarray:
         """Solve from the measured state ``x`` within the budget; return the control."""
         problem, solver = self.problem, self.solver
+        self._prepared = False  # the plan moves on: a prepared policy no longer fits it
         problem.x0 = x
         init_xs, init_us = None, None
         if self._initialised and self.warm_start:
@@ -153,7 +157,9 @@ class MPC:
         self._initialised = True
         self.last_stats = StepStats(result.iterations, result.solve_time, result.converged,
                                     result.cost)
-        u = result.us[0] + result.K[0] @ problem.state.diff(result.xs[0], problem.x0)
+        # u = ū_0 + K_0 (x ⊖ x̄_0), clamped like the forward pass for the box solvers
+        u = apply_policy(problem.state, problem.x0, result.xs[0], result.us[0], None,
+                         result.K[0], bounds=self._box(0))
         self._shift()
         return u
 
@@ -165,6 +171,12 @@ class MPC:
         if np.isfinite(cost):
             return self._xs_next, self._us_next
         return None, self.us
+
+    def _box(self, node: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The control bounds of ``node`` for a box solver (None otherwise)."""
+        if not self.solver.box:
+            return None
+        return self.problem.u_lb[node], self.problem.u_ub[node]
 
     # -- real-time iteration ------------------------------------------------------------
 
@@ -186,10 +198,10 @@ class MPC:
             self._policy_step()
             self._shift()
         problem.x0 = self.xs[0]
-        self._mu = solver.linearize(self.xs, self.us, self._mu)
-        ok = bool(np.isfinite(self._mu))
-        if not ok:
-            self._mu = solver.mu0
+        solver.linearize(self.xs, self.us)
+        ok = solver.compute_direction(self._mu)
+        self._mu = solver.mu if ok else solver.mu0
+        self._prepared = True
         self.last_stats = StepStats(1, time.perf_counter() - start, ok,
                                     float(problem.costs.sum()))
 
@@ -198,31 +210,47 @@ class MPC:
         x0: the full step (alpha = 1) of the real-time iteration. When the full step
         diverges or raises the cost more than tenfold (a linearisation far from valid), the
         solver's line search chooses the step instead; if that fails too, the previous
-        trajectory is kept."""
-        solver, bp, problem = self.solver, self.solver.backward, self.problem
+        trajectory is kept.
+
+        The full step rolls out from the measured x0 itself (all gaps closed); the line
+        search starts from the linearised point of :meth:`prepare`, with its gaps taken
+        again for the moved x0."""
+        solver, problem = self.solver, self.problem
         before = problem.calc(self.xs, self.us)
-        full = forward_pass(problem, self.xs, self.us, bp.k, bp.K, 1.0, self._xs_next,
-                            self._us_next, clamp=solver.box)
+        full = forward_pass(problem, self.xs, self.us, solver.k, solver.K, 1.0,
+                            self._xs_next, self._us_next, clamp=solver.box)
+        step_xs, step_us = self._xs_next, self._us_next
+        solver.reset_mu(self._mu)  # the schedule restarts at each step (Delta = 1)
         if not (np.isfinite(full) and full <= 10.0 * max(before, 1e-12)):
-            gaps = problem.gaps(self.xs) if solver.multiple_shooting else None
-            alpha, _ = solver._line_search(self.xs, self.us, gaps, before)
+            solver.refresh_gaps()
+            alpha, _ = solver.line_search(before)
             if alpha == 0.0:  # keep the trajectory, prepare the next step more cautiously
-                self._mu = solver._raise_mu(self._mu, 1.0)[0]
+                self._mu = solver.increase_mu()
                 return
-        self._mu = solver._lower_mu(self._mu, 1.0)[0]
-        self.xs[:], self.us[:] = self._xs_next, self._us_next
+            step_xs, step_us = solver.xs_try, solver.us_try
+        self._mu = solver.decrease_mu()
+        self.xs[:], self.us[:] = step_xs, step_us
 
     def feedback(self, x) -> np.ndarray:
         """The feedback phase: ``u = u_bar_0 + k_0 + K_0 (x ⊖ x_bar_0)`` from the last
-        :meth:`prepare`, clamped to the bounds for box solvers."""
+        :meth:`prepare`, clamped to the bounds for box solvers.
+
+        Raises RuntimeError without a preparation since the last :meth:`reset` or
+        :meth:`step`: the policy would then be another plan's (or all zeros), and the
+        control it gives silently wrong."""
+        if not self._prepared:
+            raise RuntimeError("feedback: call prepare() first (after creating the MPC, "
+                               "reset() or step(), there is no prepared policy)")
         start = time.perf_counter()
-        problem, bp = self.problem, self.solver.backward
+        problem, solver = self.problem, self.solver
         x = problem.state.check(x, "x")
-        u = self.us[0] + bp.k[0] + bp.K[0] @ problem.state.diff(self.xs[0], x)
-        if not np.isfinite(u).all():  # a failed preparation: fall back to the plan
-            u = self.us[0].copy()
-        if self.solver.box:
-            np.clip(u, problem.u_lb[0], problem.u_ub[0], out=u)
+        u = np.empty(problem.nu)
+        dx = problem.state.diff(self.xs[0], x)
+        if not control_law(self.us[0], solver.k[0], solver.K[0], dx, 1.0, problem.u_lb[0],
+                           problem.u_ub[0], solver.box, u):
+            u[:] = self.us[0]  # a failed preparation: fall back to the plan
+            if solver.box:
+                np.clip(u, problem.u_lb[0], problem.u_ub[0], out=u)
         self._measured = x
         self.feedback_latency = time.perf_counter() - start
         return u
