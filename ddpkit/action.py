@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ddpkit._checks import as_bounds
-from ddpkit._law import control
+from ddpkit.policy import apply_policy
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State
 
@@ -193,10 +193,9 @@ class ActionModel(ControlledModel, OnePath):
         compiled loop of the same equations.
         """
         state = self.state
-        lb, ub = bounds if bounds is not None else (None, None)
         for i, data in enumerate(stack.nodes):
-            u = control(us[i], k[i], K[i], state.diff(xs[i], xs_out[i]), alpha,
-                        None if lb is None else lb[i], None if ub is None else ub[i])
+            u = apply_policy(state, xs_out[i], xs[i], us[i], k[i], K[i], alpha,
+                             None if bounds is None else (bounds[0][i], bounds[1][i]))
             us_out[i] = u
             self.calc(data, xs_out[i], u)
             if gaps is None:

@@ -1,4 +1,4 @@
-"""The control law of the DDP family, written once (seed §3.9.5):
+"""The control law of the DDP family, written once (Mayne 1966; Jacobson and Mayne 1970):
 
     u = ū + α k + K (x ⊖ x̄)          clipped into [u_lb, u_ub] for the box solvers
 

@@ -8,7 +8,7 @@ import pytest
 from numba import njit
 
 import ddpkit as dk
-from ddpkit.solvers.policy import apply_policy, control_law
+from ddpkit.policy import apply_policy, control_law
 
 
 def ordered_reference(u_bar, k, K, dx, alpha, lb, ub, clamp):

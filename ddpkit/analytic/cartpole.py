@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ddpkit._law import control_law
+from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.stack import Stack
 from ddpkit.state import StateVector

@@ -22,7 +22,7 @@ import numpy as np
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers.ddp import FDDP, SolverDDPFamily
 from ddpkit.solvers.forward import forward_pass
-from ddpkit.solvers.policy import apply_policy, control_law
+from ddpkit.policy import apply_policy, control_law
 
 TAILS = ("repeat", "zero")
 STATE_SHIFTS = ("shift", "rollout")

@@ -12,7 +12,7 @@ import numpy as np
 from ddpkit.action import ActionModel
 from ddpkit.control.mpc import MPC, StepStats
 from ddpkit.problem import ShootingProblem
-from ddpkit.solvers.policy import apply_policy
+from ddpkit.policy import apply_policy
 from ddpkit.solvers.result import SolverResult
 
 

@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit._law import control_law
+from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.multibody.actuation import linear_torque
 from ddpkit.multibody.free_fwd import DifferentialActionModel, affine_acceleration
