@@ -477,11 +477,13 @@ def test_cost_sum(name, rng):
     costs.calc(cdata, x, u)
     assert np.isclose(cdata.cost, expected["cost"] + cdata.terms["off"].cost)
     assert cdata.terms["off"].cost > 0
+    com_cost = cdata.terms["com"].cost
     costs.set_active("com", False)
     costs.set_active("off", False)
     assert "com" not in costs.needs
     costs.calc(cdata, x, u)
-    assert np.isclose(cdata.cost, expected["cost"] - cdata.terms["com"].cost)
+    assert np.isclose(cdata.cost, expected["cost"] - com_cost)
+    assert "com" not in cdata.terms  # a node's terms are the active ones
     # Back to the first active set (the stacks are laid out anew): the same derivatives.
     costs.set_active("com", True)
     node.before_calc(data, x)

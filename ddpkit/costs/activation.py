@@ -1,75 +1,68 @@
 """Activations a(r): the scalar a cost term makes of its residual, with Ar and Arr.
 
-Every activation here has a diagonal Hessian; its off-diagonal entries stay zero.
-Constant parts (Arr of the quadratic activations) are written once by ``create_data``, and
-``calc_diff`` writes Ar and Arr in place (a CostSum binds them to views into its stacks).
+Results are rows of a stack (:meth:`Activation.create_stack`: ``a`` (n,), ``Ar`` (n, nr),
+``Arr`` (n, nr, nr), views into a cost sum's stacks). The built-ins write the batch forms
+``calc_batch(stack, r)`` / ``calc_diff_batch`` on stacked residuals r (n, nr); the
+per-node ``calc(adata, r)`` / ``calc_diff`` are derived (a node is a batch of one), and a
+user activation may write the per-node pair instead. Every built-in has a diagonal
+Hessian whose off-diagonal entries stay zero; constant parts (Arr of the quadratic
+activations) are written once by ``create_stack``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ddpkit._slots import ScalarSlot
 from ddpkit._checks import as_vector
 from ddpkit.costs.residual import check_count
+from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 
 
-class ActivationData:
-    """Value ``a``, gradient ``Ar`` (nr,) and Hessian ``Arr`` (nr, nr) of an activation.
-
-    ``a`` is stored in a one-element array (``_a``) that a CostSum may rebind to a view
-    into its stacks, so that a batched evaluation fills every node's ``a`` at once.
-    """
-
-    def __init__(self, activation: Activation) -> None:
-        self._a = np.zeros(1)
-        self.Ar = np.zeros(activation.nr)
-        self.Arr = np.zeros((activation.nr, activation.nr))
-
-    a = ScalarSlot()
-
-
-class Activation:
+class Activation(OnePath):
     """Base class of activations a: R^nr -> R, with Ar = ∂a/∂r and Arr = ∂²a/∂r².
 
-    :meth:`calc_batch` and :meth:`calc_diff_batch` evaluate a run of nodes on stacked
-    residuals; their defaults call the per-node methods on each node's data.
+    A subclass writes the batch pair or the per-node pair (the other is derived).
     """
 
-    #: True when Arr is diagonal at every r (a CostSum's batched Gauss-Newton products
-    #: then use its diagonal only). A subclass claims it explicitly.
+    PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
+    #: True when Arr is diagonal at every r (a cost sum's Gauss-Newton sums then use its
+    #: diagonal only). A subclass that rewrites calc_diff claims it again explicitly.
     diagonal_hessian = False
 
     def __init__(self, nr: int) -> None:
         self.nr = check_count(nr, "nr", 1)
 
-    def calc_batch(self, adatas: list, r: np.ndarray, a: np.ndarray) -> None:
-        """:meth:`calc` on n nodes: ``r`` (n, nr) their residuals, ``a`` (n,) receives the
-        values. ``adatas`` are the nodes' data objects (whose ``a`` may be views of ``a``)."""
-        for i, adata in enumerate(adatas):
-            self.calc(adata, r[i])
-            a[i] = adata.a
+    def create_stack(self, n: int, **views) -> Stack:
+        """Results of n nodes: ``a`` (n,), ``Ar`` (n, nr), ``Arr`` (n, nr, nr), each
+        allocated or given as a view in ``views``."""
+        return Stack(n, **{"a": (), "Ar": (self.nr,), "Arr": (self.nr, self.nr), **views})
 
-    def calc_diff_batch(self, adatas: list, r: np.ndarray, Ar: np.ndarray,
-                        Arr: np.ndarray) -> None:
-        """:meth:`calc_diff` on n nodes into ``Ar`` (n, nr) and ``Arr`` (n, nr, nr), of
-        which the nodes' ``Ar`` and ``Arr`` are views (a CostSum binds them so)."""
-        for i, adata in enumerate(adatas):
-            self.calc_diff(adata, r[i])
-            Ar[i] = adata.Ar  # a no-op copy when adata's arrays are views of the stacks
-            Arr[i] = adata.Arr
+    def create_data(self) -> Row:
+        """One node's data: a row of a stack of one."""
+        return self.create_stack(1).row(0)
 
-    def create_data(self) -> ActivationData:
-        """A fresh data object for one node."""
-        return ActivationData(self)
-
-    def calc(self, adata: ActivationData, r: np.ndarray) -> None:
+    def calc(self, adata: Row, r: np.ndarray) -> None:
         """Fill ``adata.a``."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
 
-    def calc_diff(self, adata: ActivationData, r: np.ndarray) -> None:
+    def calc_diff(self, adata: Row, r: np.ndarray) -> None:
         """Fill ``adata.Ar`` and ``adata.Arr`` (after :meth:`calc` at the same r)."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
+
+    def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
+        """``stack.a`` of the residuals ``r`` (n, nr)."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+
+    def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
+        """``stack.Ar`` and ``stack.Arr`` (after :meth:`calc_batch` at the same r)."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
+
+    @classmethod
+    def defined(cls, written: frozenset) -> None:
+        inherited_unless(cls, written, {"calc_diff", "calc_diff_batch"}, "diagonal_hessian",
+                         False)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(nr={self.nr})"
@@ -88,36 +81,25 @@ def as_weights(weights, size: int | None = None) -> np.ndarray:
 
 
 class ActivationQuad(Activation):
-    """a(r) = ½ ‖r‖²."""
+    """a(r) = ½ ‖r‖²; Ar = r, Arr = I."""
 
     diagonal_hessian = True
 
-    def create_data(self) -> ActivationData:
-        adata = ActivationData(self)
-        adata.Arr[:] = np.eye(self.nr)
-        return adata
+    def create_stack(self, n: int, **views) -> Stack:
+        stack = super().create_stack(n, **views)
+        stack.Arr[:] = np.eye(self.nr)
+        return stack
 
-    def calc(self, adata: ActivationData, r: np.ndarray) -> None:
-        adata.a = 0.5 * float(r @ r)
+    def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
+        np.einsum("ij,ij->i", r, r, out=stack.a)
+        stack.a *= 0.5
 
-    def calc_diff(self, adata: ActivationData, r: np.ndarray) -> None:
-        adata.Ar[:] = r
-
-    def calc_batch(self, adatas: list, r: np.ndarray, a: np.ndarray) -> None:
-        if type(self).calc is not ActivationQuad.calc:
-            return super().calc_batch(adatas, r, a)
-        np.einsum("ij,ij->i", r, r, out=a)
-        a *= 0.5
-
-    def calc_diff_batch(self, adatas: list, r: np.ndarray, Ar: np.ndarray,
-                        Arr: np.ndarray) -> None:
-        if type(self).calc_diff is not ActivationQuad.calc_diff:
-            return super().calc_diff_batch(adatas, r, Ar, Arr)
-        Ar[:] = r
+    def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
+        stack.Ar[:] = r
 
 
 class ActivationWeightedQuad(Activation):
-    """a(r) = ½ rᵀ diag(w) r, with weights w >= 0."""
+    """a(r) = ½ rᵀ diag(w) r, with weights w >= 0; Ar = w ∘ r, Arr = diag(w)."""
 
     diagonal_hessian = True
 
@@ -126,28 +108,17 @@ class ActivationWeightedQuad(Activation):
         super().__init__(w.size)
         self.weights = w
 
-    def create_data(self) -> ActivationData:
-        adata = ActivationData(self)
-        adata.Arr[:] = np.diag(self.weights)
-        return adata
+    def create_stack(self, n: int, **views) -> Stack:
+        stack = super().create_stack(n, **views)
+        stack.Arr[:] = np.diag(self.weights)
+        return stack
 
-    def calc(self, adata: ActivationData, r: np.ndarray) -> None:
-        adata.a = 0.5 * float(r @ (self.weights * r))
+    def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
+        np.einsum("ij,ij->i", r, self.weights * r, out=stack.a)
+        stack.a *= 0.5
 
-    def calc_diff(self, adata: ActivationData, r: np.ndarray) -> None:
-        np.multiply(self.weights, r, out=adata.Ar)
-
-    def calc_batch(self, adatas: list, r: np.ndarray, a: np.ndarray) -> None:
-        if type(self).calc is not ActivationWeightedQuad.calc:
-            return super().calc_batch(adatas, r, a)
-        np.einsum("ij,ij->i", r, self.weights * r, out=a)
-        a *= 0.5
-
-    def calc_diff_batch(self, adatas: list, r: np.ndarray, Ar: np.ndarray,
-                        Arr: np.ndarray) -> None:
-        if type(self).calc_diff is not ActivationWeightedQuad.calc_diff:
-            return super().calc_diff_batch(adatas, r, Ar, Arr)
-        np.multiply(self.weights, r, out=Ar)
+    def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
+        np.multiply(self.weights, r, out=stack.Ar)
 
 
 class ActivationQuadBarrier(Activation):
@@ -175,33 +146,18 @@ class ActivationQuadBarrier(Activation):
         self.lb, self.ub = lb, ub
         self.weights = np.ones(n)
 
-    def calc(self, adata: ActivationData, r: np.ndarray) -> None:
+    def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
         # r - clip(r, lb, ub) is max(0, r - ub) + min(0, r - lb) when lb <= ub.
         excess = r - np.clip(r, self.lb, self.ub)
-        adata.a = 0.5 * float(excess @ (self.weights * excess))
+        np.einsum("ij,ij->i", excess, self.weights * excess, out=stack.a)
+        stack.a *= 0.5
 
-    def calc_diff(self, adata: ActivationData, r: np.ndarray) -> None:
+    def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
         excess = r - np.clip(r, self.lb, self.ub)
-        np.multiply(self.weights, excess, out=adata.Ar)
-        active = (r <= self.lb) | (r >= self.ub)
-        np.fill_diagonal(adata.Arr, self.weights * active)
-
-    def calc_batch(self, adatas: list, r: np.ndarray, a: np.ndarray) -> None:
-        if type(self).calc is not ActivationQuadBarrier.calc:
-            return super().calc_batch(adatas, r, a)
-        excess = r - np.clip(r, self.lb, self.ub)
-        np.einsum("ij,ij->i", excess, self.weights * excess, out=a)
-        a *= 0.5
-
-    def calc_diff_batch(self, adatas: list, r: np.ndarray, Ar: np.ndarray,
-                        Arr: np.ndarray) -> None:
-        if type(self).calc_diff is not ActivationQuadBarrier.calc_diff:
-            return super().calc_diff_batch(adatas, r, Ar, Arr)
-        excess = r - np.clip(r, self.lb, self.ub)
-        np.multiply(self.weights, excess, out=Ar)
+        np.multiply(self.weights, excess, out=stack.Ar)
         active = (r <= self.lb) | (r >= self.ub)
         diag = np.arange(self.nr)
-        Arr[:, diag, diag] = self.weights * active
+        stack.Arr[:, diag, diag] = self.weights * active
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(lb={self.lb.tolist()}, ub={self.ub.tolist()})"

@@ -1,155 +1,137 @@
 """A sum of named, weighted cost terms l(x, u) = Σ_i w_i a_i(r_i(x, u)), with Gauss-Newton
-derivatives.
+derivatives, evaluated on a stack of nodes.
 
-A run of nodes is evaluated at once on a :class:`CostSumBatch`: each residual and
-activation fills its rows of the stacks r (n, nr), [Rx, Ru] (n, nr, ndx + nu), Ar, Arr for
-all nodes (vectorised where it can, node by node for Pinocchio's per-frame queries), and the
-Gauss-Newton sums of all nodes are two batched products. The per-term and per-node values
-(``cost``, ``a``, r, Rx...) stay readable in every node's data, which are views.
+:meth:`CostSum.create_stack` lays the active terms out in stacks: ``r`` (n, nr), ``Z``
+(n, nr, nz) = [Rx, Ru], ``Ar``, ``Arr`` (block diagonal) and each term's residual and
+activation stacks, whose fields are views into them; so the Gauss-Newton sums of all nodes
+are a few batched products (a compiled kernel for diagonal activation Hessians). A node's
+data is a row of that stack; ``row.terms[name]`` reads one term's cost, residual and
+activation at that node.
+
+The node loop contract (see :mod:`ddpkit.costs.residual`): a multibody node computes node
+i's kinematics in its one workspace and calls ``fn(rows[i], x_i, u_i, pin_data)`` for each
+``(fn, rows)`` of :meth:`CostSum.readers`, then, after the loop, :meth:`CostSum.calc_batch`
+and :meth:`CostSum.calc_diff_batch` with ``read=False``. A caller without a node loop
+(vector states, a single node) passes ``read=True``: the readers then run first, node by
+node, on ``stack.pinocchio``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit._slots import ScalarSlot
-from ddpkit.costs.activation import Activation, ActivationData, ActivationQuad
-from ddpkit.costs.residual import KINEMATICS, Residual, ResidualData, check_count, check_state
-from ddpkit.state import State, bind_rows
+from ddpkit.costs.activation import Activation, ActivationQuad
+from ddpkit.costs.residual import (KINEMATICS, Residual, check_count, check_state, node_stack,
+                                   one)
+from ddpkit.stack import OnePath, Row, Stack
+from ddpkit.state import State
 
-#: Bumped whenever some cost sum may have changed its active terms (add, remove, a term's
-#: ``active`` set): data laid out at the current epoch need no check of their layout.
-_EPOCH = [0]
-
-
-def _bump_epoch() -> None:
-    _EPOCH[0] += 1
+PHASES = ("calc", "calc_diff")
 
 
-@dataclass(eq=False)  # terms compare by identity: a CostSumData's layout is a tuple of them
+@dataclass(eq=False)  # terms compare by identity: a stack's layout is a tuple of them
 class CostTerm:
-    """One term of a :class:`CostSum`: cost = weight · activation(residual(x, u))."""
+    """One term of a :class:`CostSum`: cost = weight · activation(residual(x, u)).
+    Setting ``active``, ``residual`` or ``activation`` re-lays out its owner's stacks."""
 
     name: str
     residual: Residual
     weight: float
     activation: Activation
     active: bool = True
+    owner: "CostSum | None" = field(default=None, repr=False)
 
     def __setattr__(self, name: str, value) -> None:
         object.__setattr__(self, name, value)
-        if name in ("active", "residual", "activation"):
-            _bump_epoch()
+        owner = self.__dict__.get("owner")
+        if owner is not None and name in ("active", "residual", "activation"):
+            owner.version += 1
 
 
-class CostTermData:
-    """Per-node results of one term: ``cost``, and the residual's and activation's data.
+class _Terms(Stack):
+    """The active terms' stacks by name (a name is any string, so not a field)."""
 
-    ``cost`` is stored in a one-element array that a batch of nodes may rebind to a view
-    into its stacks (as the residual's and activation's arrays).
-    """
+    def __init__(self, n: int, by_name: dict) -> None:
+        super().__init__(n)
+        self.by_name = by_name
 
-    def __init__(self, term: CostTerm, pin_data: pin.Data | None) -> None:
-        self.term = term  # the term these data were made for (a re-added name gets new data)
-        self.residual: ResidualData = term.residual.create_data(pin_data)
-        self.activation: ActivationData = term.activation.create_data()
-        self._cost = np.zeros(1)
+    def rows(self, start: int, stop: int) -> "_Terms":
+        return _Terms(stop - start, {name: s.rows(start, stop) for name, s in
+                                     self.by_name.items()})
 
-    cost = ScalarSlot()
-
-
-class CostSumData:
-    """Per-node results of a :class:`CostSum`: ``cost``, Lx Lu Lxx Lxu Luu, ``terms`` by name.
-
-    The active terms' r, Rx, Ru, Ar, Arr are views into stacked arrays (``Arr`` block
-    diagonal), so the Gauss-Newton sums are a few products on whole stacks rather than a
-    few per term: residuals and activations must write their arrays in place.
-    """
-
-    def __init__(self, costs: CostSum, pin_data: pin.Data | None) -> None:
-        ndx, nu = costs.state.ndx, costs.nu
-        self.ndx, self.nu = ndx, nu
-        self._cost = np.zeros(1)
-        self.Lx = np.zeros(ndx)
-        self.Lu = np.zeros(nu)
-        self.Lxx = np.zeros((ndx, ndx))
-        self.Lxu = np.zeros((ndx, nu))
-        self.Luu = np.zeros((nu, nu))
-        self.pinocchio = pin_data
-        self.terms = {name: CostTermData(term, pin_data) for name, term in costs.terms.items()}
-        self.layout: tuple = ()  # the active terms the stacks below are laid out for
-        self.epoch = -1  # the value of _EPOCH when the layout was last checked
-        self.rows: list = []  # (term, term data, rows of the stacks) for each active term
-        self.r, self.Ar, self.w = np.zeros(0), np.zeros(0), np.zeros(0)
-        self.Rx, self.Ru, self.Arr = np.zeros((0, ndx)), np.zeros((0, nu)), np.zeros((0, 0))
-
-    cost = ScalarSlot()
+    @property
+    def nodes(self) -> list:
+        if self._rows is None:
+            self._rows = [TermsRow(self, k) for k in range(self.n)]
+        return self._rows
 
 
-class CostSumBatch:
-    """The stacked results of a run of nodes' :class:`CostSumData`, made by
-    :meth:`CostSum.create_batch`: each node's data hold views into these stacks.
+class TermsRow(Row, Mapping):
+    """One node's active terms: ``terms[name]`` has ``cost``, ``residual`` (r, Rx, Ru...)
+    and ``activation`` (a, Ar, Arr)."""
 
-    With nz = ndx + nu and nr the active terms' residual rows: ``r`` (n, nr), ``Z``
-    (n, nr, nz) = [Rx, Ru], ``Ar`` (n, nr), ``Arr`` (n, nr, nr) (block diagonal), ``a`` and
-    ``term_cost`` (n, n_terms), ``cost`` (n,), ``g`` (n, nz) = [Lx; Lu] and ``H``
-    (n, nz, nz) = [[Lxx, Lxu], [Lux, Luu]]. ``Lx`` ... ``Luu`` are views of g and H.
-    """
+    def __getitem__(self, name: str) -> Row:
+        return self._stack.by_name[name].row(self._i)
 
-    def __init__(self, costs: CostSum, cdatas: list) -> None:
-        self.costs = costs
-        self.cdatas = list(cdatas)
-        self.n = len(self.cdatas)
-        ndx, nu = costs.state.ndx, costs.nu
-        self.ndx, self.nu = ndx, nu
-        n, nz = self.n, ndx + nu
-        self.cost = np.zeros(n)
-        self.g = np.zeros((n, nz))
-        self.H = np.zeros((n, nz, nz))
-        self.Lx, self.Lu = self.g[:, :ndx], self.g[:, ndx:]
-        self.Lxx, self.Lxu, self.Luu = self.H[:, :ndx, :ndx], self.H[:, :ndx, ndx:], \
-            self.H[:, ndx:, ndx:]
-        self.layout: tuple | None = None
-        self.epoch = -1
-        for name, stack in (("_cost", self.cost.reshape(n, 1)), ("Lx", self.Lx),
-                            ("Lu", self.Lu), ("Lxx", self.Lxx), ("Lxu", self.Lxu),
-                            ("Luu", self.Luu)):
-            bind_rows(self.cdatas, name, stack)
+    def __iter__(self):
+        return iter(self._stack.by_name)
+
+    def __len__(self) -> int:
+        return len(self._stack.by_name)
 
 
-class CostSum:
+class CostSum(OnePath):
     """l(x, u) = Σ over active terms of w · a(r(x, u)), in the order the terms were added.
 
-    Derivatives are Gauss-Newton: Lx = Σ w Rxᵀ Ar, Lxx = Σ w Rxᵀ Arr Rx, Lxu = Σ w Rxᵀ Arr Ru,
-    Lu = Σ w Ruᵀ Ar, Luu = Σ w Ruᵀ Arr Ru (the residuals' second derivatives are dropped).
-    On a terminal node (u is None) Lu, Lxu and Luu stay zero.
+    Derivatives are Gauss-Newton, with Z = [Rx, Ru] and W = diag(w) repeated over each
+    term's rows: [Lx; Lu] = Zᵀ W Ar and [[Lxx, Lxu], [Lux, Luu]] = Zᵀ W Arr Z (the
+    residuals' second derivatives are dropped). On a terminal node (u None) Lu, Lxu and
+    Luu are zero. ``version`` counts the changes of the active terms; a stack laid out at
+    another version is laid out anew when next used.
     """
+
+    PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
+    #: The phases a subclass wrote per node: they run whole as the node's reader.
+    _node_forms: dict = {}
 
     def __init__(self, state: State, nu: int) -> None:
         self.state = check_state(state)
         self.nu = check_count(nu, "nu", 0)
         self._terms: dict[str, CostTerm] = {}
+        self.version = 0
+        self._summary = (-1, frozenset(), False)
 
     @property
     def terms(self) -> MappingProxyType:
         """The terms by name, in the order they were added (read-only; use add / remove)."""
         return MappingProxyType(self._terms)
 
+    def _summarise(self) -> tuple:
+        if self._summary[0] != self.version:
+            active = self._active()
+            self._summary = (self.version,
+                             frozenset().union(*(t.residual.needs for t in active)),
+                             bool(self._node_forms)
+                             or any(t.residual.reads_pinocchio for t in active))
+        return self._summary
+
     @property
     def needs(self) -> frozenset:
         """The kinematics the node must compute: the union over active terms."""
-        cached = self.__dict__.get("_needs")
-        if cached is None or cached[0] != _EPOCH[0]:
-            needs = frozenset().union(*(t.residual.needs for t in self._terms.values()
-                                        if t.active))
-            cached = self._needs = (_EPOCH[0], needs)
-        return cached[1]
+        return self._summarise()[1]
+
+    @property
+    def frames_in_loop(self) -> bool:
+        """True when some active term reads ``rdata.pinocchio`` itself (it is written per
+        node): the node must then call ``pin.updateFramePlacements`` in its loop."""
+        return self._summarise()[2]
 
     def add(self, name: str, residual: Residual, weight: float = 1.0,
             activation: Activation | None = None, active: bool = True) -> CostTerm:
@@ -183,9 +165,9 @@ class CostSum:
         if activation.nr != residual.nr:
             raise ValueError(f"activation: has nr = {activation.nr}, the residual nr = "
                              f"{residual.nr}")
-        term = CostTerm(name, residual, weight, activation, bool(active))
+        term = CostTerm(name, residual, weight, activation, bool(active), self)
         self._terms[name] = term
-        _bump_epoch()
+        self.version += 1
         return term
 
     def _term(self, name: str) -> CostTerm:
@@ -200,237 +182,198 @@ class CostSum:
     def remove(self, name: str) -> None:
         """Remove the term ``name``."""
         del self._terms[self._term(name).name]
-        _bump_epoch()
-
-    def create_data(self, pin_data: pin.Data | None = None) -> CostSumData:
-        """A fresh data object for one node, whose residuals read ``pin_data``."""
-        return CostSumData(self, pin_data)
+        self.version += 1
 
     def _active(self) -> tuple:
         return tuple(term for term in self._terms.values() if term.active)
 
-    def _sync(self, cdata: CostSumData) -> list:
-        """``cdata.rows`` for the current active terms, laid out anew if they changed."""
-        if cdata.epoch != _EPOCH[0]:
-            active = self._active()
-            if active != cdata.layout:
-                self._stack(cdata, active)
-            cdata.epoch = _EPOCH[0]
-        return cdata.rows
+    # -- stacks ------------------------------------------------------------------------------
 
-    def _stack(self, cdata: CostSumData, active: tuple) -> None:
-        """Lay ``cdata``'s stacks out for ``active`` and rebind those terms' arrays to views."""
-        cdata.terms = {name: tdata for name, tdata in cdata.terms.items()
-                       if self._terms.get(name) is tdata.term}  # drop removed terms
+    def create_stack(self, n: int, pin_data: pin.Data | None = None) -> Stack:
+        """Results of n nodes, whose residuals read ``pin_data`` (the node's workspace):
+        ``cost`` (n,), ``g`` (n, nz) = [Lx; Lu] and ``H`` (n, nz, nz) with nz = ndx + nu,
+        ``Lx`` ... ``Luu`` views of them, and the active terms' layout (module docstring)."""
+        ndx, nz = self.state.ndx, self.state.ndx + self.nu
+        stack = Stack(n, cost=(), g=(nz,), H=(nz, nz))
+        g, H = stack.g, stack.H
+        for name, view in (("Lx", g[:, :ndx]), ("Lu", g[:, ndx:]), ("Lxx", H[:, :ndx, :ndx]),
+                           ("Lxu", H[:, :ndx, ndx:]), ("Luu", H[:, ndx:, ndx:])):
+            stack.add(name, view)
+        stack.pinocchio, stack.root = pin_data, stack
+        self._lay_out(stack)
+        return stack
+
+    def create_data(self, pin_data: pin.Data | None = None) -> Row:
+        """One node's data: a row of a stack of one."""
+        return self.create_stack(1, pin_data).row(0)
+
+    def _lay_out(self, stack: Stack) -> None:
+        """The term arrays of ``stack`` for the active terms (never g, H, cost: the
+        dynamics model's stack shares them)."""
+        active, n, ndx = self._active(), stack.n, self.state.ndx
         nr = sum(term.residual.nr for term in active)
-        cdata.r, cdata.Ar = np.zeros(nr), np.zeros(nr)
-        cdata.Rx, cdata.Ru = np.zeros((nr, cdata.ndx)), np.zeros((nr, cdata.nu))
-        cdata.Arr = np.zeros((nr, nr))
-        a, term_cost = np.zeros(len(active)), np.zeros(len(active))
-        cdata.w = np.zeros(nr)
-        cdata.rows = []
-        start = 0
+        stack.add("r", (nr,))
+        stack.add("Z", (nr, ndx + self.nu))
+        stack.add("Rx", stack.Z[:, :, :ndx])
+        stack.add("Ru", stack.Z[:, :, ndx:])
+        stack.add("Ar", (nr,))
+        stack.add("Arr", (nr, nr))
+        stack.add("Arr_diag", stack.Arr.reshape(n, nr * nr)[:, ::nr + 1])  # a view
+        stack.add("a", (len(active),))
+        stack.add("term_cost", (len(active),))
+        by_name, start = {}, 0
         for j, term in enumerate(active):
             rows = slice(start, start + term.residual.nr)
             start = rows.stop
-            tdata = cdata.terms.get(term.name)
-            if tdata is None:  # a term added after create_data
-                tdata = cdata.terms[term.name] = CostTermData(term, cdata.pinocchio)
-            # Copy before rebinding: create_data wrote constant blocks calc_diff never rewrites.
-            for owner, name, view in ((tdata.residual, "r", cdata.r[rows]),
-                                      (tdata.residual, "Rx", cdata.Rx[rows]),
-                                      (tdata.residual, "Ru", cdata.Ru[rows]),
-                                      (tdata.activation, "Ar", cdata.Ar[rows]),
-                                      (tdata.activation, "Arr", cdata.Arr[rows, rows]),
-                                      (tdata.activation, "_a", a[j:j + 1]),
-                                      (tdata, "_cost", term_cost[j:j + 1])):
-                if name in ("_a", "_cost") and not hasattr(owner, name):
-                    continue  # an activation data of its own kind keeps its ``a``
-                view[...] = getattr(owner, name)
-                setattr(owner, name, view)
-            cdata.rows.append((term, tdata, rows))
-        cdata.layout = active
+            rstack = term.residual.create_stack(n, stack.pinocchio, r=stack.r[:, rows],
+                                                Rx=stack.Rx[:, rows], Ru=stack.Ru[:, rows])
+            astack = term.activation.create_stack(n, a=stack.a[:, j], Ar=stack.Ar[:, rows],
+                                                  Arr=stack.Arr[:, rows, rows])
+            by_name[term.name] = Stack(n, cost=stack.term_cost[:, j], residual=rstack,
+                                       activation=astack)
+        stack.add("terms", _Terms(n, by_name))
+        stack.layout, stack.version = active, self.version
+        stack.diagonal = all(term.activation.diagonal_hessian for term in active)
+        stack.nr_terms = np.array([term.residual.nr for term in active], dtype=int)
+        self._index(stack)
 
-    def calc(self, cdata: CostSumData, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        """Fill ``cdata.cost`` and each active term's cost and residual."""
-        cost = 0.0
-        for term, tdata, _ in self._sync(cdata):
-            term.residual.calc(tdata.residual, x, u)
-            term.activation.calc(tdata.activation, tdata.residual.r)
-            tdata.cost = c = term.weight * tdata.activation.a
-            cost += c
-        cdata.cost = cost
+    def _index(self, stack: Stack) -> None:
+        """``stack``'s plan (term, residual stack, activation stack) and readers, bound
+        once so that the node loop does no lookups."""
+        stack.plan, term_read = [], ([], [])
+        for term in stack.layout:
+            tstack, residual = stack.terms.by_name[term.name], term.residual
+            stack.plan.append((term, tstack.residual, tstack.activation))
+            rows = tstack.residual.nodes
+            if residual.reads_in_loop[0]:
+                term_read[0].append((residual.read_calc, rows))
+            if residual.reads_in_loop[1] and not residual.constant_jacobians:
+                term_read[1].append((residual.read_calc_diff, rows))
+        stack.term_read = dict(zip(PHASES, term_read))
+        stack.read = dict(stack.term_read)
+        for phase, node in self._node_forms.items():
+            stack.read[phase] = [(lambda row, x, u, pin_data, node=node:
+                                  node(self, row, x, u), stack.nodes)]
+        stack.indexed = stack
 
-    def calc_diff(self, cdata: CostSumData, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        """Fill Lx Lu Lxx Lxu Luu (after :meth:`calc` at the same point)."""
-        w = cdata.w
-        for term, tdata, rows in self._sync(cdata):
-            term.residual.calc_diff(tdata.residual, x, u)
-            term.activation.calc_diff(tdata.activation, tdata.residual.r)
-            w[rows] = term.weight  # read each time: a user may change a term's weight
-        wAr = w * cdata.Ar
-        wArr = w[:, None] * cdata.Arr
-        wArr_Rx = wArr @ cdata.Rx
-        np.matmul(cdata.Rx.T, wAr, out=cdata.Lx)
-        np.matmul(cdata.Rx.T, wArr_Rx, out=cdata.Lxx)
-        if u is None:
-            cdata.Lu[:], cdata.Lxu[:], cdata.Luu[:] = 0.0, 0.0, 0.0
-            return
-        np.matmul(cdata.Ru.T, wAr, out=cdata.Lu)
-        np.matmul(wArr_Rx.T, cdata.Ru, out=cdata.Lxu)  # Rxᵀ W Arr Ru, as Arr is symmetric
-        np.matmul(cdata.Ru.T, wArr @ cdata.Ru, out=cdata.Luu)
+    def _sync(self, stack: Stack) -> None:
+        """Lay ``stack`` out anew if the active terms changed. A view of a stale stack
+        (``root``) lays its root out and views it again."""
+        if stack.version != self.version:
+            root = stack.root
+            if root is stack:
+                self._lay_out(stack)
+                return
+            self._sync(root)
+            start = (stack.cost.__array_interface__["data"][0]
+                     - root.cost.__array_interface__["data"][0]) // root.cost.strides[0]
+            stack.__dict__.update(root.rows(start, start + stack.n).__dict__)
+        if stack.indexed is not stack:  # a view made by Stack.rows: its own rows
+            self._index(stack)
 
-    # -- a run of nodes at once ------------------------------------------------------------
-
-    def create_batch(self, cdatas: list) -> CostSumBatch:
-        """Stacks for the nodes' data ``cdatas`` (made by :meth:`create_data`), which are
-        rebound to views into them; pass the result to :meth:`calc_batch` and
-        :meth:`calc_diff_batch`."""
-        return CostSumBatch(self, cdatas)
-
-    def _sync_batch(self, batch: CostSumBatch) -> list:
-        """The batch's plan for the current active terms, its stacks laid out anew when
-        they changed or some node was laid out elsewhere."""
-        if batch.epoch != _EPOCH[0]:
-            active = self._active()
-            if active != batch.layout or any(c.layout is not batch.layout
-                                             for c in batch.cdatas):
-                self._stack_batch(batch, active)
-            batch.epoch = _EPOCH[0]
-        return batch.plan
-
-    def _stack_batch(self, batch: CostSumBatch, active: tuple) -> None:
-        """Lay the batch's stacks out for ``active``: every node's data as :meth:`_stack`
-        lays them out, with views into the batch's stacks."""
-        n, ndx, nu, cdatas = batch.n, batch.ndx, batch.nu, batch.cdatas
-        nr, nt = sum(term.residual.nr for term in active), len(active)
-        batch.r, batch.Ar = np.zeros((n, nr)), np.zeros((n, nr))
-        batch.Z = np.zeros((n, nr, ndx + nu))
-        batch.Rx, batch.Ru = batch.Z[:, :, :ndx], batch.Z[:, :, ndx:]
-        batch.Arr = np.zeros((n, nr, nr))
-        batch.Arr_diag = batch.Arr.reshape(n, nr * nr)[:, ::nr + 1]  # a view
-        batch.a, batch.term_cost = np.zeros((n, nt)), np.zeros((n, nt))
-        for name, stack in (("r", batch.r), ("Ar", batch.Ar), ("Rx", batch.Rx),
-                            ("Ru", batch.Ru), ("Arr", batch.Arr)):
-            for cdata, row in zip(cdatas, stack):
-                setattr(cdata, name, row)
-        batch.plan = []
-        start = 0
-        for j, term in enumerate(active):
-            rows = slice(start, start + term.residual.nr)
-            start = rows.stop
-            tdatas = []
-            for cdata in cdatas:
-                tdata = cdata.terms.get(term.name)
-                if tdata is None or tdata.term is not term:  # added after create_data
-                    tdata = cdata.terms[term.name] = CostTermData(term, cdata.pinocchio)
-                tdatas.append(tdata)
-            rdatas, adatas = [t.residual for t in tdatas], [t.activation for t in tdatas]
-            # Copy before rebinding: create_data wrote constant blocks calc_diff never rewrites.
-            bind_rows(rdatas, "r", batch.r[:, rows])
-            bind_rows(rdatas, "Rx", batch.Rx[:, rows])
-            bind_rows(rdatas, "Ru", batch.Ru[:, rows])
-            bind_rows(adatas, "Ar", batch.Ar[:, rows])
-            bind_rows(adatas, "Arr", batch.Arr[:, rows, rows])
-            if all(hasattr(a, "_a") for a in adatas):
-                bind_rows(adatas, "_a", batch.a[:, j:j + 1])
-            bind_rows(tdatas, "_cost", batch.term_cost[:, j:j + 1])
-            batch.plan.append((term, rows, rdatas, adatas))
-        rows_of = [plan[1] for plan in batch.plan]
-        for i, cdata in enumerate(cdatas):
-            cdata.terms = {name: tdata for name, tdata in cdata.terms.items()
-                           if self._terms.get(name) is tdata.term}  # drop removed terms
-            cdata.w = np.zeros(nr)
-            cdata.rows = [(term, cdata.terms[term.name], rows)
-                          for term, rows in zip(active, rows_of)]
-            cdata.layout = active  # this very tuple, for _sync_batch's identity test
-            cdata.epoch = _EPOCH[0]
-        batch.layout = active
-        # One shared pin.Data may serve every node when no term reads the node's own; the
-        # hooks that read a node's kinematics, right after them (see node_readers).
-        batch.shared = all(term.residual.shares_data for term in active)
-        batch.readers = tuple(
-            [(getattr(term.residual, hook), rdatas) for term, _, rdatas, _ in batch.plan
-             if getattr(type(term.residual), hook) is not getattr(Residual, hook)]
-            for hook in ("read_kinematics", "read_derivatives"))
-        batch.diagonal = all(term.activation.diagonal_hessian for term in active)
-        batch.nr_terms = np.array([term.residual.nr for term in active], dtype=int)
-
-    def node_readers(self, batch: CostSumBatch) -> tuple[list, list] | None:
-        """For a caller that computes the kinematics of the batch's nodes one after the
-        other in one shared ``pin.Data``: the active terms' hooks ``(read, rdatas)`` to
-        call as ``read(rdatas[i], pin_data)`` right after node i's kinematics for calc
-        (first list) and for calc_diff (second list); then :meth:`calc_batch` and
-        :meth:`calc_diff_batch` with ``read=False``. None when some active term reads the
-        node's own ``pin.Data`` (:attr:`~ddpkit.costs.residual.Residual.shares_data`) or a
-        subclass redefines calc or calc_diff."""
-        self._sync_batch(batch)
-        if type(self).calc is not CostSum.calc or type(self).calc_diff is not CostSum.calc_diff:
-            return None  # a subclass's own calc runs node by node on the nodes' data
-        return batch.readers if batch.shared else None
+    def readers(self, stack: Stack, phase: str) -> list:
+        """The per-node readers of ``phase`` ("calc" or "calc_diff"): ``(fn, rows)`` pairs,
+        to call as ``fn(rows[i], x_i, u_i, pin_data)`` right after node i's Pinocchio calls
+        (u_i None on a terminal node), before :meth:`calc_batch` (:meth:`calc_diff_batch`)
+        with ``read=False``."""
+        self._sync(stack)
+        return stack.read[phase]
 
     @staticmethod
-    def _read_own(readers: list) -> None:
-        """The hooks of ``readers`` on each node's own pin.Data."""
-        for read, rdatas in readers:
-            for rdata in rdatas:
-                read(rdata, rdata.pinocchio)
+    def _read(readers: list, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        pin_data = stack.pinocchio
+        for i in range(stack.n):
+            x, u = xs[i], None if us is None else us[i]
+            for read, rows in readers:
+                read(rows[i], x, u, pin_data)
 
-    def calc_batch(self, batch: CostSumBatch, xs: np.ndarray, us: np.ndarray | None,
+    # -- evaluation --------------------------------------------------------------------------
+
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
                    read: bool = True) -> None:
-        """:meth:`calc` on every node of ``batch`` at states ``xs`` (n, nx) and controls
-        ``us`` (n, nu) or None: fills ``batch.cost``, the terms' costs and residuals.
-        ``read=False``: the caller has run the hooks of :meth:`node_readers`."""
-        if type(self).calc is not CostSum.calc:  # a subclass's own calc: node by node
-            for i, cdata in enumerate(batch.cdatas):
-                self.calc(cdata, xs[i], None if us is None else us[i])
-                batch.cost[i] = cdata.cost
-            return
-        plan = self._sync_batch(batch)
+        """``stack.cost`` and the terms' costs and residuals at states ``xs`` (n, nx) and
+        controls ``us`` (n, nu) or None; ``read=False`` when the caller's node loop ran
+        :meth:`readers`."""
+        self._sync(stack)
         if read:
-            self._read_own(batch.readers[0])
-        r, a = batch.r, batch.a
-        weights = np.empty(len(plan))
-        for j, (term, rows, rdatas, adatas) in enumerate(plan):
-            term.residual.calc_batch(rdatas, xs, us, r[:, rows])
-            term.activation.calc_batch(adatas, r[:, rows], a[:, j])
-            weights[j] = term.weight
-        np.multiply(a, weights, out=batch.term_cost)
-        batch.term_cost.sum(axis=1, out=batch.cost)
+            self._read(stack.term_read["calc"], stack, xs, us)
+        weights = np.empty(len(stack.plan))
+        for j, (term, rstack, astack) in enumerate(stack.plan):
+            term.residual.calc_batch(rstack, xs, us)
+            term.activation.calc_batch(astack, rstack.r)
+            weights[j] = term.weight  # read each time: a user may change a term's weight
+        np.multiply(stack.a, weights, out=stack.term_cost)
+        stack.term_cost.sum(axis=1, out=stack.cost)
 
-    def calc_diff_batch(self, batch: CostSumBatch, xs: np.ndarray,
-                        us: np.ndarray | None, read: bool = True) -> None:
-        """:meth:`calc_diff` on every node of ``batch`` (after :meth:`calc_batch` at the
-        same points): fills ``batch.g`` and ``batch.H``, hence each node's Lx ... Luu.
-        ``read=False``: the caller has run the hooks of :meth:`node_readers`."""
-        if type(self).calc_diff is not CostSum.calc_diff:
-            for i, cdata in enumerate(batch.cdatas):
-                self.calc_diff(cdata, xs[i], None if us is None else us[i])
-                for name in ("Lx", "Lu", "Lxx", "Lxu", "Luu"):
-                    getattr(batch, name)[i] = getattr(cdata, name)
-            return
-        plan = self._sync_batch(batch)
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+                        read: bool = True) -> None:
+        """``stack.g`` and ``stack.H`` (so Lx ... Luu), after :meth:`calc_batch` at the same
+        points; ``read`` as there."""
+        self._sync(stack)
         if read:
-            self._read_own(batch.readers[1])
-        r, Ar, Arr, Rx, Ru = batch.r, batch.Ar, batch.Arr, batch.Rx, batch.Ru
-        weights = np.empty(len(plan))
-        for j, (term, rows, rdatas, adatas) in enumerate(plan):
-            residual = term.residual
-            if not residual.constant_jacobians:
-                residual.calc_diff_batch(rdatas, xs, us, Rx[:, rows], Ru[:, rows])
-            term.activation.calc_diff_batch(adatas, r[:, rows], Ar[:, rows], Arr[:, rows, rows])
+            self._read(stack.term_read["calc_diff"], stack, xs, us)
+        weights = np.empty(len(stack.plan))
+        for j, (term, rstack, astack) in enumerate(stack.plan):
+            if not term.residual.constant_jacobians:
+                term.residual.calc_diff_batch(rstack, xs, us)
+            term.activation.calc_diff_batch(astack, rstack.r)
             weights[j] = term.weight
-        Z = batch.Z
-        if batch.diagonal:
-            _gauss_newton_diagonal(Z, weights, batch.nr_terms, Ar, batch.Arr_diag, batch.H,
-                                   batch.g)
+        Z, Ar, H, g = stack.Z, stack.Ar, stack.H, stack.g
+        if stack.diagonal:
+            _gauss_newton_diagonal(Z, weights, stack.nr_terms, Ar, stack.Arr_diag, H, g)
         else:
-            w = np.repeat(weights, batch.nr_terms)
+            w = np.repeat(weights, stack.nr_terms)
             ZT = Z.transpose(0, 2, 1)
-            np.matmul(ZT, np.matmul(w[:, None] * Arr, Z), out=batch.H)
-            np.matmul(ZT, (w * Ar)[:, :, None], out=batch.g[:, :, None])
+            np.matmul(ZT, np.matmul(w[:, None] * stack.Arr, Z), out=H)
+            np.matmul(ZT, (w * Ar)[:, :, None], out=g[:, :, None])
         if us is None:
-            batch.Lu[:], batch.Lxu[:], batch.Luu[:] = 0.0, 0.0, 0.0
+            stack.Lu[:], stack.Lxu[:], stack.Luu[:] = 0.0, 0.0, 0.0
+
+    def _node(self, cdata: Row) -> Stack:
+        """``cdata``'s node as a stack of one (its stack laid out first)."""
+        self._sync(cdata.stack)
+        return node_stack(cdata)
+
+    def calc(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        """One node: ``cdata.cost`` and its terms' (:meth:`calc_batch`, read=True, on the
+        node as a stack of one)."""
+        CostSum.calc_batch(self, self._node(cdata), *one(x, u))
+
+    def calc_diff(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        """One node: Lx Lu Lxx Lxu Luu (:meth:`calc_diff_batch`, read=True)."""
+        CostSum.calc_diff_batch(self, self._node(cdata), *one(x, u))
+
+    @classmethod
+    def defined(cls, written: frozenset) -> None:
+        forms = dict(cls._node_forms)
+        for node, batch in cls.PAIRS:
+            if node in written:  # runs whole as the node's reader, in the loop
+                forms[node] = cls.__dict__[node]
+                setattr(cls, batch, _loop_unless_read(cls.__dict__[node]))
+            elif batch in written:
+                forms.pop(node, None)
+                setattr(cls, node, _node_form(cls.__dict__[batch]))
+        cls._node_forms = forms
+
+
+def _loop_unless_read(node):
+    """The batch form of a per-node cost sum: a loop over the nodes, unless the caller's
+    node loop ran it already as the reader (read=False)."""
+    def batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+              read: bool = True) -> None:
+        if read:
+            for i, row in enumerate(stack.nodes):
+                node(self, row, xs[i], None if us is None else us[i])
+    batch.__doc__ = f"The batch form of :meth:`{node.__name__}` (see readers)."
+    return batch
+
+
+def _node_form(batch):
+    """The per-node form of a batch-written cost sum: the batch on the node's stack of one."""
+    def node(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        batch(self, self._node(cdata), *one(x, u))
+    node.__doc__ = f"One node: :meth:`{batch.__name__}` on the node as a stack of one."
+    return node
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,12 +1,12 @@
 """Kinematic residuals of a multibody state: frame placement, translation, rotation,
 velocity, and the centre of mass.
 
-Each reads the kinematics that the node computed in its ``pin.Data`` (see
-:data:`ddpkit.costs.residual.KINEMATICS`) in its ``read_kinematics`` and
-``read_derivatives`` hooks only, and uses Pinocchio's per-frame queries and Lie group
-derivatives (log6, Jlog6, log3, Jlog3) for the Jacobians. The batch methods work on what
-the hooks kept, so a batch may compute its nodes' kinematics in one shared ``pin.Data``
-(:attr:`ddpkit.costs.residual.Residual.shares_data`). Residuals depend on x only, so Ru = 0.
+Each is written in the batch form with its node-loop readers (see
+:mod:`ddpkit.costs.residual`): ``read_calc`` and ``read_calc_diff`` query node i's
+workspace right after its Pinocchio calls (Pinocchio's per-frame queries; a frame's
+placement through ``pin.updateFramePlacement``, so the node need not update every frame)
+and keep the result in node i's row; the batch forms then apply Pinocchio's Lie group maps
+(log6, Jlog6, log3, Jlog3) to what was kept. Residuals depend on x only, so Ru = 0.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_vector
-from ddpkit.costs.residual import (Residual, ResidualData, check_state, default_nu,
-                                   reads_through_hooks)
+from ddpkit.costs.residual import Residual, check_state, default_nu
+from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
 
 
@@ -56,11 +56,11 @@ class _MultibodyResidual(Residual):
         super().__init__(state, nr, default_nu(state, nu))
         self.pin_model = state.pin_model
 
-    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
+    def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
         if not isinstance(pin_data, pin.Data):
             raise ValueError(f"pin_data: {type(self).__name__} reads the node's pinocchio.Data, "
                              f"got {type(pin_data).__name__}")
-        return ResidualData(self, pin_data)
+        return super().create_stack(n, pin_data, **views)
 
 
 class _FrameResidual(_MultibodyResidual):
@@ -80,8 +80,11 @@ class _FrameResidual(_MultibodyResidual):
         times faster than reading ``pin_data.oMf[frame_id]`` from Python."""
         return pin.updateFramePlacement(self.pin_model, pin_data, self.frame_id)
 
+    def jacobian(self, pin_data: pin.Data, reference: pin.ReferenceFrame) -> np.ndarray:
+        """The frame's Jacobian (6, nv) in ``reference``, from data.J."""
+        return pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, reference)
 
-@reads_through_hooks
+
 class ResidualFramePlacement(_FrameResidual):
     """r = log6(M_ref⁻¹ oMf) (6); Rx = [Jlog6(M_ref⁻¹ oMf) J_local, 0] (Crocoddyl's convention)."""
 
@@ -103,47 +106,25 @@ class ResidualFramePlacement(_FrameResidual):
             raise ValueError(f"M_ref: expected a pinocchio.SE3, got {type(value).__name__}")
         self._M_ref = pin.SE3(value)
 
-    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
-        rdata = super().create_data(pin_data)
-        rdata.rMf = pin.SE3.Identity()  # error placement, kept from calc for Jlog6
-        return rdata
-
-    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
-        """rdata.rMf = M_ref⁻¹ oMf, the error placement."""
+    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+        """rdata.rMf = M_ref⁻¹ oMf, the error placement (also for Jlog6 in calc_diff)."""
         rdata.rMf = self._M_ref.actInv(self.placement(pin_data))
 
-    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
         """rdata.J, the frame's LOCAL Jacobian."""
-        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, pin.LOCAL)
+        rdata.J = self.jacobian(pin_data, pin.LOCAL)
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_kinematics(rdata, rdata.pinocchio)
-        rdata.r[:] = pin.log6(rdata.rMf).vector
-
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_derivatives(rdata, rdata.pinocchio)
-        rdata.Rx[:, :self.state.nv] = pin.Jlog6(rdata.rMf) @ rdata.J
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        """calc on every node, whose read_kinematics has run."""
-        if type(self).calc is not ResidualFramePlacement.calc:
-            return super().calc_batch(rdatas, xs, us, r)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         log6 = pin.log6
-        r[:] = np.array([log6(rdata.rMf).vector for rdata in rdatas])
+        stack.r[:] = np.array([log6(rdata.rMf).vector for rdata in stack.nodes])
 
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        """calc_diff on every node, whose read_derivatives has run."""
-        if type(self).calc_diff is not ResidualFramePlacement.calc_diff:
-            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
-        jlog6 = pin.Jlog6
-        J = np.array([rdata.J for rdata in rdatas])
-        Jlog = np.array([jlog6(rdata.rMf) for rdata in rdatas])
-        np.matmul(Jlog, J, out=Rx[:, :, :self.state.nv])
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        jlog6, nodes = pin.Jlog6, stack.nodes
+        J = np.array([rdata.J for rdata in nodes])
+        Jlog = np.array([jlog6(rdata.rMf) for rdata in nodes])
+        np.matmul(Jlog, J, out=stack.Rx[:, :, :self.state.nv])
 
 
-@reads_through_hooks
 class ResidualFrameTranslation(_FrameResidual):
     """r = p_f - p_ref (3, world frame); Rx = [linear rows of the LOCAL_WORLD_ALIGNED J, 0]."""
 
@@ -162,39 +143,21 @@ class ResidualFrameTranslation(_FrameResidual):
     def p_ref(self, value) -> None:
         self._p_ref = as_vector(value, 3, "p_ref")
 
-    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
         """rdata.p, the frame's position in the world."""
         rdata.p = self.placement(pin_data).translation
 
-    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
         """rdata.J, the frame's LOCAL_WORLD_ALIGNED Jacobian."""
-        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id,
-                                       pin.LOCAL_WORLD_ALIGNED)
+        rdata.J = self.jacobian(pin_data, pin.LOCAL_WORLD_ALIGNED)
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_kinematics(rdata, rdata.pinocchio)
-        np.subtract(rdata.p, self._p_ref, out=rdata.r)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        np.subtract(np.array([rdata.p for rdata in stack.nodes]), self._p_ref, out=stack.r)
 
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_derivatives(rdata, rdata.pinocchio)
-        rdata.Rx[:, :self.state.nv] = rdata.J[:3]
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        """calc on every node, whose read_kinematics has run."""
-        if type(self).calc is not ResidualFrameTranslation.calc:
-            return super().calc_batch(rdatas, xs, us, r)
-        np.subtract(np.array([rdata.p for rdata in rdatas]), self._p_ref, out=r)
-
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        """calc_diff on every node, whose read_derivatives has run."""
-        if type(self).calc_diff is not ResidualFrameTranslation.calc_diff:
-            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
-        Rx[:, :, :self.state.nv] = np.array([rdata.J[:3] for rdata in rdatas])
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        stack.Rx[:, :, :self.state.nv] = np.array([rdata.J[:3] for rdata in stack.nodes])
 
 
-@reads_through_hooks
 class ResidualFrameRotation(_FrameResidual):
     """r = log3(R_refᵀ R_f) (3); Rx = [Jlog3(R_refᵀ R_f) (angular rows of J_local), 0]."""
 
@@ -213,47 +176,25 @@ class ResidualFrameRotation(_FrameResidual):
     def R_ref(self, value) -> None:
         self._R_ref = as_rotation(value, "R_ref")
 
-    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
-        rdata = super().create_data(pin_data)
-        rdata.rRf = np.eye(3)  # error rotation, kept from calc for Jlog3
-        return rdata
+    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+        """rdata.rRf = R_refᵀ R_f, the error rotation (also for Jlog3 in calc_diff)."""
+        rdata.rRf = self._R_ref.T @ self.placement(pin_data).rotation
 
-    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
-        """rdata.rRf = R_refᵀ R_f, the error rotation."""
-        np.matmul(self._R_ref.T, self.placement(pin_data).rotation, out=rdata.rRf)
-
-    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
         """rdata.J, the frame's LOCAL Jacobian."""
-        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, pin.LOCAL)
+        rdata.J = self.jacobian(pin_data, pin.LOCAL)
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_kinematics(rdata, rdata.pinocchio)
-        rdata.r[:] = pin.log3(rdata.rRf)
-
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_derivatives(rdata, rdata.pinocchio)
-        rdata.Rx[:, :self.state.nv] = pin.Jlog3(rdata.rRf) @ rdata.J[3:]
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        """calc on every node, whose read_kinematics has run."""
-        if type(self).calc is not ResidualFrameRotation.calc:
-            return super().calc_batch(rdatas, xs, us, r)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         log3 = pin.log3
-        r[:] = np.array([log3(rdata.rRf) for rdata in rdatas])
+        stack.r[:] = np.array([log3(rdata.rRf) for rdata in stack.nodes])
 
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        """calc_diff on every node, whose read_derivatives has run."""
-        if type(self).calc_diff is not ResidualFrameRotation.calc_diff:
-            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
-        jlog3 = pin.Jlog3
-        J = np.array([rdata.J for rdata in rdatas])
-        Jlog = np.array([jlog3(rdata.rRf) for rdata in rdatas])
-        np.matmul(Jlog, J[:, 3:], out=Rx[:, :, :self.state.nv])
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        jlog3, nodes = pin.Jlog3, stack.nodes
+        J = np.array([rdata.J for rdata in nodes])
+        Jlog = np.array([jlog3(rdata.rRf) for rdata in nodes])
+        np.matmul(Jlog, J[:, 3:], out=stack.Rx[:, :, :self.state.nv])
 
 
-@reads_through_hooks
 class ResidualFrameVelocity(_FrameResidual):
     """r = v_f - v_ref (6: linear, angular) in ``reference``; Rx = [∂v_f/∂q, ∂v_f/∂v].
 
@@ -284,58 +225,44 @@ class ResidualFrameVelocity(_FrameResidual):
             value = value.vector
         self._motion_ref = as_vector(value, 6, "motion_ref")
 
-    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
         """rdata.v, the frame's velocity in ``reference``; for LOCAL_WORLD_ALIGNED also
         the frame's rotation rdata.R and its LOCAL velocity rdata.v_local, which Rx needs."""
         model, fid = self.pin_model, self.frame_id
         if self.reference != pin.LOCAL:
-            # kept for read_derivatives: the rotation (that getFrameVelocity reads in oMf)
-            # and the local velocity (the derivatives' pass may not leave data.v).
+            # Kept for read_calc_diff: the rotation (that getFrameVelocity reads in oMf) and
+            # the local velocity (computeABADerivatives does not refresh data.v).
             rdata.R = self.placement(pin_data).rotation
             rdata.v_local = pin.getFrameVelocity(model, pin_data, fid, pin.LOCAL)
         rdata.v = pin.getFrameVelocity(model, pin_data, fid, self.reference).vector
 
-    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
-        """Rx itself, from the velocity derivatives in the node's data."""
+    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+        """Rx itself (a view of the stack's row), from the velocity derivatives."""
         dv_dq, dv_dv = pin.getFrameVelocityDerivatives(self.pin_model, pin_data,
                                                         self.frame_id, pin.LOCAL)
-        nv = self.state.nv
+        nv, Rx = self.state.nv, rdata.Rx
         if self.reference == pin.LOCAL:
-            rdata.Rx[:, :nv] = dv_dq
-            rdata.Rx[:, nv:] = dv_dv
+            Rx[:, :nv] = dv_dq
+            Rx[:, nv:] = dv_dv
             return
         # Pinocchio 4.0.0's LOCAL_WORLD_ALIGNED dv/dq differs from finite differences in its
         # linear rows (by -[w]x J_lin; Crocoddyl 3.2.1 inherits this), so differentiate
         # v_lwa = diag(R, R) v_local instead, with dR a = -R [a]x J_ang dq.
         R, v = rdata.R, rdata.v_local
         J_ang = dv_dv[3:]
-        rdata.Rx[:3, :nv] = R @ (dv_dq[:3] - pin.skew(v.linear) @ J_ang)
-        rdata.Rx[3:, :nv] = R @ (dv_dq[3:] - pin.skew(v.angular) @ J_ang)
-        rdata.Rx[:3, nv:] = R @ dv_dv[:3]
-        rdata.Rx[3:, nv:] = R @ J_ang
+        Rx[:3, :nv] = R @ (dv_dq[:3] - pin.skew(v.linear) @ J_ang)
+        Rx[3:, :nv] = R @ (dv_dq[3:] - pin.skew(v.angular) @ J_ang)
+        Rx[:3, nv:] = R @ dv_dv[:3]
+        Rx[3:, nv:] = R @ J_ang
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_kinematics(rdata, rdata.pinocchio)
-        np.subtract(rdata.v, self._motion_ref, out=rdata.r)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        np.subtract(np.array([rdata.v for rdata in stack.nodes]), self._motion_ref,
+                    out=stack.r)
 
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_derivatives(rdata, rdata.pinocchio)
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        """calc on every node, whose read_kinematics has run."""
-        if type(self).calc is not ResidualFrameVelocity.calc:
-            return super().calc_batch(rdatas, xs, us, r)
-        np.subtract(np.array([rdata.v for rdata in rdatas]), self._motion_ref, out=r)
-
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        """Nothing more: read_derivatives wrote each node's Rx (a view of Rx[i])."""
-        if type(self).calc_diff is not ResidualFrameVelocity.calc_diff:
-            super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        """Nothing more: read_calc_diff wrote each node's Rx."""
 
 
-@reads_through_hooks
 class ResidualCoMPosition(_MultibodyResidual):
     """r = c(q) - c_ref (3, world frame); Rx = [Jcom, 0]."""
 
@@ -354,28 +281,16 @@ class ResidualCoMPosition(_MultibodyResidual):
     def c_ref(self, value) -> None:
         self._c_ref = as_vector(value, 3, "c_ref")
 
-    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
-        """r = c - c_ref itself (rdata.r is a view of the batch stack)."""
+    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+        """r = c - c_ref itself (a view of the stack's row)."""
         np.subtract(pin_data.com[0], self._c_ref, out=rdata.r)
 
-    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
         """Rx = [Jcom, 0] itself."""
         rdata.Rx[:, :self.state.nv] = pin_data.Jcom
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_kinematics(rdata, rdata.pinocchio)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        """Nothing more: read_calc wrote each node's r."""
 
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.read_derivatives(rdata, rdata.pinocchio)
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        """Nothing more: read_kinematics wrote each node's r (a view of r[i])."""
-        if type(self).calc is not ResidualCoMPosition.calc:
-            super().calc_batch(rdatas, xs, us, r)
-
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        """Nothing more: read_derivatives wrote each node's Rx (a view of Rx[i])."""
-        if type(self).calc_diff is not ResidualCoMPosition.calc_diff:
-            super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        """Nothing more: read_calc_diff wrote each node's Rx."""

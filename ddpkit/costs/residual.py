@@ -1,16 +1,30 @@
 """Residuals r(x, u) with their Jacobians Rx, Ru, and the two that need no kinematics.
 
-A residual is a model (stateless, may serve every node); its results live in a
-:class:`ResidualData` created per node. Residuals of a multibody state read Pinocchio's
-kinematics from the node's shared ``pin.Data``: the node computes, once per node, what the
-union of its residuals' :attr:`Residual.needs` asks for (see :data:`KINEMATICS`), and a
-residual never runs a whole-model Pinocchio algorithm itself. A residual that reads the
-data only in :meth:`Residual.read_kinematics` and :meth:`Residual.read_derivatives`
-(:func:`reads_through_hooks`) lets a batch of nodes compute their kinematics in one shared
-``pin.Data``, the hooks called right after each node's Pinocchio calls.
+A residual is a model (stateless, may serve every node); its results are rows of a stack
+(:meth:`Residual.create_stack`: ``r`` (n, nr), ``Rx`` (n, nr, ndx), ``Ru`` (n, nr, nu)),
+whose shared scratch ``pinocchio`` is the ``pin.Data`` workspace of the node that owns
+them. The node never asks a residual to run a whole-model Pinocchio algorithm: it
+computes what the union of its residuals' :attr:`Residual.needs` asks for (see
+:data:`KINEMATICS`).
 
-Jacobian blocks that never change (zeros, identities) are written once by ``create_data``;
-``calc_diff`` writes only the blocks that depend on the point.
+The node loop contract. A multibody node computes each node's kinematics once, node after
+node, in its one workspace; right after node i's Pinocchio calls it calls the per-node
+readers ``read_calc(rdata_i, x_i, u_i, pin_data)`` (``read_calc_diff`` for the
+derivatives), and after the loop the batch forms ``calc_batch(stack, xs, us)`` and
+``calc_diff_batch``. So a residual has two phases per evaluation:
+
+- a built-in residual writes the batch form; its readers keep in the node's row what the
+  batch form needs from the workspace (a frame's placement, its Jacobian), and the
+  per-node ``calc(rdata, x, u)`` is derived: ``read_calc`` on ``rdata.pinocchio``, then
+  ``calc_batch`` on the node as a stack of one;
+- a user residual may write the per-node form ``calc(rdata, x, u)`` (reading
+  ``rdata.pinocchio``, writing ``rdata.r`` in place) and ``calc_diff`` (``rdata.Rx``,
+  ``rdata.Ru``): it then runs as the node's reader, inside the loop while the workspace
+  holds node i, and its batch form does nothing more.
+
+Residuals with nothing to read (:attr:`Residual.reads_in_loop` false) are left out of the
+loop. Jacobian blocks that never change (zeros, identities) are written once by
+``create_stack``; the batch forms write only the blocks that depend on the point.
 """
 
 from __future__ import annotations
@@ -19,16 +33,19 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_vector
+from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
-#: Kinematics a residual may need beyond the forward kinematics (data.oMi, data.v) and frame
-#: placements (data.oMf) that every node computes before ``calc``:
+#: Kinematics a residual may need beyond the forward kinematics (data.oMi, data.v) that
+#: every node computes before the calc readers:
 #:
-#: - ``"frames"``: reads data.oMf (always computed, named so a residual says what it reads);
-#: - ``"jacobians"``: ``pin.computeJointJacobians`` (data.J), before ``calc_diff``;
-#: - ``"velocity_derivatives"``: ``pin.computeForwardKinematicsDerivatives``, before ``calc_diff``;
-#: - ``"com"``: ``pin.centerOfMass(q, v)`` before ``calc`` and ``pin.jacobianCenterOfMass``
-#:   before ``calc_diff``.
+#: - ``"frames"``: reads frame placements (a built-in updates its own with
+#:   ``pin.updateFramePlacement``; a per-node residual gets all of them, see
+#:   :attr:`ddpkit.costs.CostSum.frames_in_loop`);
+#: - ``"jacobians"``: ``pin.computeJointJacobians`` (data.J), before the calc_diff readers;
+#: - ``"velocity_derivatives"``: ``pin.computeForwardKinematicsDerivatives``, likewise;
+#: - ``"com"``: ``pin.centerOfMass(q, v)`` before the calc readers and
+#:   ``pin.jacobianCenterOfMass`` before the calc_diff readers.
 KINEMATICS = frozenset({"frames", "jacobians", "velocity_derivatives", "com"})
 
 
@@ -46,111 +63,134 @@ def check_count(value, name: str, minimum: int = 0) -> int:
     return int(value)
 
 
-#: The methods through which a residual reads the node's Pinocchio data when it
-#: :attr:`~Residual.shares_data` (see :func:`reads_through_hooks`).
-_HOOKED_METHODS = ("calc", "calc_diff", "calc_batch", "calc_diff_batch")
-_HOOKED: set = set()
+def node_stack(row: Row) -> Stack:
+    """``row``'s node as a stack of one whose nodes are ``row`` itself (and likewise for
+    its nested stacks), so that the batch form reads the scratch the readers kept."""
+    view = row.one()
+    _keep_rows(view, row)
+    return view
 
 
-def reads_through_hooks(cls: type) -> type:
-    """Class decorator: ``cls``'s calc, calc_diff and their batch versions read the node's
-    ``pin.Data`` only through :meth:`Residual.read_kinematics` and
-    :meth:`Residual.read_derivatives` (or not at all), so a batch of nodes may compute
-    their kinematics one after the other in one shared ``pin.Data``, calling the two hooks
-    right after each node's Pinocchio calls (see :attr:`Residual.shares_data`)."""
-    _HOOKED.add(cls)
-    return cls
+def _keep_rows(view: Stack, row: Row) -> None:
+    view._rows = [row]
+    for name in view.fields:
+        if isinstance(view.__dict__[name], Stack):
+            _keep_rows(view.__dict__[name], getattr(row, name))
+    for name, sub in getattr(view, "by_name", {}).items():  # a cost sum's terms
+        _keep_rows(sub, row[name])
 
 
-class ResidualData:
-    """Results of one residual at one node: ``r`` (nr,), ``Rx`` (nr, ndx), ``Ru`` (nr, nu).
-
-    ``pinocchio`` is the node's shared ``pin.Data`` (None for a state without one); a
-    residual may add scratch attributes in its ``create_data``.
-    """
-
-    def __init__(self, residual: Residual, pin_data: pin.Data | None) -> None:
-        self.r = np.zeros(residual.nr)
-        self.Rx = np.zeros((residual.nr, residual.state.ndx))
-        self.Ru = np.zeros((residual.nr, residual.nu))
-        self.pinocchio = pin_data
+def one(x, u) -> tuple:
+    """(x, u) of one node as a batch of one (u None stays None)."""
+    return np.asarray(x)[None], None if u is None else np.asarray(u)[None]
 
 
-class Residual:
+def _node_form(read, batch):
+    """The per-node form of a batch-written phase: the reader on the node's own data, then
+    the batch form on the node as a stack of one."""
+    def node(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
+        read(self, rdata, x, u, rdata.pinocchio)
+        batch(self, node_stack(rdata), *one(x, u))
+    node.__doc__ = f"One node: ``{read.__name__}`` then :meth:`{batch.__name__}` on it."
+    return node
+
+
+def _reader_form(node):
+    """The reader of a per-node-written phase: the per-node form itself, run in the loop."""
+    def read(self, rdata: Row, x: np.ndarray, u: np.ndarray | None, pin_data) -> None:
+        node(self, rdata, x, u)  # rdata.pinocchio is the workspace, holding this node
+    read.__doc__ = f"Runs :meth:`{node.__name__}` on node i, inside the node loop."
+    return read
+
+
+def _done_in_loop(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+    """Nothing: the per-node form ran on each node as its reader, inside the node loop."""
+
+
+class Residual(OnePath):
     """Base class of residuals r(x, u) ∈ R^nr, with Rx = ∂r/∂x (tangent space) and Ru = ∂r/∂u.
 
-    ``u`` is None on a terminal node; a residual that depends on u then raises ValueError.
-    Subclasses set ``needs`` to the kinematics they read (a subset of :data:`KINEMATICS`)
-    and implement :meth:`calc` and :meth:`calc_diff`, writing ``rdata``'s arrays in place
-    (never rebinding them: a CostSum binds them to views into its stacks).
+    ``u`` (``us``) is None on a terminal node; a residual that depends on u then raises
+    ValueError. Subclasses set ``needs`` to the kinematics they read (a subset of
+    :data:`KINEMATICS`) and write either the batch pair ``calc_batch(stack, xs, us)`` /
+    ``calc_diff_batch`` with the readers :meth:`read_calc` / :meth:`read_calc_diff`, or
+    the per-node pair ``calc(rdata, x, u)`` / ``calc_diff`` (see the module docstring).
+    Arrays are written in place (a cost sum gives views into its stacks).
     """
 
+    PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
     needs: frozenset = frozenset()
+    #: True when Rx and Ru never change after create_stack (a cost sum skips calc_diff).
+    constant_jacobians = False
+    #: Whether (read_calc, read_calc_diff) read anything: a cost sum leaves the others
+    #: out of the node loop.
+    reads_in_loop = (False, False)
+    #: True when some phase is written per node, reading ``rdata.pinocchio`` itself.
+    reads_pinocchio = False
 
     def __init__(self, state: State, nr: int, nu: int) -> None:
         self.state = check_state(state)
         self.nr = check_count(nr, "nr", 1)
         self.nu = check_count(nu, "nu", 0)
 
-    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
-        """A fresh data object for one node, reading kinematics from ``pin_data``."""
-        return ResidualData(self, pin_data)
+    def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        """Results of n nodes: ``r`` (n, nr), ``Rx`` (n, nr, ndx), ``Ru`` (n, nr, nu), each
+        allocated or given as a view in ``views``; ``stack.pinocchio = pin_data``."""
+        shapes = dict(r=(self.nr,), Rx=(self.nr, self.state.ndx), Ru=(self.nr, self.nu))
+        stack = Stack(n, **{**shapes, **views})
+        stack.pinocchio = pin_data
+        return stack
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+    def create_data(self, pin_data: pin.Data | None = None) -> Row:
+        """One node's data: a row of a stack of one, reading kinematics from ``pin_data``."""
+        return self.create_stack(1, pin_data).row(0)
+
+    def read_calc(self, rdata: Row, x: np.ndarray, u: np.ndarray | None, pin_data) -> None:
+        """Keep in ``rdata`` what :meth:`calc_batch` needs from node i's kinematics in
+        ``pin_data`` (as :data:`KINEMATICS` says for calc). This default reads nothing."""
+
+    def read_calc_diff(self, rdata: Row, x: np.ndarray, u: np.ndarray | None,
+                       pin_data) -> None:
+        """Keep in ``rdata`` what :meth:`calc_diff_batch` needs from node i's kinematics
+        (as :data:`KINEMATICS` says for calc_diff). This default reads nothing."""
+
+    def calc(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
         """Fill ``rdata.r``."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
 
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+    def calc_diff(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
         """Fill ``rdata.Rx`` and ``rdata.Ru`` (after :meth:`calc` at the same point)."""
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
 
-    # -- reading the node's kinematics -----------------------------------------------------
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        """``stack.r`` at states ``xs`` (n, nx) and controls ``us`` (n, nu) or None, after
+        the readers of every node."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
 
-    def read_kinematics(self, rdata: ResidualData, pin_data: pin.Data) -> None:
-        """Keep in ``rdata`` what :meth:`calc` needs from the node's kinematics ``pin_data``
-        (computed as :data:`KINEMATICS` says for calc). This default reads nothing."""
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        """``stack.Rx`` and ``stack.Ru`` (after :meth:`calc_batch` at the same points)."""
+        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
+                                  "calc_diff_batch")
 
-    def read_derivatives(self, rdata: ResidualData, pin_data: pin.Data) -> None:
-        """Keep in ``rdata`` what :meth:`calc_diff` needs from the node's kinematics
-        ``pin_data`` (computed as :data:`KINEMATICS` says for calc_diff). This default
-        reads nothing."""
-
-    @property
-    def shares_data(self) -> bool:
-        """True when this residual reads the node's ``pin.Data`` only in
-        :meth:`read_kinematics` and :meth:`read_derivatives`: a batch then evaluates the
-        kinematics of all its nodes in one shared ``pin.Data`` (a whole horizon of Data
-        does not fit in the caches), calls these hooks right after each node's Pinocchio
-        calls and :meth:`calc_batch`, :meth:`calc_diff_batch` with what they kept. True for
-        the classes marked by :func:`reads_through_hooks` and their subclasses that do not
-        redefine calc, calc_diff or their batch versions."""
-        cls = type(self)
-        owner = next((c for c in cls.__mro__ if c in _HOOKED), None)
-        return owner is not None and all(getattr(cls, m) is getattr(owner, m)
-                                         for m in _HOOKED_METHODS)
-
-    # -- a run of nodes at once ------------------------------------------------------------
-
-    #: True when Rx and Ru never change after create_data (calc_diff writes nothing).
-    constant_jacobians = False
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        """:meth:`calc` on n nodes: ``xs`` (n, nx), ``us`` (n, nu) or None (terminal
-        nodes), ``r`` (n, nr) receives the residuals. A CostSum binds each node's
-        ``rdatas[i].r`` to ``r[i]``; this default calls :meth:`calc` per node."""
-        for i, rdata in enumerate(rdatas):
-            self.calc(rdata, xs[i], None if us is None else us[i])
-            r[i] = rdata.r  # a no-op copy when rdata.r is a view of r[i]
-
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        """:meth:`calc_diff` on n nodes into ``Rx`` (n, nr, ndx) and ``Ru`` (n, nr, nu)
-        (of which the nodes' Rx and Ru are views); this default calls it per node."""
-        for i, rdata in enumerate(rdatas):
-            self.calc_diff(rdata, xs[i], None if us is None else us[i])
-            Rx[i] = rdata.Rx
-            Ru[i] = rdata.Ru
+    @classmethod
+    def defined(cls, written: frozenset) -> None:
+        reads = list(cls.reads_in_loop)
+        for k, (node, batch) in enumerate(cls.PAIRS):
+            reader = "read_" + node
+            if node in written:  # per node: run in the loop, where the workspace is node i's
+                setattr(cls, reader, _reader_form(cls.__dict__[node]))
+                setattr(cls, batch, _done_in_loop)
+                reads[k] = cls.reads_pinocchio = True
+            elif batch in written or reader in cls.__dict__:
+                # Resolved now, so that a per-node subclass calling super().calc reaches
+                # this class's reader, not its own.
+                setattr(cls, node, _node_form(getattr(cls, reader), getattr(cls, batch)))
+                reads[k] = reads[k] or reader in cls.__dict__
+        cls.reads_in_loop = tuple(reads)
+        diff = written | ({"read_calc_diff"} & cls.__dict__.keys())
+        inherited_unless(cls, diff, {"calc_diff", "calc_diff_batch", "read_calc_diff"},
+                         "constant_jacobians", False)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(nr={self.nr}, nu={self.nu})"
@@ -172,7 +212,6 @@ def default_nu(state: State, nu: int | None) -> int:
     raise ValueError("nu: required for a state that is not a StateMultibody")
 
 
-@reads_through_hooks
 class ResidualState(Residual):
     """r = x ⊖ x_ref (size ndx); Rx = ∂(x ⊖ x_ref)/∂x, Ru = 0.
 
@@ -183,15 +222,15 @@ class ResidualState(Residual):
         check_state(state)
         super().__init__(state, state.ndx, default_nu(state, nu))
         self.x_ref = state.zero() if x_ref is None else x_ref
-        # State.Jdiff returns both Jacobians; for a plain StateMultibody only the q block of the
-        # second one varies, and pin.dDifference can give it alone at a third of the cost.
+        # State.Jdiff returns both Jacobians; for a plain StateMultibody only the q block of
+        # the second one varies, and pin.dDifference gives it alone at a third of the cost.
         self._multibody = type(state) is StateMultibody
-        # On a Euclidean state x ⊖ x_ref = x - x_ref: Rx = I, written once by create_data.
+        # On a Euclidean state x ⊖ x_ref = x - x_ref: Rx = I, written once by create_stack.
         self._euclidean = state.euclidean
 
     @property
     def constant_jacobians(self) -> bool:
-        return self._euclidean and type(self).calc_diff is ResidualState.calc_diff
+        return self._euclidean
 
     @property
     def x_ref(self) -> np.ndarray:
@@ -202,49 +241,36 @@ class ResidualState(Residual):
     def x_ref(self, value) -> None:
         self._x_ref = self.state.check(value, "x_ref")
 
-    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
-        rdata = ResidualData(self, pin_data)
+    def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        stack = super().create_stack(n, pin_data, **views)
         if self._euclidean:
-            rdata.Rx[:] = np.eye(self.state.ndx)
-        elif self._multibody:
+            stack.Rx[:] = np.eye(self.state.ndx)
+        elif self._multibody:  # ∂(v - v_ref)/∂v = I
             nv = self.state.nv
-            rdata.Rx[nv:, nv:] = np.eye(nv)
-        return rdata
+            stack.Rx[:, nv:, nv:] = np.eye(nv)
+        return stack
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        self.state.diff_into(self._x_ref, x, rdata.r)  # = state.diff(x_ref, x), in place
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+        self.state.diff_batch(self._x_ref, xs, stack.r)
 
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         if self._euclidean:
-            return  # Rx = I was written by create_data
-        if self._multibody:
+            return  # Rx = I was written by create_stack
+        if self._multibody:  # the q block, ∂(q ⊖ q_ref)/∂q
             nq, nv = self.state.nq, self.state.nv
-            rdata.Rx[:nv, :nv] = pin.dDifference(self.state.pin_model, self._x_ref[:nq],
-                                                 x[:nq], pin.ARG1)
-        else:
-            rdata.Rx[:] = self.state.Jdiff(self._x_ref, x)[1]
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        if type(self).calc is not ResidualState.calc:
-            return super().calc_batch(rdatas, xs, us, r)
-        self.state.diff_batch(self._x_ref, xs, r)
-
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        if type(self).calc_diff is not ResidualState.calc_diff or not self._multibody:
-            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
-        if self._euclidean:
+            model, q_ref, ddifference, arg1 = self.state.pin_model, self._x_ref[:nq], \
+                pin.dDifference, pin.ARG1
+            stack.Rx[:, :nv, :nv] = np.array([ddifference(model, q_ref, q, arg1)
+                                              for q in xs[:, :nq]])
             return
-        nq, nv = self.state.nq, self.state.nv
-        model, q_ref, ddifference, arg1 = self.state.pin_model, self._x_ref[:nq], \
-            pin.dDifference, pin.ARG1
-        Rx[:, :nv, :nv] = np.array([ddifference(model, q_ref, q, arg1) for q in xs[:, :nq]])
+        for Rx, x in zip(stack.Rx, xs):
+            Rx[:] = self.state.Jdiff(self._x_ref, x)[1]
 
 
-@reads_through_hooks
 class ResidualControl(Residual):
     """r = u - u_ref (size nu); Rx = 0, Ru = I. ``u_ref`` defaults to zero."""
+
+    constant_jacobians = True  # Rx = 0 and Ru = I, written by create_stack
 
     def __init__(self, state: State, nu: int, u_ref=None) -> None:
         super().__init__(state, check_count(nu, "nu", 1), nu)
@@ -259,32 +285,14 @@ class ResidualControl(Residual):
     def u_ref(self, value) -> None:
         self._u_ref = as_vector(value, self.nu, "u_ref")
 
-    def create_data(self, pin_data: pin.Data | None = None) -> ResidualData:
-        rdata = ResidualData(self, pin_data)
-        rdata.Ru[:] = np.eye(self.nu)
-        return rdata
+    def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        stack = super().create_stack(n, pin_data, **views)
+        stack.Ru[:] = np.eye(self.nu)
+        return stack
 
-    def calc(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        require_u(self, u)
-        np.subtract(u, self._u_ref, out=rdata.r)
-
-    def calc_diff(self, rdata: ResidualData, x: np.ndarray, u: np.ndarray | None) -> None:
-        require_u(self, u)
-        # Rx = 0 and Ru = I were written by create_data.
-
-    @property
-    def constant_jacobians(self) -> bool:
-        return type(self).calc_diff is ResidualControl.calc_diff
-
-    def calc_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                   r: np.ndarray) -> None:
-        if type(self).calc is not ResidualControl.calc:
-            return super().calc_batch(rdatas, xs, us, r)
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         require_u(self, us)
-        np.subtract(us, self._u_ref, out=r)
+        np.subtract(us, self._u_ref, out=stack.r)
 
-    def calc_diff_batch(self, rdatas: list, xs: np.ndarray, us: np.ndarray | None,
-                        Rx: np.ndarray, Ru: np.ndarray) -> None:
-        if type(self).calc_diff is not ResidualControl.calc_diff:
-            return super().calc_diff_batch(rdatas, xs, us, Rx, Ru)
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         require_u(self, us)
