@@ -28,8 +28,7 @@ import pinocchio as pin
 from numba import njit
 
 from ddpkit.costs.activation import Activation, ActivationQuad
-from ddpkit.costs.residual import (KINEMATICS, Residual, check_count, check_state, node_stack,
-                                   one)
+from ddpkit.costs.residual import KINEMATICS, Residual, check_count, check_state, one
 from ddpkit.stack import OnePath, Row, Stack
 from ddpkit.state import State
 
@@ -63,8 +62,10 @@ class _Terms(Stack):
         self.by_name = by_name
 
     def rows(self, start: int, stop: int) -> "_Terms":
-        return _Terms(stop - start, {name: s.rows(start, stop) for name, s in
+        view = _Terms(stop - start, {name: s.rows(start, stop) for name, s in
                                      self.by_name.items()})
+        view._rows = self.nodes[start:stop]
+        return view
 
     @property
     def nodes(self) -> list:
@@ -332,7 +333,7 @@ class CostSum(OnePath):
     def _node(self, cdata: Row) -> Stack:
         """``cdata``'s node as a stack of one (its stack laid out first)."""
         self._sync(cdata.stack)
-        return node_stack(cdata)
+        return cdata.one()
 
     def calc(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
         """One node: ``cdata.cost`` and its terms' (:meth:`calc_batch`, read=True, on the

@@ -63,23 +63,6 @@ def check_count(value, name: str, minimum: int = 0) -> int:
     return int(value)
 
 
-def node_stack(row: Row) -> Stack:
-    """``row``'s node as a stack of one whose nodes are ``row`` itself (and likewise for
-    its nested stacks), so that the batch form reads the scratch the readers kept."""
-    view = row.one()
-    _keep_rows(view, row)
-    return view
-
-
-def _keep_rows(view: Stack, row: Row) -> None:
-    view._rows = [row]
-    for name in view.fields:
-        if isinstance(view.__dict__[name], Stack):
-            _keep_rows(view.__dict__[name], getattr(row, name))
-    for name, sub in getattr(view, "by_name", {}).items():  # a cost sum's terms
-        _keep_rows(sub, row[name])
-
-
 def one(x, u) -> tuple:
     """(x, u) of one node as a batch of one (u None stays None)."""
     return np.asarray(x)[None], None if u is None else np.asarray(u)[None]
@@ -90,7 +73,7 @@ def _node_form(read, batch):
     the batch form on the node as a stack of one."""
     def node(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
         read(self, rdata, x, u, rdata.pinocchio)
-        batch(self, node_stack(rdata), *one(x, u))
+        batch(self, rdata.one(), *one(x, u))  # its rows keep their scratch
     node.__doc__ = f"One node: ``{read.__name__}`` then :meth:`{batch.__name__}` on it."
     return node
 
