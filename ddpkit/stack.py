@@ -61,7 +61,8 @@ class Stack:
         """Nodes start..stop as a stack of views (shared scratch shared)."""
         view = Stack.__new__(Stack)
         view.__dict__.update(self.__dict__)
-        view.n, view._rows = stop - start, None
+        # The view's nodes are this stack's rows (same memory), so they keep their scratch.
+        view.n, view._rows, view._kinds = stop - start, self.nodes[start:stop], dict(self._kinds)
         for name, kind in self._kinds.items():
             value = self.__dict__[name]
             view.__dict__[name] = (value.rows(start, stop) if kind == _STACK
