@@ -110,6 +110,8 @@ class Row:
         if kind == _SCALAR:
             stack.__dict__[name][self._i] = value
         elif kind is not None:
+            if _same_view(value, getattr(self, name)):
+                return  # an augmented assignment (data.Fx *= 2) has written in place
             raise AttributeError(
                 f"{name}: a node's {name} is a view into its stack (what the solver reads); "
                 f"write it in place, data.{name}[:] = ..., instead of rebinding it")
@@ -129,6 +131,13 @@ class Row:
     def index(self) -> int:
         """This node's index in its stack."""
         return self._i
+
+
+def _same_view(a, b) -> bool:
+    """True when ``a`` is the array ``b`` views (the result of ``b *= ...``)."""
+    return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape
+            and a.strides == b.strides
+            and a.__array_interface__["data"][0] == b.__array_interface__["data"][0])
 
 
 def _batch_arg(a):

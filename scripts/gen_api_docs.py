@@ -25,12 +25,13 @@ ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / "docs" / "api.md"
 
 #: Where the public names come from, in the order their access paths are preferred.
-SOURCES = ("ddpkit", "ddpkit.costs", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
-           "ddpkit.plot", "ddpkit.viz")
+SOURCES = ("ddpkit", "ddpkit.costs", "ddpkit.multibody", "ddpkit.solvers", "ddpkit.problems",
+           "ddpkit.control", "ddpkit.plot", "ddpkit.viz")
 
 #: The sections, the library's layers bottom up: a name is listed under the module that
 #: defines it, or under the package for the modules of these packages.
-SECTIONS = ("ddpkit.state", "ddpkit.action", "ddpkit.analytic", "ddpkit.multibody.actuation",
+SECTIONS = ("ddpkit.stack", "ddpkit.state", "ddpkit.policy", "ddpkit.action", "ddpkit.analytic",
+            "ddpkit.multibody.kinematics", "ddpkit.multibody.actuation",
             "ddpkit.multibody.free_fwd", "ddpkit.multibody.integrators", "ddpkit.costs.residual",
             "ddpkit.costs.frames", "ddpkit.costs.activation", "ddpkit.costs.cost_sum",
             "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",

@@ -64,21 +64,16 @@ def fd_jacobians(f, state, x, u, h=1e-6):
     return Jx, Ju.reshape(Jx.shape[0], u.size)
 
 
-class ProbeCosts:
-    """A zero cost with the CostSum interface that snapshots the node's pinocchio data
+class ProbeResidual(dk.Residual):
+    """A user residual written per node, r = 0, that snapshots the node's pinocchio data
     when its calc and calc_diff run (to check the kinematics contract)."""
 
     def __init__(self, state, nu, needs):
-        self.state, self.nu, self.needs = state, nu, frozenset(needs)
+        super().__init__(state, 1, nu)
+        self.needs = frozenset(needs)
         model = state.pin_model
         # A frame on the last joint and one midway exercise the whole chain.
         self.frames = sorted({model.nframes - 1, model.nframes // 2})
-
-    def create_data(self, pin_data):
-        ndx, nu = self.state.ndx, self.nu
-        return SimpleNamespace(pinocchio=pin_data, cost=0.0, Lx=np.zeros(ndx), Lu=np.zeros(nu),
-                               Lxx=np.zeros((ndx, ndx)), Lxu=np.zeros((ndx, nu)),
-                               Luu=np.zeros((nu, nu)), at_calc=None, at_diff=None)
 
     def _kinematics(self, d):
         snap = {"oMi": np.array([M.homogeneous for M in d.oMi[1:]]),
@@ -88,11 +83,11 @@ class ProbeCosts:
             snap["com"], snap["vcom"] = d.com[0].copy(), d.vcom[0].copy()
         return snap
 
-    def calc(self, cdata, x, u):
-        cdata.at_calc = self._kinematics(cdata.pinocchio)
+    def calc(self, rdata, x, u):
+        rdata.at_calc = self._kinematics(rdata.pinocchio)
 
-    def calc_diff(self, cdata, x, u):
-        d, model = cdata.pinocchio, self.state.pin_model
+    def calc_diff(self, rdata, x, u):
+        d, model = rdata.pinocchio, self.state.pin_model
         snap = self._kinematics(d)
         if "jacobians" in self.needs:
             snap["J"] = d.J.copy()
@@ -102,10 +97,17 @@ class ProbeCosts:
                                    for rf in (pin.LOCAL, pin.WORLD, pin.LOCAL_WORLD_ALIGNED)])
         if "com" in self.needs:
             snap["Jcom"] = d.Jcom.copy()
-        cdata.at_diff = snap
+        rdata.at_diff = snap
 
 
-def reference_kinematics(probe: ProbeCosts, x):
+def probe_costs(state, nu, needs):
+    """A cost sum whose only term is a zero-weight :class:`ProbeResidual`."""
+    costs = dk.CostSum(state, nu)
+    costs.add("probe", ProbeResidual(state, nu, needs), 0.0)
+    return costs
+
+
+def reference_kinematics(probe: ProbeResidual, x):
     """What the contract promises, computed with the calls it names, on fresh data."""
     model, nq = probe.state.pin_model, probe.state.nq
     q, v = x[:nq], x[nq:]
@@ -256,15 +258,17 @@ CONTRACT_NEEDS = [frozenset(), frozenset({"jacobians"}), frozenset({"velocity_de
 def test_kinematics_contract(name, needs, node, rng):
     """The cost terms see the kinematics the contract promises, at calc and at calc_diff."""
     state = make_state(name)
-    probe = ProbeCosts(state, make_actuation(name, state).nu, needs)
-    dam = make_dynamics(name, armature=(node == "armature"), costs=probe)
+    costs = probe_costs(state, make_actuation(name, state).nu, needs)
+    probe = costs.terms["probe"].residual
+    dam = make_dynamics(name, armature=(node == "armature"), costs=costs)
     data = dam.create_data()
     x = state.rand(rng)
     u = None if node == "terminal" else rng.standard_normal(dam.nu)
     dam.calc(data, x, u)
     dam.calc_diff(data, x, u)
     ref = reference_kinematics(probe, x)
-    at_calc, at_diff = data.costs.at_calc, data.costs.at_diff
+    rdata = data.costs.terms["probe"].residual
+    at_calc, at_diff = rdata.at_calc, rdata.at_diff
     for key in at_calc:
         np.testing.assert_allclose(at_calc[key], ref[key], atol=1e-10, err_msg=f"calc {key}")
     extra = {"jacobians": {"J"}, "velocity_derivatives": {"dv"}, "com": {"com", "vcom", "Jcom"}}
@@ -281,7 +285,7 @@ def test_running_node_skips_redundant_kinematics(armature, rng, monkeypatch):
     computeJointJacobians or computeForwardKinematicsDerivatives."""
     state = make_state("panda")
     needs = {"jacobians", "velocity_derivatives"}
-    dam = make_dynamics("panda", armature, costs=ProbeCosts(state, 7, needs))
+    dam = make_dynamics("panda", armature, costs=probe_costs(state, 7, needs))
     data = dam.create_data()
 
     def forbidden(*args, **kwargs):
@@ -599,9 +603,9 @@ def test_bad_input_raises_value_error_naming_the_argument():
     with pytest.raises(ValueError, match="costs"):
         FreeFwdDynamics(panda, ActuationFull(panda), costs=object())
     with pytest.raises(ValueError, match="costs: built for nu=4"):
-        FreeFwdDynamics(panda, ActuationFull(panda), costs=ProbeCosts(panda, 4, ()))
+        FreeFwdDynamics(panda, ActuationFull(panda), costs=dk.CostSum(panda, 4))
     with pytest.raises(ValueError, match="costs: built on a state"):
-        FreeFwdDynamics(panda, ActuationFull(panda), costs=ProbeCosts(hector, 7, ()))
+        FreeFwdDynamics(panda, ActuationFull(panda), costs=dk.CostSum(hector, 7))
     dam = FreeFwdDynamics(panda, ActuationFull(panda))
     for dt in (0.0, -0.01, np.nan, np.inf, "fast"):
         with pytest.raises(ValueError, match="dt: expected a positive time step"):
