@@ -42,3 +42,104 @@ def as_bounds(lb, ub, size: int) -> tuple[np.ndarray, np.ndarray]:
         i = np.flatnonzero(lb > ub).tolist()
         raise ValueError(f"u_lb, u_ub: expected u_lb <= u_ub, violated at index {i}")
     return lb, ub
+
+
+def as_number(value, name: str, minimum: float = 0.0, strict: bool = True,
+              what: str | None = None) -> float:
+    """``value`` as a finite float > minimum (>= when not ``strict``), or raise ValueError
+    ("{name}: expected {what}, got ..."; ``what`` defaults to "a positive finite number" or
+    "a non-negative finite number" for a minimum of 0)."""
+    if what is None:
+        what = (("a positive" if strict else "a non-negative") + " finite number"
+                if minimum == 0 else f"a finite number {'>' if strict else '>='} {minimum}")
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not (ok and np.isfinite(value) and (value > minimum if strict else value >= minimum)):
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
+    return float(value)
+
+
+def as_dt(value) -> float:
+    """A time step: a positive finite float (a string or other number-like is converted)."""
+    try:
+        dt = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"dt: expected a positive time step, got {value!r}") from None
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: expected a positive time step, got {value!r}")
+    return dt
+
+
+def as_count(value, name: str, minimum: int = 0) -> int:
+    """``value`` as an int >= minimum, or raise ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        what = {0: "a non-negative integer", 1: "a positive integer"}.get(
+            minimum, f"an integer >= {minimum}")
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
+    return int(value)
+
+
+def as_instance(value, kind: type, name: str, what: str | None = None):
+    """``value`` if it is a ``kind``, or raise ValueError naming ``name``."""
+    if not isinstance(value, kind):
+        raise ValueError(f"{name}: expected {what or 'a ' + kind.__name__}, "
+                         f"got {type(value).__name__}")
+    return value
+
+
+def as_matrix(value, shape: tuple, name: str) -> np.ndarray:
+    """``value`` as a finite float array of ``shape`` (a copy), or raise ValueError."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a matrix of shape {shape}, got {value!r}") from None
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return arr
+
+
+def as_weights(weights, size: int | None = None) -> np.ndarray:
+    """Non-negative finite weights as a new vector (of ``size`` if given), or raise."""
+    w = as_vector(weights, np.size(weights) if size is None else size, "weights")
+    if w.size == 0:
+        raise ValueError("weights: expected at least one weight")
+    if (w < 0).any():
+        raise ValueError(f"weights: expected non-negative weights, negative at index "
+                         f"{np.flatnonzero(w < 0).tolist()}")
+    return w
+
+
+def as_rotation(value, name: str) -> np.ndarray:
+    """``value`` as a 3x3 rotation matrix (a copy), or raise ValueError."""
+    try:
+        R = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a 3x3 rotation matrix, got {value!r}") from None
+    if R.shape != (3, 3):
+        raise ValueError(f"{name}: expected a 3x3 rotation matrix, got shape {R.shape}")
+    if not (np.isfinite(R).all() and np.allclose(R.T @ R, np.eye(3), atol=1e-6)
+            and np.linalg.det(R) > 0):
+        raise ValueError(f"{name}: not a rotation matrix (R^T R != I or det R != 1)")
+    return R
+
+
+def as_frame(model, frame, name: str = "frame") -> int:
+    """The id of ``frame`` (a name or an id) in the pinocchio ``model``, or raise."""
+    if isinstance(frame, str):
+        if not model.existFrame(frame):
+            raise ValueError(f"{name}: no frame named {frame!r} in model {model.name!r}")
+        return model.getFrameId(frame)
+    if isinstance(frame, (int, np.integer)) and not isinstance(frame, bool):
+        if not 0 <= frame < model.nframes:
+            raise ValueError(f"{name}: id {frame} is not in [0, {model.nframes}) "
+                             f"for model {model.name!r}")
+        return int(frame)
+    raise ValueError(f"{name}: expected a frame name or id, got {frame!r}")
+
+
+def as_choice(value, choices, name: str):
+    """``value`` if it is one of ``choices``, or raise ValueError listing them."""
+    if value not in choices:
+        raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
+    return value

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ddpkit.problem import ShootingProblem
-from ddpkit.problems._common import check_dt
+from ddpkit._checks import as_dt
 from ddpkit.control.simulation import ClosedLoopResult
 from ddpkit.solvers.result import History, SolverResult
 from ddpkit.viz import time_step
@@ -85,7 +85,7 @@ def plot_closed_loop(run: ClosedLoopResult, dt: float, path: str | Path | None =
     time, and the solver's iterations and wall time at each control step."""
     if not isinstance(run, ClosedLoopResult):
         raise ValueError(f"run: expected a ClosedLoopResult, got {type(run).__name__}")
-    dt = check_dt(dt)
+    dt = as_dt(dt)
     steps = len(run.us)
     if steps == 0 or len(run.xs) != steps + 1 or len(run.stats) != steps:
         raise ValueError(f"run: expected steps+1 states, steps controls and steps stats "

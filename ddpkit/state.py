@@ -13,18 +13,6 @@ import pinocchio as pin
 from ddpkit._checks import as_vector
 
 
-def bind_rows(owners, name: str, stack: np.ndarray) -> None:
-    """Copy the arrays ``owner.<name>`` of ``owners`` into the rows of ``stack`` (one row
-    per owner along its first axis) and rebind each to the view of its row, so that writes
-    in place through either are seen by both. The batched paths lay a run of nodes' data
-    out in stacks with it."""
-    if not owners:
-        return
-    stack[...] = np.array([getattr(owner, name) for owner in owners])
-    for owner, row in zip(owners, stack):
-        setattr(owner, name, row)
-
-
 def _vector_space(model: pin.Model) -> bool:
     """True when Pinocchio's integrate and difference on the configurations of ``model``
     are exactly q + dq and q1 - q0 (checked at a few points; nq = nv is assumed)."""

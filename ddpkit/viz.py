@@ -36,7 +36,7 @@ from ddpkit.analytic import CartPoleModel
 from ddpkit.costs import ResidualFramePlacement, ResidualFrameTranslation
 from ddpkit.models import CARTPOLE_URDF
 from ddpkit.problem import ShootingProblem
-from ddpkit.problems._common import check_dt
+from ddpkit._checks import as_dt
 from ddpkit.problems.info import problem_info
 
 if TYPE_CHECKING:
@@ -223,7 +223,7 @@ def _scene(source, xs, dt, markers) -> _Scene:
                          f"{type(visual_model).__name__}")
     if dt is None:
         raise ValueError("dt: expected the time step between states, got None")
-    return _Scene(model, visual_model, _configurations(model, xs), check_dt(dt),
+    return _Scene(model, visual_model, _configurations(model, xs), as_dt(dt),
                   [_marker(m, i) for i, m in enumerate(() if markers is None else markers)])
 
 

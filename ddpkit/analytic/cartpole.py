@@ -20,6 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ddpkit._checks import as_choice, as_dt, as_number
 from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.stack import Stack
@@ -42,20 +43,16 @@ class CartPoleModel(ActionModel):
                  R: float = 0.01, x_ref=None, M: float = 1.0, m: float = 0.1,
                  l: float = 1.0, g: float = 9.81, u_lb=None, u_ub=None) -> None:
         super().__init__(StateVector(4), 1, u_lb, u_ub)
-        if not dt > 0:
-            raise ValueError(f"dt: expected a positive time step, got {dt!r}")
-        if integrator not in INTEGRATORS:
-            raise ValueError(f"integrator: expected one of {INTEGRATORS}, got {integrator!r}")
-        for name, value in (("M", M), ("m", m), ("l", l)):
-            if not value > 0:
-                raise ValueError(f"{name}: expected a positive value, got {value!r}")
-        self.dt, self.integrator = float(dt), integrator
-        self.M, self.m, self.l, self.g = float(M), float(m), float(l), float(g)
+        self.dt = as_dt(dt)
+        self.integrator = as_choice(integrator, INTEGRATORS, "integrator")
+        self.M, self.m, self.l = (as_number(M, "M"), as_number(m, "m"), as_number(l, "l"))
+        self.g = as_number(g, "g", -np.inf, what="a finite number")
+        R = as_number(R, "R", strict=False)
         Q = np.zeros(4) if Q is None else np.array(Q, dtype=float)
         self.Q = np.diag(Q) if Q.shape == (4,) else Q
         if self.Q.shape != (4, 4) or not np.allclose(self.Q, self.Q.T):
             raise ValueError(f"Q: expected 4 weights or a symmetric 4x4 matrix, got {Q.shape}")
-        self.R = float(R)
+        self.R = R
         self.x_ref = np.zeros(4) if x_ref is None else self.state.check(x_ref, "x_ref")
 
     # -- continuous dynamics, vectorised over nodes -------------------------------------

@@ -9,18 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ddpkit._checks import as_matrix
 from ddpkit.action import ActionModel
 from ddpkit.stack import Stack
 from ddpkit.state import StateVector
-
-
-def _matrix(value, shape, name) -> np.ndarray:
-    arr = np.array(value, dtype=float)
-    if arr.shape != shape:
-        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return arr
 
 
 class LQModel(ActionModel):
@@ -39,14 +31,14 @@ class LQModel(ActionModel):
         B = B.reshape(-1, 1) if B.ndim == 1 else B
         m = B.shape[-1]
         super().__init__(StateVector(n), m, u_lb, u_ub)
-        self.A = _matrix(A, (n, n), "A")
-        self.B = _matrix(B, (n, m), "B")
-        self.c = np.zeros(n) if c is None else _matrix(c, (n,), "c")
-        self.Q = np.zeros((n, n)) if Q is None else _matrix(Q, (n, n), "Q")
-        self.R = np.zeros((m, m)) if R is None else _matrix(R, (m, m), "R")
-        self.S = np.zeros((n, m)) if S is None else _matrix(S, (n, m), "S")
-        self.q = np.zeros(n) if q is None else _matrix(q, (n,), "q")
-        self.r = np.zeros(m) if r is None else _matrix(r, (m,), "r")
+        self.A = as_matrix(A, (n, n), "A")
+        self.B = as_matrix(B, (n, m), "B")
+        self.c = np.zeros(n) if c is None else as_matrix(c, (n,), "c")
+        self.Q = np.zeros((n, n)) if Q is None else as_matrix(Q, (n, n), "Q")
+        self.R = np.zeros((m, m)) if R is None else as_matrix(R, (m, m), "R")
+        self.S = np.zeros((n, m)) if S is None else as_matrix(S, (n, m), "S")
+        self.q = np.zeros(n) if q is None else as_matrix(q, (n,), "q")
+        self.r = np.zeros(m) if r is None else as_matrix(r, (m,), "r")
         if not np.allclose(self.Q, self.Q.T) or not np.allclose(self.R, self.R.T):
             raise ValueError("Q, R: expected symmetric matrices")
 

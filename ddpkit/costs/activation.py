@@ -13,8 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ddpkit._checks import as_vector
-from ddpkit.costs.residual import check_count
+from ddpkit._checks import as_count, as_vector, as_weights
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 
 
@@ -30,7 +29,7 @@ class Activation(OnePath):
     diagonal_hessian = False
 
     def __init__(self, nr: int) -> None:
-        self.nr = check_count(nr, "nr", 1)
+        self.nr = as_count(nr, "nr", 1)
 
     def create_stack(self, n: int, **views) -> Stack:
         """Results of n nodes: ``a`` (n,), ``Ar`` (n, nr), ``Arr`` (n, nr, nr), each
@@ -66,18 +65,6 @@ class Activation(OnePath):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(nr={self.nr})"
-
-
-def as_weights(weights, size: int | None = None) -> np.ndarray:
-    """Non-negative finite weights as a new vector (of ``size`` if given), or raise."""
-    n = np.size(weights) if size is None else size
-    w = as_vector(weights, n, "weights")
-    if w.size == 0:
-        raise ValueError("weights: expected at least one weight")
-    if (w < 0).any():
-        raise ValueError(f"weights: expected non-negative weights, negative at index "
-                         f"{np.flatnonzero(w < 0).tolist()}")
-    return w
 
 
 class ActivationQuad(Activation):

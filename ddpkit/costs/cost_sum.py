@@ -18,7 +18,6 @@ node, on ``stack.pinocchio``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -27,8 +26,9 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ddpkit._checks import as_count, as_instance, as_number
 from ddpkit.costs.activation import Activation, ActivationQuad
-from ddpkit.costs.residual import KINEMATICS, Residual, check_count, check_state, one
+from ddpkit.costs.residual import KINEMATICS, Residual, one
 from ddpkit.stack import OnePath, Row, Stack
 from ddpkit.state import State
 
@@ -103,8 +103,8 @@ class CostSum(OnePath):
     _node_forms: dict = {}
 
     def __init__(self, state: State, nu: int) -> None:
-        self.state = check_state(state)
-        self.nu = check_count(nu, "nu", 0)
+        self.state = as_instance(state, State, "state", "a ddpkit State")
+        self.nu = as_count(nu, "nu", 0)
         self._terms: dict[str, CostTerm] = {}
         self.version = 0
         self._summary = (-1, frozenset(), False)
@@ -153,12 +153,7 @@ class CostSum(OnePath):
         if not residual.needs <= KINEMATICS:
             raise ValueError(f"residual: needs {sorted(residual.needs - KINEMATICS)}, not "
                              f"among the kinematics a node provides {sorted(KINEMATICS)}")
-        try:
-            weight = float(weight)
-        except (TypeError, ValueError):
-            raise ValueError(f"weight: expected a number, got {weight!r}") from None
-        if not (math.isfinite(weight) and weight >= 0):
-            raise ValueError(f"weight: expected a finite number >= 0, got {weight!r}")
+        weight = as_number(weight, "weight", strict=False, what="a finite number >= 0")
         activation = ActivationQuad(residual.nr) if activation is None else activation
         if not isinstance(activation, Activation):
             raise ValueError(f"activation: expected a ddpkit Activation, got "

@@ -14,45 +14,17 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import as_vector
-from ddpkit.costs.residual import Residual, check_state, default_nu
+from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector
+from ddpkit.costs.residual import Residual, default_nu
 from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
-
-
-def resolve_frame(model: pin.Model, frame: str | int) -> int:
-    """The id of ``frame`` (a name or an id) in ``model``, or raise ValueError."""
-    if isinstance(frame, str):
-        if not model.existFrame(frame):
-            raise ValueError(f"frame: no frame named {frame!r} in model {model.name!r}")
-        return model.getFrameId(frame)
-    if isinstance(frame, (int, np.integer)) and not isinstance(frame, bool):
-        if not 0 <= frame < model.nframes:
-            raise ValueError(f"frame: id {frame} is not in [0, {model.nframes}) "
-                             f"for model {model.name!r}")
-        return int(frame)
-    raise ValueError(f"frame: expected a frame name or id, got {frame!r}")
-
-
-def as_rotation(value, name: str) -> np.ndarray:
-    """Return ``value`` as a 3x3 rotation matrix (a copy), or raise ValueError."""
-    try:
-        R = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a 3x3 rotation matrix, got {value!r}") from None
-    if R.shape != (3, 3):
-        raise ValueError(f"{name}: expected a 3x3 rotation matrix, got shape {R.shape}")
-    if not (np.isfinite(R).all() and np.allclose(R.T @ R, np.eye(3), atol=1e-6)
-            and np.linalg.det(R) > 0):
-        raise ValueError(f"{name}: not a rotation matrix (R^T R != I or det R != 1)")
-    return R
 
 
 class _MultibodyResidual(Residual):
     """A residual that reads a multibody state's ``pin.Data``; Rx, Ru zero where not written."""
 
     def __init__(self, state: StateMultibody, nr: int, nu: int | None) -> None:
-        check_state(state, StateMultibody)
+        as_instance(state, StateMultibody, "state", "a ddpkit StateMultibody")
         super().__init__(state, nr, default_nu(state, nu))
         self.pin_model = state.pin_model
 
@@ -68,7 +40,7 @@ class _FrameResidual(_MultibodyResidual):
 
     def __init__(self, state: StateMultibody, frame, nr: int, nu: int | None) -> None:
         super().__init__(state, nr, nu)
-        self.frame_id = resolve_frame(self.pin_model, frame)
+        self.frame_id = as_frame(self.pin_model, frame)
         self.frame_name = self.pin_model.frames[self.frame_id].name
 
     def __repr__(self) -> str:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import as_vector
+from ddpkit._checks import as_count, as_instance, as_vector
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
@@ -47,20 +47,6 @@ from ddpkit.state import State, StateMultibody
 #: - ``"com"``: ``pin.centerOfMass(q, v)`` before the calc readers and
 #:   ``pin.jacobianCenterOfMass`` before the calc_diff readers.
 KINEMATICS = frozenset({"frames", "jacobians", "velocity_derivatives", "com"})
-
-
-def check_state(state, kind: type = State) -> State:
-    """Return ``state`` if it is a ``kind`` (a ddpkit State class), or raise ValueError."""
-    if not isinstance(state, kind):
-        raise ValueError(f"state: expected a ddpkit {kind.__name__}, got {type(state).__name__}")
-    return state
-
-
-def check_count(value, name: str, minimum: int = 0) -> int:
-    """Return ``value`` as an int >= minimum, or raise ValueError naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 def one(x, u) -> tuple:
@@ -112,9 +98,9 @@ class Residual(OnePath):
     reads_pinocchio = False
 
     def __init__(self, state: State, nr: int, nu: int) -> None:
-        self.state = check_state(state)
-        self.nr = check_count(nr, "nr", 1)
-        self.nu = check_count(nu, "nu", 0)
+        self.state = as_instance(state, State, "state", "a ddpkit State")
+        self.nr = as_count(nr, "nr", 1)
+        self.nu = as_count(nu, "nu", 0)
 
     def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
         """Results of n nodes: ``r`` (n, nr), ``Rx`` (n, nr, ndx), ``Ru`` (n, nr, nu), each
@@ -202,7 +188,7 @@ class ResidualState(Residual):
     """
 
     def __init__(self, state: State, x_ref=None, nu: int | None = None) -> None:
-        check_state(state)
+        as_instance(state, State, "state", "a ddpkit State")
         super().__init__(state, state.ndx, default_nu(state, nu))
         self.x_ref = state.zero() if x_ref is None else x_ref
         # State.Jdiff returns both Jacobians; for a plain StateMultibody only the q block of
@@ -256,7 +242,7 @@ class ResidualControl(Residual):
     constant_jacobians = True  # Rx = 0 and Ru = I, written by create_stack
 
     def __init__(self, state: State, nu: int, u_ref=None) -> None:
-        super().__init__(state, check_count(nu, "nu", 1), nu)
+        super().__init__(state, as_count(nu, "nu", 1), nu)
         self.u_ref = np.zeros(self.nu) if u_ref is None else u_ref
 
     @property

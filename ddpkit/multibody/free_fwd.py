@@ -246,21 +246,26 @@ class FreeFwdDynamics(DifferentialActionModel):
         elif method == "calc_batch":
             stack.cost[:] = 0.0
 
+    def _terminal(self, stack: Stack, xs: np.ndarray, phase: str, with_cost: bool) -> None:
+        """A terminal pass (no dynamics): the kinematics the costs need node by node, if
+        any, then the costs' batch phase."""
+        calls, read = self._loop(stack, phase, False, with_cost)
+        if read is not None or (with_cost and self.costs is not None and self.costs.needs):
+            nq, pdata = self.state.nq, stack.pinocchio
+            for i, x in enumerate(xs):
+                calls(pdata, x[:nq], x[nq:])
+                if read is not None:
+                    read(i, x, None, pdata)
+        self._costs(stack, xs, None, phase + "_batch", with_cost)
+
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
                    with_cost: bool = True) -> None:
         """Node by node the Pinocchio calls, the costs' readers and the compiled
         acceleration; then the costs' batch phase."""
+        if us is None:
+            return self._terminal(stack, xs, "calc", with_cost)
         nq, pdata = self.state.nq, stack.pinocchio
-        running = us is not None
-        calls, read = self._loop(stack, "calc", running, with_cost)
-        if not running:
-            if read is not None or (with_cost and self.costs is not None and self.costs.needs):
-                for i, x in enumerate(xs):
-                    calls(pdata, x[:nq], x[nq:])
-                    if read is not None:
-                        read(i, x, None, pdata)
-            self._costs(stack, xs, None, "calc_batch", with_cost)
-            return
+        calls, read = self._loop(stack, "calc", True, with_cost)
         self.actuation.calc_batch(stack.actuation, xs, us)
         arm, taus, Ls, accelerations = (self._armature, stack.actuation.tau, stack.chol,
                                         stack.xout)
@@ -278,17 +283,10 @@ class FreeFwdDynamics(DifferentialActionModel):
         """Node by node the dynamics derivatives (ABA's, or RNEA's with armature), the
         costs' kinematics and readers; then the actuation chain and the costs' batch
         phase (Gauss-Newton sums) on the stacks."""
+        if us is None:
+            return self._terminal(stack, xs, "calc_diff", with_cost)
         nq, pdata = self.state.nq, stack.pinocchio
-        running = us is not None
-        calls, read = self._loop(stack, "calc_diff", running, with_cost)
-        if not running:
-            if read is not None or (with_cost and self.costs is not None and self.costs.needs):
-                for i, x in enumerate(xs):
-                    calls(pdata, x[:nq], x[nq:])
-                    if read is not None:
-                        read(i, x, None, pdata)
-            self._costs(stack, xs, None, "calc_diff_batch", with_cost)
-            return
+        calls, read = self._loop(stack, "calc_diff", True, with_cost)
         model, actuation, armature = self.pin_model, self.actuation, self._with_armature
         astack = stack.actuation
         actuation.calc_diff_batch(astack, xs, us)

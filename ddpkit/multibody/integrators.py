@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ddpkit._checks import as_dt
 from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.multibody.actuation import linear_torque
@@ -77,13 +78,7 @@ class IntegratedActionModel(ActionModel):
 
     @dt.setter
     def dt(self, value: float) -> None:
-        try:
-            dt = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"dt: expected a positive time step, got {value!r}") from None
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt: expected a positive time step, got {value!r}")
-        self._dt = dt
+        self._dt = as_dt(value)
 
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The action fields, the step ``dx`` (n, ndx), its Jacobians ``Dx`` (n, ndx, ndx)

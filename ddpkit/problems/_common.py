@@ -10,10 +10,9 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import as_vector
+from ddpkit._checks import as_choice, as_count, as_dt, as_frame, as_vector
 from ddpkit.multibody.actuation import ActuationModel, LinearActuation
 from ddpkit.costs import CostSum
-from ddpkit.costs.frames import resolve_frame
 from ddpkit.multibody.integrators import (IntegratedActionModel, IntegratedEuler, IntegratedRK4,
                                IntegratedSemiImplicitEuler)
 from ddpkit.multibody import FreeFwdDynamics
@@ -73,33 +72,10 @@ def load_robot(name: str, locked_joints: tuple[str, ...] = (),
     return Robot(robot.model.copy(), robot.visual_model.copy(), robot.q_ref.copy())
 
 
-def check_horizon(N) -> int:
-    """``N`` as a positive int, or raise ValueError."""
-    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
-        raise ValueError(f"N: expected a positive integer, got {N!r}")
-    return int(N)
-
-
-def check_dt(dt) -> float:
-    """``dt`` as a positive finite float, or raise ValueError."""
-    try:
-        value = float(dt)
-    except (TypeError, ValueError):
-        raise ValueError(f"dt: expected a positive time step, got {dt!r}") from None
-    if not (np.isfinite(value) and value > 0):
-        raise ValueError(f"dt: expected a positive time step, got {dt!r}")
-    return value
-
-
-def check_target(target) -> np.ndarray:
-    """``target`` as a position (3,) in the world, or raise ValueError."""
-    return as_vector(target, 3, "target")
-
-
 def check_frame(model: pin.Model, frame) -> int:
-    """The id of ``frame`` (name or id) in ``model``, or raise ValueError naming it."""
+    """The id of ``frame`` (name or id) in ``model``, or raise ValueError listing its frames."""
     try:
-        return resolve_frame(model, frame)
+        return as_frame(model, frame)
     except ValueError as exc:
         names = [f.name for f in model.frames]
         raise ValueError(f"{exc}; its frames are {names}") from None
@@ -130,14 +106,6 @@ def merge_weights(defaults: Mapping[str, float], weights: Mapping[str, float] | 
     return merged
 
 
-def check_integrator(integrator: str) -> type[IntegratedActionModel]:
-    """The integrator class named ``integrator``, or raise ValueError."""
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator: expected one of {list(INTEGRATORS)}, "
-                         f"got {integrator!r}")
-    return INTEGRATORS[integrator]
-
-
 def quasi_static_controls(actuation: LinearActuation, q: np.ndarray) -> np.ndarray:
     """The controls that hold the robot still at ``q`` against gravity: the least-squares
     solution of ``S u = g(q)`` (exact when the actuation can balance gravity)."""
@@ -152,8 +120,8 @@ def multibody_problem(state: StateMultibody, actuation: ActuationModel, running:
     """N identical running nodes (free forward dynamics under ``running`` costs, bounds
     ``u_lb``/``u_ub``, integrated with ``integrator`` at ``dt``) and a terminal node with
     ``terminal`` costs, from ``x0``."""
-    Integrator = check_integrator(integrator)
-    N, dt = check_horizon(N), check_dt(dt)
+    Integrator = INTEGRATORS[as_choice(integrator, INTEGRATORS, "integrator")]
+    N, dt = as_count(N, "N", 1), as_dt(dt)
     running_model = Integrator(FreeFwdDynamics(state, actuation, running, u_lb=u_lb,
                                                u_ub=u_ub), dt)
     terminal_model = Integrator(FreeFwdDynamics(state, actuation, terminal), dt)

@@ -6,11 +6,12 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ddpkit._checks import as_vector
 from ddpkit.multibody.actuation import ActuationFull
 from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
                           ResidualFrameTranslation, ResidualState)
 from ddpkit.problem import ShootingProblem
-from ddpkit.problems._common import (annotate, check_frame, check_target, load_robot,
+from ddpkit.problems._common import (annotate, check_frame, load_robot,
                                      merge_weights, multibody_problem, quasi_static_controls)
 from ddpkit.problems.info import RobotSource
 from ddpkit.state import StateMultibody
@@ -59,7 +60,7 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
     is ``quasi_static`` at every node: the initial guess of BENCHMARKS.md.
     """
     weights = merge_weights(PANDA_WEIGHTS, weights)
-    target = check_target(target)
+    target = as_vector(target, 3, "target")
     robot = load_robot("panda", PANDA_LOCKED_JOINTS, "default")
     model = robot.model
     frame_id = check_frame(model, frame)

@@ -7,11 +7,12 @@ from typing import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
+from ddpkit._checks import as_vector
 from ddpkit.multibody.actuation import ActuationThrusters, Thruster
 from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
                           ResidualFramePlacement, ResidualState)
 from ddpkit.problem import ShootingProblem
-from ddpkit.problems._common import (annotate, check_frame, check_target, load_robot,
+from ddpkit.problems._common import (annotate, check_frame, load_robot,
                                      merge_weights, multibody_problem, quasi_static_controls)
 from ddpkit.problems.info import RobotSource
 from ddpkit.state import StateMultibody
@@ -74,7 +75,7 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
     free). Start single shooting from ``quasi_static`` at every node instead.
     """
     weights = merge_weights(QUADROTOR_WEIGHTS, weights)
-    target = check_target(target)
+    target = as_vector(target, 3, "target")
     robot = load_robot("hector")
     model = robot.model
     frame_id = check_frame(model, "base_link")

@@ -18,20 +18,12 @@ import time
 
 import numpy as np
 
+from ddpkit._checks import as_number
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import kernels
 from ddpkit.solvers.backward import BackwardPass
 from ddpkit.solvers.forward import forward_pass
 from ddpkit.solvers.result import History, SolverResult
-
-
-def _number(value, name: str, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    ok = ok and np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        what = "a non-negative" if allow_zero else "a positive"
-        raise ValueError(f"{name}: expected {what} finite number, got {value!r}")
-    return float(value)
 
 
 _EMPTY = np.empty((0, 0))
@@ -100,22 +92,22 @@ class SolverDDPFamily:
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
         self.problem = problem
-        self.tol_grad = _number(tol_grad, "tol_grad", allow_zero=True)
-        self.tol_cost = _number(tol_cost, "tol_cost", allow_zero=True)
-        self.tol_stop = _number(tol_stop, "tol_stop", allow_zero=True)
-        self.tol_gap = _number(tol_gap, "tol_gap", allow_zero=True)
-        self.mu0 = _number(mu0, "mu0", allow_zero=True)
-        self.mu_min = _number(mu_min, "mu_min")
-        self.mu_max = _number(mu_max, "mu_max")
-        self.Delta0 = _number(Delta0, "Delta0")
+        self.tol_grad = as_number(tol_grad, "tol_grad", strict=False)
+        self.tol_cost = as_number(tol_cost, "tol_cost", strict=False)
+        self.tol_stop = as_number(tol_stop, "tol_stop", strict=False)
+        self.tol_gap = as_number(tol_gap, "tol_gap", strict=False)
+        self.mu0 = as_number(mu0, "mu0", strict=False)
+        self.mu_min = as_number(mu_min, "mu_min")
+        self.mu_max = as_number(mu_max, "mu_max")
+        self.Delta0 = as_number(Delta0, "Delta0")
         if self.Delta0 <= 1:
             raise ValueError(f"Delta0: expected a factor greater than 1, got {Delta0!r}")
         self.alphas = (2.0 ** -np.arange(11) if alphas is None
-                       else np.array([_number(a, "alphas") for a in alphas]))
+                       else np.array([as_number(a, "alphas") for a in alphas]))
         self.z_min, self.z_max = float(z_min), float(z_max)
         if not 0 <= self.z_min < self.z_max:
             raise ValueError(f"z_min, z_max: expected 0 <= z_min < z_max, got {z_min}, {z_max}")
-        self.z_increase = _number(z_increase, "z_increase")
+        self.z_increase = as_number(z_increase, "z_increase")
         if box_bounds not in ("active", "all"):
             raise ValueError(f"box_bounds: expected 'active' or 'all', got {box_bounds!r}")
         self.box_bounds = box_bounds
@@ -266,7 +258,7 @@ class SolverDDPFamily:
 
     def reset_mu(self, mu: float | None = None) -> None:
         """Restart the regularisation schedule at ``mu`` (default ``mu0``), Delta = 1."""
-        self.mu = self.mu0 if mu is None else _number(mu, "mu", allow_zero=True)
+        self.mu = self.mu0 if mu is None else as_number(mu, "mu", strict=False)
         self.Delta = 1.0
 
     def increase_mu(self) -> float:
@@ -368,7 +360,7 @@ class SolverDDPFamily:
         if isinstance(maxiter, bool) or int(maxiter) != maxiter or maxiter < 0:
             raise ValueError(f"maxiter: expected a non-negative integer, got {maxiter!r}")
         if time_limit is not None:
-            time_limit = _number(time_limit, "time_limit")
+            time_limit = as_number(time_limit, "time_limit")
         verbose = self.verbose if verbose is None else verbose
         start = time.perf_counter()
         problem, bp = self.problem, self.backward
