@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def control_law(u_bar: np.ndarray, k: np.ndarray, K: np.ndarray, dx: np.ndarray,
                 alpha: float, lb: np.ndarray, ub: np.ndarray, clamp: bool,
                 out: np.ndarray) -> bool:

@@ -32,6 +32,7 @@ class Stack:
         self.n = int(n)
         self._kinds: dict[str, int] = {}
         self._rows: list | None = None
+        self._row_class = type("Row", (Row,), {})
         for name, value in fields.items():
             self.add(name, value)
 
@@ -51,6 +52,9 @@ class Stack:
             kind = _SCALAR if value.ndim == 1 else _ARRAY
         self._kinds[name] = kind
         setattr(self, name, value)
+        if self._row_class is None:
+            self._row_class = type("Row", (Row,), {})
+        setattr(self._row_class, name, _field(self.__dict__, name, kind))
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -63,6 +67,7 @@ class Stack:
         view.__dict__.update(self.__dict__)
         # The view's nodes are this stack's rows (same memory), so they keep their scratch.
         view.n, view._rows, view._kinds = stop - start, self.nodes[start:stop], dict(self._kinds)
+        view._row_class = None  # the view's nodes are this stack's rows, of this stack's class
         for name, kind in self._kinds.items():
             value = self.__dict__[name]
             view.__dict__[name] = (value.rows(start, stop) if kind == _STACK
@@ -77,50 +82,34 @@ class Stack:
     def nodes(self) -> list:
         """Every node's :class:`Row`, made once."""
         if self._rows is None:
-            self._rows = [Row(self, k) for k in range(self.n)]
+            self._rows = [self._row_class(self, k) for k in range(self.n)]
         return self._rows
 
 
 class Row:
-    """Node ``i`` of a stack: fields read through to the stack (views and floats), other
-    attributes are the node's own scratch. A field cannot be rebound: the solver reads the
-    stack, so ``data.Fx = M`` would silently leave its copy unchanged; write in place
-    (``data.Fx[:] = M``) instead."""
+    """Node ``i`` of a stack: its fields read through to the stack (views and floats),
+    other attributes are the node's own scratch. A field cannot be rebound: the solver
+    reads the stack, so ``data.Fx = M`` would silently leave its copy unchanged; write in
+    place (``data.Fx[:] = M``) instead.
+
+    Each stack gives its rows a class of their own whose fields are properties (so that
+    writing a node's scratch, ``rdata.J = ...``, costs a plain attribute store)."""
 
     __slots__ = ("_stack", "_i", "__dict__")
 
     def __init__(self, stack: Stack, i: int) -> None:
-        object.__setattr__(self, "_stack", stack)
-        object.__setattr__(self, "_i", i)
+        self._stack, self._i = stack, i
 
     def __getattr__(self, name: str):
-        stack = object.__getattribute__(self, "_stack")
-        kind = stack._kinds.get(name)
-        if kind is None:
-            return getattr(stack, name)  # scratch shared by the stack's nodes
-        value = stack.__dict__[name]
-        i = object.__getattribute__(self, "_i")
-        if kind == _SCALAR:
-            return float(value[i])
-        return value.row(i) if kind == _STACK else value[i]
-
-    def __setattr__(self, name: str, value) -> None:
-        stack = self._stack
-        kind = stack._kinds.get(name)
-        if kind == _SCALAR:
-            stack.__dict__[name][self._i] = value
-        elif kind is not None:
-            if _same_view(value, getattr(self, name)):
-                return  # an augmented assignment (data.Fx *= 2) has written in place
-            raise AttributeError(
-                f"{name}: a node's {name} is a view into its stack (what the solver reads); "
-                f"write it in place, data.{name}[:] = ..., instead of rebinding it")
-        else:
-            self.__dict__[name] = value
+        return getattr(self._stack, name)  # scratch shared by the stack's nodes
 
     def one(self) -> Stack:
-        """This node as a stack of one (views)."""
-        return self._stack.rows(self._i, self._i + 1)
+        """This node as a stack of one (views), made once: the per-node form of a batch
+        method runs on it."""
+        view = self.__dict__.get("_one")
+        if view is None:
+            view = self.__dict__["_one"] = self._stack.rows(self._i, self._i + 1)
+        return view
 
     @property
     def stack(self) -> Stack:
@@ -131,6 +120,33 @@ class Row:
     def index(self) -> int:
         """This node's index in its stack."""
         return self._i
+
+
+def _field(fields: dict, name: str, kind: int) -> property:
+    """The property through which a row reads (and for a scalar writes) the field ``name``
+    of its stack's ``fields`` (the stack's __dict__, where a re-layout may replace it)."""
+    if kind == _SCALAR:
+        def get(row):
+            return float(fields[name][row._i])
+
+        def put(row, value):
+            fields[name][row._i] = value
+    else:
+        if kind == _STACK:
+            def get(row):
+                return fields[name].row(row._i)
+        else:
+            def get(row):
+                return fields[name][row._i]
+
+        def put(row, value):
+            if not _same_view(value, get(row)):
+                raise AttributeError(
+                    f"{name}: a node's {name} is a view into its stack (what the solver "
+                    f"reads); write it in place, data.{name}[:] = ..., instead of "
+                    "rebinding it")
+            # else an augmented assignment (data.Fx *= 2) has written in place
+    return property(get, put)
 
 
 def _same_view(a, b) -> bool:

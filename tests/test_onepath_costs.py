@@ -55,7 +55,7 @@ def node_loop(costs, stack, state, xs, us):
             if phase == "calc_diff" and "com" in costs.needs:
                 pin.jacobianCenterOfMass(model, pdata, q)
             for read, rows in readers:
-                read(rows[i], x, None if us is None else us[i], pdata)
+                read(rows[i], i, xs, us, pdata)
         getattr(costs, phase + "_batch")(stack, xs, us, read=False)
 
 

@@ -174,7 +174,7 @@ class CartPoleModel(ActionModel):
         stack.Luu[:] = self.R
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _acceleration(theta, omega, u, M, m, l, g):
     """(pdd, thetadd) of one node: the module docstring's equations."""
     s, co = math.sin(theta), math.cos(theta)
@@ -190,7 +190,7 @@ def _accelerations(theta, omega, u, M, m, l, g, out):
         out[0, i], out[1, i] = _acceleration(theta[i], omega[i], u[i], M, m, l, g)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _node(x, u, running, f, dt, semi_implicit, M, m, l, g, Q, R, x_ref):
     """One node: its cost 1/2 (x - x_ref)' Q (x - x_ref) (+ 1/2 R u^2 when running) and,
     when running, the Euler step f = x+."""

@@ -9,7 +9,7 @@ data is a row of that stack; ``row.terms[name]`` reads one term's cost, residual
 activation at that node.
 
 The node loop contract (see :mod:`ddpkit.costs.residual`): a multibody node computes node
-i's kinematics in its one workspace and calls ``fn(rows[i], x_i, u_i, pin_data)`` for each
+i's kinematics in its one workspace and calls ``fn(rows[i], i, xs, us, pin_data)`` for each
 ``(fn, rows)`` of :meth:`CostSum.readers`, then, after the loop, :meth:`CostSum.calc_batch`
 and :meth:`CostSum.calc_diff_batch` with ``read=False``. A caller without a node loop
 (vector states, a single node) passes ``read=True``: the readers then run first, node by
@@ -248,8 +248,9 @@ class CostSum(OnePath):
         stack.term_read = dict(zip(PHASES, term_read))
         stack.read = dict(stack.term_read)
         for phase, node in self._node_forms.items():
-            stack.read[phase] = [(lambda row, x, u, pin_data, node=node:
-                                  node(self, row, x, u), stack.nodes)]
+            stack.read[phase] = [(lambda row, i, xs, us, pin_data, node=node:
+                                  node(self, row, xs[i], None if us is None else us[i]),
+                                  stack.nodes)]
         stack.indexed = stack
 
     def _sync(self, stack: Stack) -> None:
@@ -269,8 +270,8 @@ class CostSum(OnePath):
 
     def readers(self, stack: Stack, phase: str) -> list:
         """The per-node readers of ``phase`` ("calc" or "calc_diff"): ``(fn, rows)`` pairs,
-        to call as ``fn(rows[i], x_i, u_i, pin_data)`` right after node i's Pinocchio calls
-        (u_i None on a terminal node), before :meth:`calc_batch` (:meth:`calc_diff_batch`)
+        to call as ``fn(rows[i], i, xs, us, pin_data)`` right after node i's Pinocchio
+        calls (us None on terminal nodes), before :meth:`calc_batch` (:meth:`calc_diff_batch`)
         with ``read=False``."""
         self._sync(stack)
         return stack.read[phase]
@@ -279,9 +280,8 @@ class CostSum(OnePath):
     def _read(readers: list, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         pin_data = stack.pinocchio
         for i in range(stack.n):
-            x, u = xs[i], None if us is None else us[i]
             for read, rows in readers:
-                read(rows[i], x, u, pin_data)
+                read(rows[i], i, xs, us, pin_data)
 
     # -- evaluation --------------------------------------------------------------------------
 

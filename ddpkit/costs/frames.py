@@ -78,11 +78,11 @@ class ResidualFramePlacement(_FrameResidual):
             raise ValueError(f"M_ref: expected a pinocchio.SE3, got {type(value).__name__}")
         self._M_ref = pin.SE3(value)
 
-    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.rMf = M_ref⁻¹ oMf, the error placement (also for Jlog6 in calc_diff)."""
         rdata.rMf = self._M_ref.actInv(self.placement(pin_data))
 
-    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.J, the frame's LOCAL Jacobian."""
         rdata.J = self.jacobian(pin_data, pin.LOCAL)
 
@@ -115,11 +115,11 @@ class ResidualFrameTranslation(_FrameResidual):
     def p_ref(self, value) -> None:
         self._p_ref = as_vector(value, 3, "p_ref")
 
-    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.p, the frame's position in the world."""
         rdata.p = self.placement(pin_data).translation
 
-    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.J, the frame's LOCAL_WORLD_ALIGNED Jacobian."""
         rdata.J = self.jacobian(pin_data, pin.LOCAL_WORLD_ALIGNED)
 
@@ -148,11 +148,11 @@ class ResidualFrameRotation(_FrameResidual):
     def R_ref(self, value) -> None:
         self._R_ref = as_rotation(value, "R_ref")
 
-    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.rRf = R_refᵀ R_f, the error rotation (also for Jlog3 in calc_diff)."""
         rdata.rRf = self._R_ref.T @ self.placement(pin_data).rotation
 
-    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.J, the frame's LOCAL Jacobian."""
         rdata.J = self.jacobian(pin_data, pin.LOCAL)
 
@@ -197,7 +197,7 @@ class ResidualFrameVelocity(_FrameResidual):
             value = value.vector
         self._motion_ref = as_vector(value, 6, "motion_ref")
 
-    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.v, the frame's velocity in ``reference``; for LOCAL_WORLD_ALIGNED also
         the frame's rotation rdata.R and its LOCAL velocity rdata.v_local, which Rx needs."""
         model, fid = self.pin_model, self.frame_id
@@ -208,7 +208,7 @@ class ResidualFrameVelocity(_FrameResidual):
             rdata.v_local = pin.getFrameVelocity(model, pin_data, fid, pin.LOCAL)
         rdata.v = pin.getFrameVelocity(model, pin_data, fid, self.reference).vector
 
-    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """Rx itself (a view of the stack's row), from the velocity derivatives."""
         dv_dq, dv_dv = pin.getFrameVelocityDerivatives(self.pin_model, pin_data,
                                                         self.frame_id, pin.LOCAL)
@@ -253,11 +253,11 @@ class ResidualCoMPosition(_MultibodyResidual):
     def c_ref(self, value) -> None:
         self._c_ref = as_vector(value, 3, "c_ref")
 
-    def read_calc(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """r = c - c_ref itself (a view of the stack's row)."""
         np.subtract(pin_data.com[0], self._c_ref, out=rdata.r)
 
-    def read_calc_diff(self, rdata: Row, x, u, pin_data: pin.Data) -> None:
+    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """Rx = [Jcom, 0] itself."""
         rdata.Rx[:, :self.state.nv] = pin_data.Jcom
 

@@ -9,7 +9,7 @@ computes what the union of its residuals' :attr:`Residual.needs` asks for (see
 
 The node loop contract. A multibody node computes each node's kinematics once, node after
 node, in its one workspace; right after node i's Pinocchio calls it calls the per-node
-readers ``read_calc(rdata_i, x_i, u_i, pin_data)`` (``read_calc_diff`` for the
+readers ``read_calc(rdata_i, i, xs, us, pin_data)`` (``read_calc_diff`` for the
 derivatives), and after the loop the batch forms ``calc_batch(stack, xs, us)`` and
 ``calc_diff_batch``. So a residual has two phases per evaluation:
 
@@ -58,16 +58,18 @@ def _node_form(read, batch):
     """The per-node form of a batch-written phase: the reader on the node's own data, then
     the batch form on the node as a stack of one."""
     def node(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
-        read(self, rdata, x, u, rdata.pinocchio)
-        batch(self, rdata.one(), *one(x, u))  # its rows keep their scratch
+        xs, us = one(x, u)
+        read(self, rdata, 0, xs, us, rdata.pinocchio)
+        batch(self, rdata.one(), xs, us)  # its rows keep their scratch
     node.__doc__ = f"One node: ``{read.__name__}`` then :meth:`{batch.__name__}` on it."
     return node
 
 
 def _reader_form(node):
     """The reader of a per-node-written phase: the per-node form itself, run in the loop."""
-    def read(self, rdata: Row, x: np.ndarray, u: np.ndarray | None, pin_data) -> None:
-        node(self, rdata, x, u)  # rdata.pinocchio is the workspace, holding this node
+    def read(self, rdata: Row, i: int, xs: np.ndarray, us: np.ndarray | None,
+             pin_data) -> None:
+        node(self, rdata, xs[i], None if us is None else us[i])  # the workspace holds node i
     read.__doc__ = f"Runs :meth:`{node.__name__}` on node i, inside the node loop."
     return read
 
@@ -114,11 +116,13 @@ class Residual(OnePath):
         """One node's data: a row of a stack of one, reading kinematics from ``pin_data``."""
         return self.create_stack(1, pin_data).row(0)
 
-    def read_calc(self, rdata: Row, x: np.ndarray, u: np.ndarray | None, pin_data) -> None:
-        """Keep in ``rdata`` what :meth:`calc_batch` needs from node i's kinematics in
-        ``pin_data`` (as :data:`KINEMATICS` says for calc). This default reads nothing."""
+    def read_calc(self, rdata: Row, i: int, xs: np.ndarray, us: np.ndarray | None,
+                  pin_data) -> None:
+        """Keep in node i's ``rdata`` what :meth:`calc_batch` needs from its kinematics in
+        ``pin_data`` (as :data:`KINEMATICS` says for calc); ``xs``, ``us`` are the pass's
+        states and controls (us None on terminal nodes). This default reads nothing."""
 
-    def read_calc_diff(self, rdata: Row, x: np.ndarray, u: np.ndarray | None,
+    def read_calc_diff(self, rdata: Row, i: int, xs: np.ndarray, us: np.ndarray | None,
                        pin_data) -> None:
         """Keep in ``rdata`` what :meth:`calc_diff_batch` needs from node i's kinematics
         (as :data:`KINEMATICS` says for calc_diff). This default reads nothing."""

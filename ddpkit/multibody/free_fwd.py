@@ -35,9 +35,12 @@ from ddpkit._checks import as_vector
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
 from ddpkit.action import ControlledModel
 from ddpkit.multibody.actuation import ActuationModel
-from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls, read_calls
+from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
+
+
+_NO_READERS: list = []
 
 
 class DifferentialActionModel(ControlledModel, OnePath):
@@ -138,9 +141,9 @@ class AffinePlan:
     nodes, for an integrator's compiled forward pass: ``kinematics(pinocchio, q, v)`` makes
     node i's Pinocchio calls (M into ``M``, b into ``b``, the workspace's arrays); the
     integrator then computes, compiled, ``tau = S u`` into ``tau[i]`` and the acceleration
-    into ``acceleration[i]`` (its factor into ``chol[i]``) and calls ``read(i, x, u,
-    pinocchio)`` (the costs' readers, when not None); :meth:`finish` runs the costs' batch
-    phase."""
+    into ``acceleration[i]`` (its factor into ``chol[i]``) and calls each of the costs'
+    ``readers`` ``fn(rows[i], i, xs, us, pinocchio)``; :meth:`finish` runs the costs' batch
+    phase. A stack keeps its plan while the costs' readers stay the same."""
 
     def __init__(self, model: "FreeFwdDynamics", stack: Stack) -> None:
         self.model, self.stack = model, stack
@@ -149,9 +152,7 @@ class AffinePlan:
         self.tau, self.chol, self.acceleration = stack.actuation.tau, stack.chol, stack.xout
         pdata = stack.pinocchio
         self.M, self.b = pdata.M, pdata.nle
-        calls, read = model._loop(stack, "calc", running=True)
-        self.kinematics = calls  # kinematics(data, q, v): node i's calls before its kernel
-        self.read = read         # read(i, x, u, data): the costs' readers after it, or None
+        self.kinematics, self.readers = model._loop(stack, "calc", running=True)
         self.pinocchio = pdata
 
     def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
@@ -227,16 +228,20 @@ class FreeFwdDynamics(DifferentialActionModel):
         return stack
 
     def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
-        """(calls, read) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls for
-        ``phase`` ("calc" or "calc_diff", see :mod:`ddpkit.multibody.kinematics`), ``read(i,
-        x, u, data)`` the costs' readers (None without)."""
+        """(calls, readers) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls for
+        ``phase`` ("calc" or "calc_diff", see :mod:`ddpkit.multibody.kinematics`), then
+        each reader ``fn(rows[i], i, xs, us, data)`` of the costs' ``readers``."""
         costs = self.costs if with_cost else None
-        needs, frames, read = frozenset(), False, None
-        if costs is not None:
-            needs, frames = costs.needs, costs.frames_in_loop
-            read = read_calls(costs.readers(stack.costs, phase))
-        make = calc_calls if phase == "calc" else diff_calls
-        return make(self.pin_model, needs, frames, running), read
+        readers = _NO_READERS if costs is None else costs.readers(stack.costs, phase)
+        loops = stack.__dict__.setdefault("loops", {})
+        loop = loops.get((phase, running))
+        if loop is None or loop[0] is not readers:  # a new list whenever the costs change
+            needs, frames = (frozenset(), False) if costs is None else (costs.needs,
+                                                                      costs.frames_in_loop)
+            make = calc_calls if phase == "calc" else diff_calls
+            loop = loops[phase, running] = (readers, make(self.pin_model, needs, frames,
+                                                          running))
+        return loop[1], readers
 
     def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None, method: str,
                with_cost: bool = True) -> None:
@@ -249,13 +254,13 @@ class FreeFwdDynamics(DifferentialActionModel):
     def _terminal(self, stack: Stack, xs: np.ndarray, phase: str, with_cost: bool) -> None:
         """A terminal pass (no dynamics): the kinematics the costs need node by node, if
         any, then the costs' batch phase."""
-        calls, read = self._loop(stack, phase, False, with_cost)
-        if read is not None or (with_cost and self.costs is not None and self.costs.needs):
+        calls, readers = self._loop(stack, phase, False, with_cost)
+        if readers or (with_cost and self.costs is not None and self.costs.needs):
             nq, pdata = self.state.nq, stack.pinocchio
             for i, x in enumerate(xs):
                 calls(pdata, x[:nq], x[nq:])
-                if read is not None:
-                    read(i, x, None, pdata)
+                for fn, rows in readers:
+                    fn(rows[i], i, xs, None, pdata)
         self._costs(stack, xs, None, phase + "_batch", with_cost)
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
@@ -265,7 +270,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         if us is None:
             return self._terminal(stack, xs, "calc", with_cost)
         nq, pdata = self.state.nq, stack.pinocchio
-        calls, read = self._loop(stack, "calc", True, with_cost)
+        calls, readers = self._loop(stack, "calc", True, with_cost)
         self.actuation.calc_batch(stack.actuation, xs, us)
         arm, taus, Ls, accelerations = (self._armature, stack.actuation.tau, stack.chol,
                                         stack.xout)
@@ -274,8 +279,8 @@ class FreeFwdDynamics(DifferentialActionModel):
             calls(pdata, x[:nq], x[nq:])
             if not affine_acceleration(M, b, taus[i], arm, Ls[i], accelerations[i]):
                 accelerations[i] = np.nan
-            if read is not None:
-                read(i, x, us[i], pdata)
+            for fn, rows in readers:
+                fn(rows[i], i, xs, us, pdata)
         self._costs(stack, xs, us, "calc_batch", with_cost)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
@@ -286,7 +291,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         if us is None:
             return self._terminal(stack, xs, "calc_diff", with_cost)
         nq, pdata = self.state.nq, stack.pinocchio
-        calls, read = self._loop(stack, "calc_diff", True, with_cost)
+        calls, readers = self._loop(stack, "calc_diff", True, with_cost)
         model, actuation, armature = self.pin_model, self.actuation, self._with_armature
         astack = stack.actuation
         actuation.calc_diff_batch(astack, xs, us)
@@ -301,8 +306,8 @@ class FreeFwdDynamics(DifferentialActionModel):
                 _store_derivatives(i, *derivatives(model, pdata, q, v, taus[i]), Fx, Minv)
             if calls is not None:
                 calls(pdata, q, v)
-            if read is not None:
-                read(i, x, us[i], pdata)
+            for fn, rows in readers:
+                fn(rows[i], i, xs, us, pdata)
         if armature:  # da/dx = Minv (dtau/dx - d rnea/dx), Fu = Minv dtau/du
             if actuation.depends_on_x:
                 Fx += np.matmul(Minv, astack.dtau_dx)
@@ -335,7 +340,12 @@ class FreeFwdDynamics(DifferentialActionModel):
         actuation = self.actuation
         if not actuation.computes_S_u or actuation.constant_dtau_du is None:
             return None
-        return AffinePlan(self, stack)
+        plan = stack.__dict__.get("plan")
+        if plan is None or (self.costs is not None
+                            and plan.readers is not self.costs.readers(stack.costs, "calc")):
+            plan = stack.plan = AffinePlan(self, stack)
+        plan.armature = self.armature  # it may have been reassigned since
+        return plan
 
 
 def _check_costs(costs, state: State, nu: int):

@@ -183,7 +183,8 @@ class _Euler(IntegratedActionModel):
         box = _EMPTY3 if bounds is None else np.stack(bounds)
         flags = np.array([self._dt, self.semi_implicit, bounds is not None, closing, alpha])
         d = np.zeros(state.ndx)
-        node, kinematics, read, pdata = _affine_node, plan.kinematics, plan.read, plan.pinocchio
+        node, kinematics, readers, pdata = (_affine_node, plan.kinematics, plan.readers,
+                                            plan.pinocchio)
         M, b, S, arm, taus, Ls, A = (plan.M, plan.b, plan.S, plan.armature, plan.tau,
                                      plan.chol, plan.acceleration)
         dxs, xnext = stack.dx, stack.xnext
@@ -194,8 +195,8 @@ class _Euler(IntegratedActionModel):
                 if not node(i, M, b, _EMPTY1, _EMPTY1, _EMPTY1, S, arm, Ls[i], taus, xs_out,
                             xs, d, K, us, k, us_out, box, A, dxs, xnext, shift, flags):
                     return False
-                if read is not None:
-                    read(i, xs_out[i], us_out[i], pdata)
+                for fn, rows in readers:
+                    fn(rows[i], i, xs_out, us_out, pdata)
         else:  # Pinocchio's difference and integrate on q
             model, difference, integrate = state.pin_model, pin.difference, pin.integrate
             # xs may be xs_out itself (a rollout without feedback): then q ⊖ qs = 0
@@ -212,8 +213,8 @@ class _Euler(IntegratedActionModel):
                 if not node(i, M, b, q, q_next, dq, S, arm, Ls[i], taus, xs_out, xs, d, K,
                             us, k, us_out, box, A, dxs, xnext, shift, flags):
                     return False
-                if read is not None:
-                    read(i, xs_out[i], us_out[i], pdata)
+                for fn, rows in readers:
+                    fn(rows[i], i, xs_out, us_out, pdata)
                 q_next = integrate(model, q, dx_q[i])
                 q = integrate(model, q_next, shift_q[i]) if closing else q_next
             xnext[n - 1, :nq] = q_next

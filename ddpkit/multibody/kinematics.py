@@ -82,16 +82,3 @@ def diff_calls(model: pin.Model, needs: frozenset, frames: bool, running: bool
             placements(model, data)
 
     return terminal_calls
-
-
-def read_calls(readers: list) -> Callable | None:
-    """``read(i, x, u, data)``: the costs' readers ``(fn, rows)`` on node i; None without
-    readers (a loop then skips the call)."""
-    if not readers:
-        return None
-
-    def read(i: int, x: np.ndarray, u: np.ndarray | None, data: pin.Data) -> None:
-        for fn, rows in readers:
-            fn(rows[i], x, u, data)
-
-    return read
