@@ -109,3 +109,18 @@ def test_pinocchio_floor_script_lists_the_calls_of_an_iteration():
     names = {name for _, name, _ in rows}
     assert {"computeABADerivatives", "crba", "dIntegrate", "log6"} <= names
     assert all(t > 0 for _, _, t in rows)
+
+
+def test_user_residual_script_compares_the_two_residuals(capsys):
+    """scripts/bench_user_residual.py solves the Panda with the built-in hand residual and
+    with the same residual written per node: same optimum, and a ratio printed."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "bench_user_residual.py"
+    spec = importlib.util.spec_from_file_location("bench_user_residual", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main(["--repeat", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "ratio user / built-in" in out and "same optimum: yes" in out
