@@ -42,6 +42,14 @@ class ShootingProblem:
         self.default_xs: str | np.ndarray = "rollout"
         self._allocate()
 
+    def __reduce__(self):
+        """Pickled as its models and settings: the stacks (views, workspaces, caches) are
+        made anew on loading, so a problem travels to another process at the size of its
+        models."""
+        extra = {key: value for key, value in self.__dict__.items()
+                 if key in ("default_us", "default_xs", "info")}
+        return (_rebuild, (self._x0, self.running_models, self.terminal_model, extra))
+
     def _allocate(self) -> None:
         N, nx, ndx, nu = self.N, self.nx, self.ndx, self.nu
         self.xnext = np.zeros((N, nx))
@@ -154,6 +162,13 @@ class ShootingProblem:
         gaps[0] = self.state.diff(xs[0], self.x0)
         self.state.diff_batch(xs[1:], self.xnext, gaps[1:])
         return gaps
+
+
+def _rebuild(x0, running_models, terminal_model, extra: dict) -> ShootingProblem:
+    """A pickled problem, built anew."""
+    problem = ShootingProblem(x0, running_models, terminal_model)
+    problem.__dict__.update(extra)
+    return problem
 
 
 def _check_models(running_models, terminal_model) -> tuple[list[ActionModel], ActionModel]:
