@@ -52,24 +52,12 @@ class IntegratedActionModel(ActionModel):
         super().__init__(diff_model.state, diff_model.nu, diff_model.u_lb, diff_model.u_ub)
         self.nv = diff_model.nv
         self.dt = dt
-        self._euclidean = self.state.euclidean  # x ⊕ dx = x + dx: Jintegrate = (I, I)
 
     # The bounds live on the differential model, so both always agree.
-    @property
-    def u_lb(self) -> np.ndarray:
-        return self.differential.u_lb
-
-    @u_lb.setter
-    def u_lb(self, value: np.ndarray) -> None:
-        self.differential.u_lb = value
-
-    @property
-    def u_ub(self) -> np.ndarray:
-        return self.differential.u_ub
-
-    @u_ub.setter
-    def u_ub(self, value: np.ndarray) -> None:
-        self.differential.u_ub = value
+    u_lb = property(lambda self: self.differential.u_lb,
+                    lambda self, value: setattr(self.differential, "u_lb", value))
+    u_ub = property(lambda self: self.differential.u_ub,
+                    lambda self, value: setattr(self.differential, "u_ub", value))
 
     @property
     def dt(self) -> float:
