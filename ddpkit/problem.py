@@ -8,6 +8,7 @@ and each node's data is a row of it: a solver reads whole arrays, a model writes
 
 from __future__ import annotations
 
+import functools
 from typing import Sequence
 
 import numpy as np
@@ -65,7 +66,6 @@ class ShootingProblem:
         self.u_ub = np.array([m.u_ub for m in self.running_models]).reshape(N, nu)
         #: (model, start, stop, stack) for each run of nodes sharing one model object.
         self.runs: list[tuple[ActionModel, int, int, Stack]] = []
-        self.running_datas: list[Row] = []
         for model, a, b in _runs(self.running_models):
             s = slice(a, b)
             stack = model.create_stack(
@@ -73,10 +73,14 @@ class ShootingProblem:
                 Lx=self.Lx[s], Lu=self.Lu[s], Lxx=self.Lxx[s], Lxu=self.Lxu[s],
                 Luu=self.Luu[s])
             self.runs.append((model, a, b, stack))
-            self.running_datas.extend(stack.nodes)
         self.terminal_stack = self.terminal_model.create_stack(
             1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:])
         self.terminal_data = self.terminal_stack.row(0)
+
+    @functools.cached_property
+    def running_datas(self) -> list[Row]:
+        """Every running node's data (rows of the runs' stacks, made when first asked)."""
+        return [row for _, _, _, stack in self.runs for row in stack.nodes]
 
     @property
     def x0(self) -> np.ndarray:

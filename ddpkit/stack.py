@@ -32,7 +32,7 @@ class Stack:
         self.n = int(n)
         self._kinds: dict[str, int] = {}
         self._rows: list | None = None
-        self._row_class = type("Row", (Row,), {})
+        self._row_class = None  # made with the rows, when first asked for
         for name, value in fields.items():
             self.add(name, value)
 
@@ -52,9 +52,8 @@ class Stack:
             kind = _SCALAR if value.ndim == 1 else _ARRAY
         self._kinds[name] = kind
         setattr(self, name, value)
-        if self._row_class is None:
-            self._row_class = type("Row", (Row,), {})
-        setattr(self._row_class, name, _field(self.__dict__, name, kind))
+        if self._row_class is not None:
+            setattr(self._row_class, name, _field(self.__dict__, name, kind))
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -67,7 +66,7 @@ class Stack:
         view.__dict__.update(self.__dict__)
         # The view's nodes are this stack's rows (same memory), so they keep their scratch.
         view.n, view._rows, view._kinds = stop - start, self.nodes[start:stop], dict(self._kinds)
-        view._row_class = None  # the view's nodes are this stack's rows, of this stack's class
+        view._row_class = None  # the view's nodes are this stack's rows
         for name, kind in self._kinds.items():
             value = self.__dict__[name]
             view.__dict__[name] = (value.rows(start, stop) if kind == _STACK
@@ -82,6 +81,9 @@ class Stack:
     def nodes(self) -> list:
         """Every node's :class:`Row`, made once."""
         if self._rows is None:
+            fields = self.__dict__
+            self._row_class = type("Row", (Row,), {name: _field(fields, name, kind)
+                                                   for name, kind in self._kinds.items()})
             self._rows = [self._row_class(self, k) for k in range(self.n)]
         return self._rows
 
