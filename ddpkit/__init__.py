@@ -3,6 +3,7 @@
 from ddpkit import costs, problems
 from ddpkit.action import ActionBatch, ActionData, ActionModel, NumDiff, check_derivatives
 from ddpkit.analytic import CartPoleModel, LQModel
+from ddpkit.batch import FailedSolve, solve_many
 from ddpkit.costs import (Activation, ActivationQuad, ActivationQuadBarrier,
                           ActivationWeightedQuad, ActivationWeightedQuadBarrier, CostSum,
                           Residual, ResidualCoMPosition, ResidualControl,
@@ -27,11 +28,11 @@ __all__ = [
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",
     "ActuationFloatingBase", "ActuationFull", "ActuationModel", "ActuationSelect",
     "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "CostSum", "DDP",
-    "DifferentialActionModel", "FDDP", "FreeFwdDynamics", "History", "ILQR",
+    "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "History", "ILQR",
     "IntegratedActionModel", "IntegratedEuler", "IntegratedRK4", "IntegratedSemiImplicitEuler",
     "LQModel", "LinearActuation", "MPC", "NumDiff", "Residual", "ResidualCoMPosition",
     "ResidualControl", "ResidualFramePlacement", "ResidualFrameRotation",
     "ResidualFrameTranslation", "ResidualFrameVelocity", "ResidualState", "Row",
     "ShootingProblem", "SolverResult", "Stack", "State", "StateMultibody", "StateVector",
-    "Thruster", "check_derivatives", "costs", "problems", "simulate_closed_loop",
+    "Thruster", "check_derivatives", "costs", "problems", "simulate_closed_loop", "solve_many",
 ]
