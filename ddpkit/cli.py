@@ -5,15 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
 
 PROBLEMS = {
-    "cartpole": "cart-pole swing-up from hanging (analytic model, BENCHMARKS.md §3)",
-    "panda": "Panda arm reaching a point with its hand (BENCHMARKS.md §1)",
-    "quadrotor": "hector quadrotor flying to a goal placement (BENCHMARKS.md §2)",
+    "cartpole": "cart-pole swing-up from hanging (analytic model, the reference weights)",
+    "panda": "Panda arm reaching a point with its hand (the reference reaching problem)",
+    "quadrotor": "hector quadrotor flying to a goal placement (Crocoddyl's example)",
 }
 SOLVERS = {
     "ilqr": "iLQR: Gauss-Newton DDP, single shooting",
@@ -37,7 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     solve = sub.add_parser(
         "solve", formatter_class=argparse.RawDescriptionHelpFormatter,
         help="solve a built-in problem and print the iteration table and the outcome",
-        description="Solve a built-in problem from BENCHMARKS.md's initial guess.",
+        description="Solve a built-in problem from its default initial guess (x0 at every "
+                    "node; the builder's controls).",
         epilog=f"problems:\n{_describe(PROBLEMS)}\n\nsolvers:\n{_describe(SOLVERS)}\n\n"
                "The box solvers solve the bounded variant of the problem (cart-pole "
                "|u| <= 10, Panda's effort limits, quadrotor 0.1 <= u <= 5).")
@@ -56,7 +56,7 @@ def _parser() -> argparse.ArgumentParser:
     solve.add_argument("--tol-grad", type=float, default=None, metavar="TOL",
                        help="stop when ||Qu||_inf <= TOL (default: the solver's, 1e-6)")
     solve.add_argument("--init-us", choices=["default", "quasi-static"], default="default",
-                       help="initial controls: BENCHMARKS.md's (default) or the quasi-static "
+                       help="initial controls: the problem's (default) or the quasi-static "
                             "ones at every node (Panda, quadrotor: hover thrust, better for "
                             "single shooting)")
     solve.add_argument("--quiet", action="store_true", help="no iteration table")
@@ -66,7 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--maxiter", type=int, default=300, metavar="N",
                       help="iteration limit (default 300)")
     demo.add_argument("--weights", choices=["upright", "seed"], default="upright",
-                      help="terminal weights: 'upright' reaches the top, 'seed' is §3's")
+                      help="terminal weights: 'upright' reaches the top, 'seed' (the "
+                           "reference problem's) stops short of it")
     sub.add_parser("bench", add_help=False,
                    help="benchmark against Crocoddyl, from a source checkout (see "
                         "'ddpkit bench --help')")
@@ -75,8 +76,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def build_problem(name: str, bounded: bool):
-    """The built-in problem ``name`` as BENCHMARKS.md defines it (bounded variant for the
-    box solvers) and its initial guess (xs, us)."""
+    """The built-in problem ``name`` with its reference weights (bounded variant for the box
+    solvers) and its initial guess (xs, us)."""
     from ddpkit import problems
 
     if name == "cartpole":
@@ -104,8 +105,8 @@ def _solve(args) -> int:
             return _error("solve", f"--init-us quasi-static: {args.problem} has none")
         us0 = np.tile(quasi_static, (problem.N, 1))
     options = {} if args.tol_grad is None else {"tol_grad": args.tol_grad}
-    solver = solver_class(problem, **options)
-    result = solver.solve(xs0, us0, maxiter=args.maxiter, verbose=not args.quiet)
+    result = solver_class(problem, **options).solve(xs0, us0, maxiter=args.maxiter,
+                                                    verbose=not args.quiet)
     _report(args, problem, result)
     if args.json:
         _write_json(args.json, result)
@@ -147,12 +148,10 @@ def _report(args, problem, result) -> None:
 def _write_json(path: str, result) -> None:
     data = {"cost": result.cost, "iterations": result.iterations,
             "converged": result.converged, "status": result.status,
-            "xs": result.xs.tolist(), "us": result.us.tolist(), "K": result.K.tolist(),
-            "k": result.k.tolist(),
+            **{key: getattr(result, key).tolist() for key in ("xs", "us", "K", "k")},
             "history": {name: np.asarray(values).tolist()
                         for name, values in result.history.as_arrays().items()}}
-    with open(path, "w") as f:
-        json.dump(data, f)
+    Path(path).write_text(json.dumps(data))
     print(f"  solution written to {path}")
 
 
@@ -191,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         outcome = cartpole_demo(plot=args.plot, maxiter=args.maxiter, weights=args.weights)
         return 0 if outcome["result"].converged else 1
     print("problems:\n" + _describe(PROBLEMS) + "\n\nsolvers:\n" + _describe(SOLVERS))
-    print("\n" + textwrap.fill("Build them in Python with ddpkit.problems.cartpole_swingup(), "
-                               "panda_reaching() and quadrotor().", 88))
+    print("\nBuild them in Python with ddpkit.problems.cartpole_swingup(), panda_reaching() and"
+          "\nquadrotor().")
     return 0
 
 

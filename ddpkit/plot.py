@@ -12,13 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from ddpkit.problem import ShootingProblem
-from ddpkit._checks import as_dt
+from ddpkit._checks import as_dt, as_matrix
 from ddpkit.control.simulation import ClosedLoopResult
 from ddpkit.solvers.result import History, SolverResult
 from ddpkit.viz import time_step
 
 #: Above this many components, a panel gets no legend.
 _MAX_LEGEND = 8
+_INLINE = "module://matplotlib_inline.backend_inline"
 
 
 def plot_convergence(history: History | SolverResult, path: str | Path | None = None,
@@ -54,14 +55,17 @@ def plot_trajectory(problem: ShootingProblem, result_or_xs_us, path: str | Path 
     (N+1, nx) and (N, nu). A multibody state is split into configuration and velocity."""
     if not isinstance(problem, ShootingProblem):
         raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
-    xs, us = _xs_us(result_or_xs_us)
-    xs = _array(xs, (problem.N + 1, problem.nx), "xs")
-    us = _array(us, (problem.N, problem.nu), "us")
+    if isinstance(result_or_xs_us, SolverResult):
+        result_or_xs_us = result_or_xs_us.xs, result_or_xs_us.us
+    elif not (isinstance(result_or_xs_us, (tuple, list)) and len(result_or_xs_us) == 2):
+        raise ValueError("result_or_xs_us: expected a SolverResult or a pair (xs, us), got "
+                         f"{type(result_or_xs_us).__name__}")
+    xs = as_matrix(result_or_xs_us[0], (problem.N + 1, problem.nx), "xs")
+    us = as_matrix(result_or_xs_us[1], (problem.N, problem.nu), "us")
     dt = time_step(problem)
     t = np.arange(problem.N + 1) * (dt or 1.0)
     nq = getattr(problem.state, "nq", None)
-    groups = ([("q", xs[:, :nq]), ("v", xs[:, nq:])] if nq is not None
-              else [("x", xs)])
+    groups = [("q", xs[:, :nq]), ("v", xs[:, nq:])] if nq is not None else [("x", xs)]
     plt = _pyplot()
     fig, axes = plt.subplots(len(groups) + 1, 1, sharex=True,
                              figsize=(6.4, 2.4 * (len(groups) + 1)))
@@ -108,9 +112,10 @@ def plot_closed_loop(run: ClosedLoopResult, dt: float, path: str | Path | None =
 
 
 def _pyplot():
+    """pyplot, on the Agg backend unless Jupyter's inline one is in use."""
     import matplotlib
 
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
+    if matplotlib.get_backend().lower() not in ("agg", _INLINE):
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -129,24 +134,18 @@ def _finish(fig, axes, path: str | Path | None):
 
 
 def _iteration_panel(ax, it: np.ndarray, values: np.ndarray, label: str, log: bool) -> None:
-    """``values`` per iteration, on a log scale if ``log`` (see :func:`_log_scale`)."""
+    """``values`` per iteration; if ``log``, on a log scale when all are positive, symlog
+    (linear below the smallest positive value) with zeros among them, else linear."""
     ax.plot(it, values, "o-", ms=3)
     ax.set_ylabel(label)
+    positive = values[values > 0]
     if not np.any(values):
         ax.set_yticks([0])
         ax.text(0.5, 0.6, "0 at every iteration", transform=ax.transAxes, ha="center",
                 color="0.4")
-    elif log:
-        _log_scale(ax, values)
-
-
-def _log_scale(ax, values: np.ndarray) -> None:
-    """A log scale for positive ``values``; with zeros among them, symlog, linear below
-    the smallest positive value (all zeros or negatives: linear)."""
-    positive = values[values > 0]
-    if positive.size == values.size:
+    elif log and positive.size == values.size:
         ax.set_yscale("log")
-    elif positive.size and np.all(values >= 0):
+    elif log and positive.size and np.all(values >= 0):
         ax.set_yscale("symlog", linthresh=positive.min())
         ax.set_ylim(bottom=0)
 
@@ -170,25 +169,3 @@ def _lines(ax, t: np.ndarray, values: np.ndarray, name: str) -> None:
     ax.set_ylabel(name)
     if 0 < values.shape[1] <= _MAX_LEGEND:
         ax.legend(fontsize="small", ncol=min(values.shape[1], 4), loc="best")
-
-
-def _xs_us(result_or_xs_us):
-    if isinstance(result_or_xs_us, SolverResult):
-        return result_or_xs_us.xs, result_or_xs_us.us
-    if isinstance(result_or_xs_us, (tuple, list)) and len(result_or_xs_us) == 2:
-        return result_or_xs_us
-    raise ValueError("result_or_xs_us: expected a SolverResult or a pair (xs, us), got "
-                     f"{type(result_or_xs_us).__name__}")
-
-
-def _array(values, shape: tuple[int, int], name: str) -> np.ndarray:
-    """``values`` as a finite float array of ``shape``, or raise ValueError naming it."""
-    try:
-        array = np.asarray(values, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected an array of shape {shape}") from None
-    if array.shape != shape:
-        raise ValueError(f"{name}: expected shape {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name}: contains NaN or inf")
-    return array

@@ -1,19 +1,11 @@
-"""Display in meshcat: a robot's trajectory, animated live in the browser or exported as a
-standalone HTML file that opens offline.
+"""Display in meshcat: a robot's trajectory, animated in a loop live in the browser
+(:func:`show`) or in a standalone HTML file that opens offline (:func:`export_html`).
 
-:func:`show` and :func:`export_html` take a ddpkit problem (the ``robot_model``,
-``visual_model`` and ``dt`` of its ``problem.info``, and the goals of its terminal frame
-costs as markers; the
-analytic cart-pole problem is drawn with ddpkit/models/cartpole.urdf, see
-:func:`cartpole_models`) or a pair ``(robot_model, visual_model)``.
-
-meshcat and Pinocchio's visualizer are imported only when a function here is called. The
-live display's meshcat server runs in a subprocess with every socket bound to 127.0.0.1
-(meshcat 0.3's own ``meshcat.Visualizer()`` binds its web server to every interface);
-:func:`stop_server` stops it, and so does the end of the process. :func:`export_html`
-needs no server: the scene is kept in memory by meshcat's server code, whose static HTML
-inlines the viewer's JavaScript, so the file loads nothing from the network. Both play
-the trajectory in a loop, with the camera placed to see all of it.
+Both take a ddpkit problem (drawn from its ``problem.info``, with the goals of its terminal
+frame costs as markers; the analytic cart-pole is drawn with :func:`cartpole_models`) or a
+pair ``(robot_model, visual_model)``. meshcat is imported only when called. The live
+server runs in a subprocess with every socket bound to 127.0.0.1 (meshcat 0.3 binds its
+web server to every interface) until :func:`stop_server` or the end of the process.
 """
 
 from __future__ import annotations
@@ -43,8 +35,7 @@ if TYPE_CHECKING:
     from pinocchio.visualize import MeshcatVisualizer
 
 
-#: Started in a subprocess: meshcat's server with its web server bound to 127.0.0.1 (its
-#: ZeroMQ socket is already local; the web server's ``listen`` has no address by default).
+#: meshcat's server with its web server bound to 127.0.0.1 (its ZeroMQ socket already is).
 _SERVER = """
 import tornado.web
 _listen = tornado.web.Application.listen
@@ -60,8 +51,7 @@ _server: dict = {}
 
 @dataclass
 class _Scene:
-    """What a display draws: the models, the configurations, the time step, the markers
-    (placement, drawn as a frame rather than a sphere only)."""
+    """What a display draws; a marker is (placement, drawn as a frame too)."""
 
     model: pin.Model
     visual_model: pin.GeometryModel
@@ -77,9 +67,7 @@ def cartpole_models() -> tuple[pin.Model, pin.GeometryModel]:
     if not CARTPOLE_URDF.is_file():
         raise FileNotFoundError(f"{CARTPOLE_URDF} not found: the cart-pole URDF is package "
                                 "data of ddpkit; reinstall ddpkit with its package data")
-    model, visual_model = pin.buildModelsFromUrdf(str(CARTPOLE_URDF),
-                                                  geometry_types=pin.GeometryType.VISUAL)
-    return model, visual_model
+    return pin.buildModelsFromUrdf(str(CARTPOLE_URDF), geometry_types=pin.GeometryType.VISUAL)
 
 
 def time_step(problem: ShootingProblem) -> float | None:
@@ -101,10 +89,9 @@ def show(problem_or_models, xs, dt: float | None = None,
     Returns Pinocchio's ``MeshcatVisualizer`` on the server's scene.
     """
     scene = _scene(problem_or_models, xs, dt, markers)
-    meshcat = _meshcat()
     zmq_url, web_url = _start_server()
     with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL too
-        viewer = meshcat.Visualizer(zmq_url=zmq_url)
+        viewer = _meshcat().Visualizer(zmq_url=zmq_url)
     for node in ("pinocchio", "markers"):  # one trajectory per scene
         viewer[node].delete()
     viz = _draw(viewer, scene)
@@ -120,9 +107,8 @@ def export_html(problem_or_models, xs, path: str | Path, dt: float | None = None
     scene = _scene(problem_or_models, xs, dt, markers)
     viewer = _meshcat().Visualizer(window=_OfflineWindow())
     _draw(viewer, scene)
-    path = Path(path)
-    path.write_text(viewer.static_html(), encoding="utf-8")
-    return path
+    Path(path).write_text(viewer.static_html(), encoding="utf-8")
+    return Path(path)
 
 
 def stop_server() -> None:
@@ -144,8 +130,7 @@ atexit.register(stop_server)
 
 
 def _meshcat():
-    """The meshcat module, imported without the DeprecationWarning of its server module
-    (meshcat 0.3 imports pyzmq's deprecated ``zmq.eventloop.ioloop``)."""
+    """meshcat, imported without its server's DeprecationWarning (of zmq.eventloop.ioloop)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         import meshcat
@@ -156,36 +141,32 @@ def _meshcat():
 
 def _start_server() -> tuple[str, str]:
     """(zmq_url, web_url) of this process's local meshcat server, started on first use."""
-    if _server:
-        return _server["zmq_url"], _server["web_url"]
-    proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, start_new_session=True, text=True)
-    _server["proc"] = proc
-    urls = {}
-    while len(urls) < 2:
-        line = proc.stdout.readline()
-        if not line:
-            stop_server()
-            raise RuntimeError(f"the meshcat server exited with code {proc.returncode}")
-        key, _, value = line.strip().partition("=")
-        if key in ("zmq_url", "web_url"):
-            urls[key] = value
-    _server.update(urls)
-    return urls["zmq_url"], urls["web_url"]
+    if not _server:
+        _server["proc"] = proc = subprocess.Popen(
+            [sys.executable, "-u", "-c", _SERVER], stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL, start_new_session=True, text=True)
+        while not {"zmq_url", "web_url"} <= _server.keys():
+            line = proc.stdout.readline()
+            if not line:
+                stop_server()
+                raise RuntimeError(f"the meshcat server exited with code {proc.returncode}")
+            key, _, value = line.strip().partition("=")
+            if key in ("zmq_url", "web_url"):
+                _server[key] = value
+    return _server["zmq_url"], _server["web_url"]
 
 
 class _OfflineWindow:
-    """A meshcat window without a server: it runs meshcat 0.3's server handler
-    (``ZMQWebSocketBridge.handle_zmq``, which needs ``tree``, ``zmq_socket.send`` and
-    ``forward_to_websockets``) in process, so it keeps the scene and writes its static
-    HTML exactly as the server would."""
+    """A meshcat window that runs the server's handler (``ZMQWebSocketBridge.handle_zmq``)
+    in process: it keeps the scene and writes its static HTML, which inlines the viewer's
+    JavaScript, exactly as the server would."""
 
     def __init__(self) -> None:
         from meshcat.servers.tree import SceneTree
 
         self.tree = SceneTree()
         self._replies: list[bytes] = []
-        self.zmq_socket = SimpleNamespace(send=self._replies.append)  # the handler's replies
+        self.zmq_socket = SimpleNamespace(send=self._replies.append)
 
     def send(self, command) -> None:
         import umsgpack
@@ -196,8 +177,8 @@ class _OfflineWindow:
     def get_scene(self) -> str:
         return self._handle([b"get_scene"]).decode("utf-8")
 
-    def forward_to_websockets(self, frames) -> None:
-        """No browser is connected."""
+    def forward_to_websockets(self, frames) -> None:  # no browser is connected
+        pass
 
     def _handle(self, frames: list[bytes]) -> bytes:
         _meshcat().servers.zmqserver.ZMQWebSocketBridge.handle_zmq(self, frames)
@@ -207,15 +188,21 @@ class _OfflineWindow:
 def _scene(source, xs, dt, markers) -> _Scene:
     """Check the arguments of :func:`show` and :func:`export_html`."""
     if isinstance(source, ShootingProblem):
-        model, visual_model = _problem_models(source)
+        info = problem_info(source)
+        if info.robot_model is not None:
+            model, visual_model = info.robot_model, info.visual_model
+        elif isinstance(source.terminal_model, CartPoleModel):
+            model, visual_model = cartpole_models()
+        else:
+            raise ValueError("problem_or_models: this problem carries no robot_model to "
+                             "draw; pass (robot_model, visual_model)")
         dt = time_step(source) if dt is None else dt
         markers = _problem_markers(source) if markers is None else markers
     elif isinstance(source, tuple) and len(source) == 2:
         model, visual_model = source
     else:
         raise ValueError("problem_or_models: expected a ShootingProblem or "
-                         "(robot_model, visual_model), "
-                         f"got {type(source).__name__}")
+                         f"(robot_model, visual_model), got {type(source).__name__}")
     if not isinstance(model, pin.Model):
         raise ValueError(f"robot_model: expected a pin.Model, got {type(model).__name__}")
     if not isinstance(visual_model, pin.GeometryModel):
@@ -227,26 +214,13 @@ def _scene(source, xs, dt, markers) -> _Scene:
                   [_marker(m, i) for i, m in enumerate(() if markers is None else markers)])
 
 
-def _problem_models(problem: ShootingProblem) -> tuple:
-    info = problem_info(problem)
-    if info.robot_model is not None:
-        return info.robot_model, info.visual_model
-    if isinstance(problem.terminal_model, CartPoleModel):
-        return cartpole_models()
-    raise ValueError("problem_or_models: this problem carries no robot_model to draw; "
-                     "pass (robot_model, visual_model)")
-
-
 def _problem_markers(problem: ShootingProblem) -> list:
-    """The references of the terminal node's frame costs: placements and positions."""
+    """The references of the terminal node's active frame costs: placements and positions."""
     costs = getattr(getattr(problem.terminal_model, "differential", None), "costs", None)
-    markers = []
-    for term in costs.terms.values() if costs is not None else ():
-        if isinstance(term.residual, ResidualFramePlacement) and term.active:
-            markers.append(pin.SE3(term.residual.M_ref))
-        elif isinstance(term.residual, ResidualFrameTranslation) and term.active:
-            markers.append(np.array(term.residual.p_ref))
-    return markers
+    terms = [] if costs is None else [term.residual for term in costs.terms.values()
+                                      if term.active]
+    return [pin.SE3(r.M_ref) if isinstance(r, ResidualFramePlacement) else np.array(r.p_ref)
+            for r in terms if isinstance(r, (ResidualFramePlacement, ResidualFrameTranslation))]
 
 
 def _configurations(model: pin.Model, xs) -> np.ndarray:
@@ -278,13 +252,20 @@ def _marker(marker, i: int) -> tuple[pin.SE3, bool]:
 def _draw(viewer, scene: _Scene) -> MeshcatVisualizer:
     """Load the robot and the markers into the meshcat ``viewer``, aim the camera and set
     the animation; returns Pinocchio's visualizer at the first configuration."""
+    import meshcat.geometry as mg
     from meshcat.animation import Animation
     from pinocchio.visualize import MeshcatVisualizer
 
     viz = MeshcatVisualizer(scene.model, None, scene.visual_model)
     viz.initViewer(viewer=viewer)
     viz.loadViewerModel()
-    _draw_markers(viewer, scene.markers)
+    for i, (placement, is_frame) in enumerate(scene.markers):
+        node = viewer[f"markers/{i}"]
+        node.set_transform(placement.homogeneous)
+        node["sphere"].set_object(mg.Sphere(0.03),
+                                  mg.MeshLambertMaterial(color=0xFF0000, opacity=0.8))
+        if is_frame:
+            node["frame"].set_object(mg.triad(0.3))
     _aim_camera(viewer, scene)
     animation = Animation(default_framerate=1.0 / scene.dt)
     try:
@@ -295,28 +276,14 @@ def _draw(viewer, scene: _Scene) -> MeshcatVisualizer:
     finally:
         viz.viewer = viewer
     viz.display(scene.qs[0])
-    # The animation loops: played once, three.js may leave the robot at its pose before
-    # the animation when the browser's first frame comes after its end (a heavy scene).
+    # Looped: played once, a heavy scene may show the pose before the animation instead.
     viewer.set_animation(animation, repetitions=float("inf"))
     return viz
 
 
-def _draw_markers(viewer, markers: list[tuple[pin.SE3, bool]]) -> None:
-    import meshcat.geometry as mg
-
-    for i, (placement, is_frame) in enumerate(markers):
-        node = viewer[f"markers/{i}"]
-        node.set_transform(placement.homogeneous)
-        node["sphere"].set_object(mg.Sphere(0.03),
-                                  mg.MeshLambertMaterial(color=0xFF0000, opacity=0.8))
-        if is_frame:
-            node["frame"].set_object(mg.triad(0.3))
-
-
 def _aim_camera(viewer, scene: _Scene) -> None:
-    """Place the camera so that it sees the robot's frames and bodies' centres of mass over
-    the trajectory and the markers, across their narrower horizontal side, from a little
-    above (meshcat 0.3's camera always looks at the world's origin)."""
+    """Place the camera, which looks at the origin, to see the robot's frames and centres of
+    mass over the trajectory and the markers, across their narrower side, from above."""
     model, data = scene.model, scene.model.createData()
     points = [placement.translation for placement, _ in scene.markers]
     for q in scene.qs:

@@ -71,7 +71,7 @@ def test_help_explains_each_command(capsys):
     out = capsys.readouterr().out
     for option in ("--solver", "--maxiter", "--viz", "--html", "--plot", "--json"):
         assert option in out
-    assert "feasibility-driven" in out and "BENCHMARKS.md §1" in out
+    assert "feasibility-driven" in out and "the reference reaching problem" in out
 
 
 def test_bench_runs_and_reports_the_targets(capsys):

@@ -10,14 +10,14 @@ from typing import Mapping
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import as_choice, as_count, as_dt, as_frame, as_vector
+from ddpkit._checks import as_choice, as_count, as_dt, as_frame, as_number
 from ddpkit.multibody.actuation import ActuationModel, LinearActuation
 from ddpkit.costs import CostSum
 from ddpkit.multibody.integrators import (IntegratedActionModel, IntegratedEuler, IntegratedRK4,
-                               IntegratedSemiImplicitEuler)
+                                          IntegratedSemiImplicitEuler)
 from ddpkit.multibody import FreeFwdDynamics
 from ddpkit.problem import ShootingProblem
-from ddpkit.problems.info import ProblemInfo, RobotSource, describe, problem_info
+from ddpkit.problems.info import ProblemInfo, RobotSource, problem_info
 from ddpkit.state import StateMultibody
 
 #: The integrators a builder accepts, by name.
@@ -30,37 +30,33 @@ INTEGRATORS: dict[str, type[IntegratedActionModel]] = {
 
 @dataclass(frozen=True)
 class Robot:
-    """A robot's kinematic model, visual model and reference configuration."""
+    """A robot's kinematic model, visual model, reference configuration and source."""
 
     model: pin.Model
     visual_model: pin.GeometryModel
     q_ref: np.ndarray
+    source: RobotSource
 
 
 @functools.lru_cache(maxsize=None)
-def _load(name: str, locked_joints: tuple[str, ...], reference: str | None) -> Robot:
+def _load(source: RobotSource) -> Robot:
     try:
         import example_robot_data as erd
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(f"the {name} problem needs example-robot-data: "
+        raise ImportError(f"the {source.name} problem needs example-robot-data: "
                           f"`pip install example-robot-data` ({exc})") from exc
-    robot = erd.load(name)
+    robot = erd.load(source.name)
     model, visual = robot.model, robot.visual_model
-    q_ref = (pin.neutral(model) if reference is None
-             else np.array(model.referenceConfigurations[reference]))
-    if locked_joints:
+    q_ref = (pin.neutral(model) if source.reference is None
+             else np.array(model.referenceConfigurations[source.reference]))
+    if source.locked_joints:
         full = model
-        ids = [full.getJointId(joint) for joint in locked_joints]
+        ids = [full.getJointId(joint) for joint in source.locked_joints]
         model, visual = pin.buildReducedModel(full, visual, ids, q_ref)
-        q_ref = np.concatenate([_joint_q(full, q_ref, name) for name in model.names[1:]])
+        kept = [full.joints[full.getJointId(name)] for name in model.names[1:]]
+        q_ref = np.concatenate([q_ref[j.idx_q:j.idx_q + j.nq] for j in kept])
     q_ref.setflags(write=False)
-    return Robot(model, visual, q_ref)
-
-
-def _joint_q(model: pin.Model, q: np.ndarray, joint: str) -> np.ndarray:
-    """The coordinates of ``joint`` in the configuration ``q`` of ``model``."""
-    j = model.joints[model.getJointId(joint)]
-    return q[j.idx_q:j.idx_q + j.nq]
+    return Robot(model, visual, q_ref, source)
 
 
 def load_robot(name: str, locked_joints: tuple[str, ...] = (),
@@ -68,8 +64,9 @@ def load_robot(name: str, locked_joints: tuple[str, ...] = (),
     """The example-robot-data robot ``name`` with ``locked_joints`` locked at its reference
     configuration ``reference`` (None: the neutral one), as fresh copies of a model that is
     loaded and reduced once per process."""
-    robot = _load(name, tuple(locked_joints), reference)
-    return Robot(robot.model.copy(), robot.visual_model.copy(), robot.q_ref.copy())
+    robot = _load(RobotSource(name, tuple(locked_joints), reference))
+    return Robot(robot.model.copy(), robot.visual_model.copy(), robot.q_ref.copy(),
+                 robot.source)
 
 
 def check_frame(model: pin.Model, frame) -> int:
@@ -85,9 +82,8 @@ def merge_weights(defaults: Mapping[str, float], weights: Mapping[str, float] | 
                   ) -> dict[str, float]:
     """``defaults`` overridden by ``weights``; unknown keys or values that are not finite
     numbers >= 0 raise ValueError."""
-    merged = dict(defaults)
     if weights is None:
-        return merged
+        return dict(defaults)
     if not isinstance(weights, Mapping):
         raise ValueError(f"weights: expected a dict overriding some of {sorted(defaults)}, "
                          f"got {type(weights).__name__}")
@@ -95,23 +91,19 @@ def merge_weights(defaults: Mapping[str, float], weights: Mapping[str, float] | 
     if unknown:
         raise ValueError(f"weights: unknown key(s) {unknown}, expected some of "
                          f"{sorted(defaults)}")
+    merged = dict(defaults)
     for key, value in weights.items():
-        try:
-            w = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"weights[{key!r}]: expected a number, got {value!r}") from None
-        if not (np.isfinite(w) and w >= 0):
-            raise ValueError(f"weights[{key!r}]: expected a finite number >= 0, got {value!r}")
-        merged[key] = w
+        merged[key] = as_number(value, f"weights[{key!r}]", strict=False,
+                                what="a finite number >= 0")
     return merged
 
 
 def quasi_static_controls(actuation: LinearActuation, q: np.ndarray) -> np.ndarray:
-    """The controls that hold the robot still at ``q`` against gravity: the least-squares
-    solution of ``S u = g(q)`` (exact when the actuation can balance gravity)."""
+    """The controls that hold the robot still at ``q``: the least-squares solution of
+    ``S u = g(q)`` (exact when the actuation can balance gravity)."""
     model = actuation.state.pin_model
     g = pin.computeGeneralizedGravity(model, model.createData(), q)
-    return np.linalg.lstsq(actuation.S, g, rcond=None)[0]  # full actuation: g(q) exactly
+    return np.linalg.lstsq(actuation.S, g, rcond=None)[0]
 
 
 def multibody_problem(state: StateMultibody, actuation: ActuationModel, running: CostSum,
@@ -128,13 +120,15 @@ def multibody_problem(state: StateMultibody, actuation: ActuationModel, running:
     return ShootingProblem(x0, [running_model] * N, terminal_model)
 
 
-def annotate(problem: ShootingProblem, name: str, robot: Robot, source: RobotSource,
-             frame_id: int, target: np.ndarray, weights: dict[str, float],
+def annotate(problem: ShootingProblem, name: str, robot: Robot, frame_id: int,
+             target: np.ndarray, weights: dict[str, float], u_guess: np.ndarray,
              **more) -> ShootingProblem:
-    """Attach to ``problem``, as ``problem.info``, what users and displays need (see the
-    builders' docstrings): the robot (its visual model by ``source``, loaded when drawn),
-    the task's frame and target, the weights used, ``dt`` and ``more`` fields."""
-    problem.info = ProblemInfo(name=name, robot_model=robot.model, robot=source,
+    """Give ``problem`` its initial guess (x0 and ``u_guess`` at every node) and its
+    ``info``: the robot (visual model loaded when drawn), frame, target, weights, dt and
+    ``more`` fields."""
+    problem.default_xs = "x0"
+    problem.default_us = np.tile(u_guess, (problem.N, 1))
+    problem.info = ProblemInfo(name=name, robot_model=robot.model, robot=robot.source,
                                frame=robot.model.frames[frame_id].name, frame_id=frame_id,
                                target=target, weights=weights,
                                dt=problem.running_models[0].dt, **more)
@@ -146,7 +140,8 @@ def _task(problem: ShootingProblem, needs: tuple[str, ...]) -> ProblemInfo:
     info = problem_info(problem)
     missing = [key for key in needs if getattr(info, key) is None]
     if missing:
-        raise ValueError(f"problem: {describe(problem)}, it carries no frame/target "
+        name = f"{info.name}()" if info.name else "built by hand"
+        raise ValueError(f"problem: {name}, it carries no frame/target "
                          f"(problem.info has no {', '.join(missing)}); build it with "
                          "panda_reaching() or quadrotor(), or attach a ProblemInfo with "
                          "robot_model, frame_id and target as problem.info")

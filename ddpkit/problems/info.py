@@ -1,11 +1,6 @@
 """What a built-in problem carries besides its nodes: :class:`ProblemInfo`, attached by the
-builders as ``problem.info`` and read through :func:`problem_info`.
-
-A ShootingProblem is only its nodes; the display (:mod:`ddpkit.viz`), the command line and
-users also want the robot, the task's frame and target, the weights used. The builders say
-so in one declared object rather than in attributes set on the problem, and a hand-built
-problem, which has no ``info``, reads as an empty :class:`ProblemInfo`.
-"""
+builders as ``problem.info`` (the robot, the task's frame and target, the weights used) and
+read through :func:`problem_info`; a hand-built problem reads as an empty one."""
 
 from __future__ import annotations
 
@@ -22,9 +17,8 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class RobotSource:
     """Where a robot's display geometry comes from: example-robot-data's robot ``name``
-    with ``locked_joints`` locked at its configuration ``reference`` (None: neutral), as
-    :func:`ddpkit.problems._common.load_robot` loads it. Small to pickle, unlike the
-    meshes it stands for."""
+    with ``locked_joints`` locked at its configuration ``reference`` (None: neutral).
+    Small to pickle, unlike the meshes it stands for."""
 
     name: str
     locked_joints: tuple[str, ...] = ()
@@ -38,25 +32,20 @@ class RobotSource:
 
 
 class _LoadedOnFirstRead:
-    """The descriptor of :attr:`ProblemInfo.visual_model`: a value set explicitly, or else
-    the visual model of ``robot``, loaded on first read and kept (but not pickled)."""
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.slot = "_" + name
+    """ProblemInfo.visual_model: the value set, else ``robot``'s, loaded on first read."""
 
     def __get__(self, info, owner=None):
         if info is None:  # the dataclass field's default
             return None
-        visual = info.__dict__.get(self.slot)
-        if visual is None and info.robot is not None:
-            visual = info.__dict__[self.slot] = info.robot.visual_model()
-        return visual
+        if info.__dict__.get("_visual_model") is None and info.robot is not None:
+            info.__dict__["_visual_model"] = info.robot.visual_model()
+        return info.__dict__.get("_visual_model")
 
     def __set__(self, info, value) -> None:
         if value is not None and not isinstance(value, pin.GeometryModel):
             raise ValueError("visual_model: expected a pin.GeometryModel or None, got "
                              f"{type(value).__name__}")
-        info.__dict__[self.slot] = value
+        info.__dict__["_visual_model"] = value
 
 
 @dataclass(repr=False, eq=False)
@@ -108,9 +97,3 @@ def problem_info(problem: ShootingProblem) -> ProblemInfo:
     if not isinstance(info, ProblemInfo):
         raise ValueError(f"problem.info: expected a ProblemInfo, got {type(info).__name__}")
     return info
-
-
-def describe(problem: ShootingProblem) -> str:
-    """How error messages name ``problem``: its builder, or "built by hand"."""
-    name = problem_info(problem).name
-    return f"{name}()" if name else "built by hand"

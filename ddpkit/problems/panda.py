@@ -1,4 +1,4 @@
-"""The Panda reaching problem of BENCHMARKS.md §1."""
+"""The reference Panda reaching problem."""
 
 from __future__ import annotations
 
@@ -13,10 +13,9 @@ from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
 from ddpkit.problem import ShootingProblem
 from ddpkit.problems._common import (annotate, check_frame, load_robot,
                                      merge_weights, multibody_problem, quasi_static_controls)
-from ddpkit.problems.info import RobotSource
 from ddpkit.state import StateMultibody
 
-#: The cost weights of BENCHMARKS.md §1.
+#: The cost weights of the reference problem.
 PANDA_WEIGHTS = {"hand": 1.0, "state": 1.0, "control": 0.01, "terminal_hand": 1e4,
                  "terminal_velocity": 1e2}
 #: The finger joints, locked at the "default" reference configuration.
@@ -28,7 +27,7 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
                    integrator: str = "semi-implicit",
                    frame: str = "panda_hand") -> ShootingProblem:
     """Bring the Panda's hand from rest at its "default" configuration to ``target``, and
-    stop there, in N steps of dt (BENCHMARKS.md §1 with the defaults).
+    stop there, in N steps of dt (the reference reaching problem with the defaults).
 
     The arm (example-robot-data's ``panda``, fingers locked at "default": nq = nv = 7) is
     fully actuated, under free forward dynamics. From x0 = [q0, 0], each running node costs
@@ -51,23 +50,20 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
     integrator: "semi-implicit" (Crocoddyl's Euler), "euler" or "rk4".
     frame: the frame that reaches (a name or an id of the reduced model).
 
-    The returned problem also carries ``problem.info``, a :class:`ProblemInfo` with:
-    ``robot_model`` (the reduced ``pin.Model``, a copy of its own), ``visual_model`` (the
-    reduced ``pin.GeometryModel`` for display, loaded when first read), ``frame`` (name)
-    and ``frame_id``, ``target`` (3,), ``q0``, ``quasi_static`` (g(q0), the controls that
-    hold the arm still at q0, also the control cost's reference), ``dt`` and ``weights``
-    (the ones used). ``default_xs`` is "x0" (x0 at every node) and ``default_us``
-    is ``quasi_static`` at every node: the initial guess of BENCHMARKS.md.
+    ``problem.info`` (a :class:`ProblemInfo`) carries ``robot_model`` (the reduced model, a
+    copy of its own), ``visual_model`` (loaded when first read), ``frame``, ``frame_id``,
+    ``target``, ``q0``, ``quasi_static`` (g(q0): the controls that hold the arm still at q0,
+    also the control cost's reference), ``dt`` and the ``weights`` used. The initial guess
+    is x0 and ``quasi_static`` at every node.
     """
     weights = merge_weights(PANDA_WEIGHTS, weights)
     target = as_vector(target, 3, "target")
     robot = load_robot("panda", PANDA_LOCKED_JOINTS, "default")
-    model = robot.model
+    model, q0 = robot.model, robot.q_ref
     frame_id = check_frame(model, frame)
     state = StateMultibody(model)
     actuation = ActuationFull(state)
     nv, nu = model.nv, actuation.nu
-    q0 = robot.q_ref
     x0 = np.concatenate([q0, np.zeros(nv)])
     u_ref = quasi_static_controls(actuation, q0)  # g(q0)
 
@@ -84,8 +80,5 @@ def panda_reaching(target: Sequence[float] = (0.4, 0.2, 0.4), N: int = 100, dt: 
     bounds = (-model.effortLimit, model.effortLimit) if bounded else (None, None)
     problem = multibody_problem(state, actuation, running, terminal, x0, N, dt, integrator,
                                 *bounds)
-    problem.default_us = np.tile(u_ref, (problem.N, 1))
-    problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node
-    return annotate(problem, "panda_reaching", robot,
-                    RobotSource("panda", PANDA_LOCKED_JOINTS, "default"), frame_id, target,
-                    weights, quasi_static=u_ref, q0=q0)
+    return annotate(problem, "panda_reaching", robot, frame_id, target, weights, u_ref,
+                    quasi_static=u_ref, q0=q0)

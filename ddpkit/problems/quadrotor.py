@@ -1,4 +1,4 @@
-"""The quadrotor problem of BENCHMARKS.md §2 (Crocoddyl's quadrotor example)."""
+"""The reference quadrotor problem (Crocoddyl's quadrotor example)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,9 @@ from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
 from ddpkit.problem import ShootingProblem
 from ddpkit.problems._common import (annotate, check_frame, load_robot,
                                      merge_weights, multibody_problem, quasi_static_controls)
-from ddpkit.problems.info import RobotSource
 from ddpkit.state import StateMultibody
 
-#: The cost weights of BENCHMARKS.md §2.
+#: The cost weights of the reference problem.
 QUADROTOR_WEIGHTS = {"state": 1e-6, "control": 1e-6, "goal": 1e-2, "terminal_goal": 3.0}
 #: The state regularisation's activation weights: base position, base orientation, velocity.
 QUADROTOR_STATE_ACTIVATION = (0.1,) * 3 + (1000.0,) * 3 + (1000.0,) * 6
@@ -42,7 +41,7 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
               weights: Mapping[str, float] | None = None, bounded: bool = False,
               integrator: str = "semi-implicit") -> ShootingProblem:
     """Fly the hector quadrotor from rest at the origin to hover at ``target`` with the
-    identity orientation, in N steps of dt (BENCHMARKS.md §2 with the defaults).
+    identity orientation, in N steps of dt (the reference quadrotor problem with the defaults).
 
     The free-flyer base (nq = 7, nv = 6) is driven by four thrusters
     (:func:`quadrotor_thrusters`), u = their thrusts (nu = 4). From x0 = state.zero(),
@@ -63,16 +62,12 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
     bounded: add the box 0.1 <= u <= 5 on every thrust for the box solvers.
     integrator: "semi-implicit" (Crocoddyl's Euler), "euler" or "rk4".
 
-    The returned problem also carries ``problem.info``, a :class:`ProblemInfo` with
-    ``robot_model``, ``visual_model`` (loaded when first read), ``frame`` ("base_link"),
-    ``frame_id``, ``target`` (3,), ``dt``, ``weights`` (the ones used) and
-    ``quasi_static``, the hover thrusts (m g / 4 each). Its ``default_us`` (zero thrust)
-    and ``default_xs`` ("x0": x0 at every node) are BENCHMARKS.md's guess, which multiple-shooting
-    solvers (FDDP) start from by default. Single shooting (ILQR, DDP)
-    starts from the rollout of its controls, and the rollout of zero thrust falls 5 m:
-    from there ILQR ends in another local minimum (cost 0.00725 instead of 0.00521), which
-    reaches the goal pose by a huge pitch torque on the last node (the final velocity is
-    free). Start single shooting from ``quasi_static`` at every node instead.
+    ``problem.info`` (a :class:`ProblemInfo`) carries ``robot_model``, ``visual_model``
+    (loaded when first read), ``frame`` ("base_link"), ``frame_id``, ``target``, ``dt``, the
+    ``weights`` used and ``quasi_static``, the hover thrusts (m g / 4 each). The initial
+    guess, x0 and zero thrust at every node, suits multiple shooting (FDDP); single shooting
+    (ILQR, DDP) rolls zero thrust out into a 5 m fall and ends in another local minimum
+    (cost 0.00725 instead of 0.00521): start it from ``quasi_static`` at every node instead.
     """
     weights = merge_weights(QUADROTOR_WEIGHTS, weights)
     target = as_vector(target, 3, "target")
@@ -82,22 +77,20 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
     state = StateMultibody(model)
     actuation = ActuationThrusters(state, quadrotor_thrusters())
     nu = actuation.nu
+    x0 = state.zero()
 
     goal = ResidualFramePlacement(state, frame_id, pin.SE3(np.eye(3), target), nu)
     running = CostSum(state, nu)
-    running.add("state", ResidualState(state, state.zero(), nu), weights["state"],
+    running.add("state", ResidualState(state, x0, nu), weights["state"],
                 ActivationWeightedQuad(QUADROTOR_STATE_ACTIVATION))
     running.add("control", ResidualControl(state, nu), weights["control"])
     running.add("goal", goal, weights["goal"])
     terminal = CostSum(state, nu)
     terminal.add("goal", goal, weights["terminal_goal"])
 
-    bounds = ((np.full(nu, QUADROTOR_THRUST_BOUNDS[0]), np.full(nu, QUADROTOR_THRUST_BOUNDS[1]))
-              if bounded else (None, None))
-    problem = multibody_problem(state, actuation, running, terminal, state.zero(), N, dt,
-                                integrator, *bounds)
-    problem.default_us = np.zeros((problem.N, nu))
-    problem.default_xs = "x0"  # BENCHMARKS.md's guess: x0 at every node
-    hover = quasi_static_controls(actuation, state.zero()[:model.nq])
-    return annotate(problem, "quadrotor", robot, RobotSource("hector"), frame_id, target,
-                    weights, quasi_static=hover)
+    bounds = ([np.full(nu, bound) for bound in QUADROTOR_THRUST_BOUNDS] if bounded
+              else (None, None))
+    problem = multibody_problem(state, actuation, running, terminal, x0, N, dt, integrator,
+                                *bounds)
+    return annotate(problem, "quadrotor", robot, frame_id, target, weights, np.zeros(nu),
+                    quasi_static=quasi_static_controls(actuation, x0[:model.nq]))
