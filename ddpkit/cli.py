@@ -1,4 +1,5 @@
-"""The ``ddpkit`` command: solve a built-in problem, run the demo or the benchmark."""
+"""The ``ddpkit`` command: solve a built-in problem, run a sweep, the demo or the
+benchmark."""
 
 from __future__ import annotations
 
@@ -71,6 +72,19 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("bench", add_help=False,
                    help="benchmark against Crocoddyl, from a source checkout (see "
                         "'ddpkit bench --help')")
+    sweep = sub.add_parser(
+        "sweep", help="solve a sweep of problems (a TOML spec) into one HDF5 dataset",
+        description="Solve every task of a sweep (a builder, a solver and its options, a "
+                    "grid and seeded random draws of the builder's keywords) on every "
+                    "core, writing one HDF5 dataset. Run again after an interruption, it "
+                    "solves only the tasks not done. See docs/batch.md for the spec.")
+    sweep.add_argument("spec", help="the sweep's TOML file")
+    sweep.add_argument("--out", required=True, metavar="FILE", help="the HDF5 dataset")
+    sweep.add_argument("--executor", choices=["processes", "serial"], default="processes",
+                       help="local processes (default) or this process")
+    sweep.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="local processes (default: every core)")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub.add_parser("list", help="list the built-in problems and solvers")
     return parser
 
@@ -169,6 +183,24 @@ def _bench(argv: list[str]) -> int:
     return bench.main(argv)
 
 
+def _sweep(args) -> int:
+    """``ddpkit sweep``: every argument checked before any solve, one line per error."""
+    from ddpkit import sweep
+
+    if args.workers is not None and args.workers < 1:
+        return _error("sweep", "--workers must be a positive integer")
+    try:
+        spec = sweep.load_spec(args.spec)
+        out = sweep.run(spec, args.out, args.executor, args.workers,
+                        progress=False if args.no_progress else None)
+    except ValueError as exc:
+        return _error("sweep", str(exc))
+    done = sweep.load(out)
+    print(f"{out}: {int(done['done'].sum())} of {len(done['done'])} tasks done, "
+          f"{int(done['converged'].sum())} converged")
+    return 0
+
+
 def _error(command: str, message: str) -> int:
     print(f"ddpkit {command}: error: {message}", file=sys.stderr)
     return 2
@@ -182,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "solve":
         return _solve(args)
+    if args.command == "sweep":
+        return _sweep(args)
     if args.command == "demo":
         from ddpkit.demo import cartpole_demo
 

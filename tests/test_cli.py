@@ -124,3 +124,21 @@ def test_user_residual_script_compares_the_two_residuals(capsys):
     assert script.main(["--repeat", "1"]) == 0
     out = capsys.readouterr().out
     assert "ratio user / built-in" in out and "same optimum: yes" in out
+
+
+def test_sweep_command_writes_a_dataset_and_refuses_bad_input(tmp_path, capsys):
+    from ddpkit import sweep
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('builder = "cartpole_swingup"\n[options]\nmaxiter = 300\n'
+                    '[random]\nseed = 2\ncount = 3\nx0 = { tangent = 0.1 }\n')
+    out = tmp_path / "s.h5"
+    assert main(["sweep", str(spec), "--out", str(out), "--executor", "serial",
+                 "--no-progress"]) == 0
+    assert "3 of 3 tasks done, 3 converged" in capsys.readouterr().out
+    assert sweep.load(out)["xs"].shape == (3, 101, 4)
+    assert main(["sweep", str(tmp_path / "none.toml"), "--out", str(out)]) == 2
+    assert "spec: no such file" in capsys.readouterr().err
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "no" / "x.h5")]) == 2
+    assert "out: the directory" in capsys.readouterr().err
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "0"]) == 2
