@@ -1,15 +1,8 @@
-"""Model predictive control around any solver of the DDP family (seed §3.9.10).
+"""Model predictive control around any solver of the DDP family.
 
-Two ways to run it:
-
-- :meth:`MPC.step` solves the receding-horizon problem from the measured state within a
-  budget of iterations and wall time, warm-started from the previous solution shifted by
-  one node, and returns the control to apply.
-- Real-time iteration: :meth:`MPC.prepare` (shift, derivatives, backward pass, all before
-  the measurement arrives) then :meth:`MPC.feedback` (``u = u_bar_0 + k_0 + K_0 (x ⊖
-  x_bar_0)``, a few microseconds) once the measurement is there.
-
-The problem and the solver are reused at every step: nothing is reallocated per step.
+Either :meth:`MPC.step` (a budgeted solve per control step, warm-started from the shifted
+previous solution), or the real-time iteration: :meth:`MPC.prepare` before the measurement
+arrives, then :meth:`MPC.feedback` once it is there. Nothing is reallocated per step.
 """
 
 from __future__ import annotations
@@ -49,11 +42,10 @@ class MPC:
     time_budget: wall-time budget per control step in seconds (None: no limit).
     tail: the control of the new last node after a shift: "repeat" the last control,
         "zero", or a callable ``policy(x) -> u`` evaluated at the last predicted state.
-    states: "shift" the predicted states along with the controls (multiple-shooting
-        solvers start from them, with the measured state first), or "rollout" the shifted
-        policy ``u_k + K_k (x ⊖ x_k)`` in closed loop from the measured state (always the
-        case for single-shooting solvers: an open-loop rollout of an unstable system from a
-        disturbed state would diverge).
+    states: "shift" the predicted states with the controls (the start of multiple-shooting
+        solvers, the measured state first), or "rollout" the shifted policy
+        ``u_k + K_k (x ⊖ x_k)`` in closed loop from the measured state (always done for
+        single-shooting solvers: an open-loop rollout of an unstable system would diverge).
     shift: False keeps the horizon in place (a static problem: each step iterates on the
         same problem, as a check of the real-time iteration's contraction).
     warm_start: False solves every step from the problem's default guess (cold start).
@@ -97,7 +89,7 @@ class MPC:
         self._xs_next = np.zeros_like(self.xs)
         self._us_next = np.zeros_like(self.us)
         self._no_k = np.zeros((problem.N, problem.nu))
-        self._initialised = False
+        self._initialised = False  # a plan is stored
         self._measured = None  # the last measurement given to feedback()
         self._prepared = False  # a policy from prepare() matches the stored plan
         self._mu = self.solver.mu0  # the real-time iteration's regularisation
@@ -109,11 +101,10 @@ class MPC:
     # -- receding horizon ---------------------------------------------------------------
 
     def reset(self, xs=None, us=None) -> None:
-        """Forget the previous solution (the next step starts from the given guess, or
-        from the problem's default one)."""
-        self._initialised = False
+        """Forget the previous solution: the next step starts from the guess ``us`` (with
+        ``xs``, default their rollout), or from the problem's default one."""
+        self._initialised = self._prepared = False
         self._measured = None
-        self._prepared = False
         if us is not None:
             self.us[:] = self.problem.check_us(us, "us")
             self.xs[:] = (self.problem.check_xs(xs, "xs") if xs is not None
@@ -137,7 +128,8 @@ class MPC:
         xs[-1] = data.xnext
 
     def step(self, x) -> np.ndarray:
-        """Solve from the measured state ``x`` within the budget; return the control."""
+        """Solve from the measured state ``x`` within the budget; return the control
+        u = ū_0 + K_0 (x ⊖ x̄_0) (clamped like the forward pass for box solvers)."""
         problem, solver = self.problem, self.solver
         self._prepared = False  # the plan moves on: a prepared policy no longer fits it
         problem.x0 = x
@@ -157,9 +149,9 @@ class MPC:
         self._initialised = True
         self.last_stats = StepStats(result.iterations, result.solve_time, result.converged,
                                     result.cost)
-        # u = ū_0 + K_0 (x ⊖ x̄_0), clamped like the forward pass for the box solvers
+        bounds = (problem.u_lb[0], problem.u_ub[0]) if solver.box else None
         u = apply_policy(problem.state, problem.x0, result.xs[0], result.us[0], None,
-                         result.K[0], bounds=self._box(0))
+                         result.K[0], bounds=bounds)
         self._shift()
         return u
 
@@ -172,12 +164,6 @@ class MPC:
             return self._xs_next, self._us_next
         return None, self.us
 
-    def _box(self, node: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """The control bounds of ``node`` for a box solver (None otherwise)."""
-        if not self.solver.box:
-            return None
-        return self.problem.u_lb[node], self.problem.u_ub[node]
-
     # -- real-time iteration ------------------------------------------------------------
 
     def prepare(self, x_predicted=None) -> None:
@@ -187,9 +173,9 @@ class MPC:
         ``x_predicted`` (default: ``problem.x0``) to start from a converged solution."""
         problem, solver = self.problem, self.solver
         start = time.perf_counter()
-        if x_predicted is not None and not self._initialised:
-            problem.x0 = x_predicted
         if not self._initialised:
+            if x_predicted is not None:
+                problem.x0 = x_predicted
             result = solver.solve(maxiter=self.initial_maxiter)
             self.xs[:], self.us[:] = result.xs, result.us
             self._initialised = True
@@ -206,15 +192,10 @@ class MPC:
                                     float(problem.costs.sum()))
 
     def _policy_step(self) -> None:
-        """Move the stored trajectory to the rollout of the last policy from the measured
-        x0: the full step (alpha = 1) of the real-time iteration. When the full step
-        diverges or raises the cost more than tenfold (a linearisation far from valid), the
-        solver's line search chooses the step instead; if that fails too, the previous
-        trajectory is kept.
-
-        The full step rolls out from the measured x0 itself (all gaps closed); the line
-        search starts from the linearised point of :meth:`prepare`, with its gaps taken
-        again for the moved x0."""
+        """Move the plan to the full step (alpha = 1) of the last policy from the measured x0;
+        if it diverges or raises the cost more than tenfold, to the solver's line search
+        from the linearised point (gaps refreshed for the moved x0); if that fails too,
+        keep the plan."""
         solver, problem = self.solver, self.problem
         before = problem.calc(self.xs, self.us)
         full = forward_pass(problem, self.xs, self.us, solver.k, solver.K, 1.0,
@@ -232,12 +213,11 @@ class MPC:
         self.xs[:], self.us[:] = step_xs, step_us
 
     def feedback(self, x) -> np.ndarray:
-        """The feedback phase: ``u = u_bar_0 + k_0 + K_0 (x ⊖ x_bar_0)`` from the last
-        :meth:`prepare`, clamped to the bounds for box solvers.
+        """The feedback phase at the measured state ``x``: returns ``u = u_bar_0 + k_0 + K_0
+        (x ⊖ x_bar_0)`` from the last :meth:`prepare`, clamped to the bounds for box solvers.
 
         Raises RuntimeError without a preparation since the last :meth:`reset` or
-        :meth:`step`: the policy would then be another plan's (or all zeros), and the
-        control it gives silently wrong."""
+        :meth:`step` (the policy would be another plan's)."""
         if not self._prepared:
             raise RuntimeError("feedback: call prepare() first (after creating the MPC, "
                                "reset() or step(), there is no prepared policy)")

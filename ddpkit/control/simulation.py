@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ddpkit.action import ActionModel
-from ddpkit.control.mpc import MPC, StepStats
+from ddpkit.control.mpc import MPC
 from ddpkit.problem import ShootingProblem
 from ddpkit.policy import apply_policy
 from ddpkit.solvers.result import SolverResult
@@ -31,20 +31,23 @@ class ClosedLoopResult:
 
     @property
     def solve_times(self) -> np.ndarray:
+        """Wall time (s) of each control step."""
         return np.array([s.time for s in self.stats])
 
     @property
     def iterations(self) -> np.ndarray:
+        """Solver iterations of each control step."""
         return np.array([s.iterations for s in self.stats])
 
 
 class _Progress:
-    """A one-line text progress bar on stderr (no dependency)."""
+    """A one-line text progress bar on stderr."""
 
     def __init__(self, total: int, enabled: bool) -> None:
         self.total, self.enabled, self.shown = total, enabled, -1
 
     def update(self, done: int) -> None:
+        """Show ``done`` of ``total`` steps (redrawn when the percentage changes)."""
         percent = 100 * done // self.total
         if self.enabled and percent != self.shown:
             self.shown = percent
@@ -59,13 +62,14 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
                          rti: bool = False, disturbance=None, control_disturbance=None,
                          noise_std: float = 0.0, rng: np.random.Generator | None = None,
                          progress: bool | None = None, before_step=None) -> ClosedLoopResult:
-    """Run ``mpc`` for ``steps`` control steps on ``plant``.
+    """Run ``mpc`` for ``steps`` control steps on ``plant`` from ``x0``; returns a
+    :class:`ClosedLoopResult`.
 
     ``plant`` is an action model standing for the real system (for example the model with
     a mass error); its time step is the control period. ``disturbance(step, x)`` returns a
-    tangent vector added to the plant's next state (a push: a velocity impulse);
-    ``control_disturbance(step)`` a force added to the applied control;
-    ``noise_std`` the standard deviation of tangent-space sensor noise. ``rti=True`` uses
+    tangent vector added to the plant's next state (a push); ``control_disturbance(step)``
+    a force added to the applied control; ``noise_std`` the standard deviation of
+    tangent-space sensor noise, drawn from ``rng``. ``rti=True`` uses
     :meth:`MPC.prepare`/:meth:`MPC.feedback` instead of :meth:`MPC.step`. ``progress``
     shows a progress bar (default: for runs of 200 steps or more). ``before_step(step,
     mpc)``, if given, runs before each control step: the place to move references.
@@ -76,15 +80,15 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
         raise ValueError(f"steps: expected a positive integer, got {steps!r}")
     if noise_std < 0:
         raise ValueError(f"noise_std: expected a non-negative number, got {noise_std!r}")
-    problem = mpc.problem
-    state = problem.state
+    problem, state = mpc.problem, mpc.problem.state
     rng = np.random.default_rng() if rng is None else rng
     xs = np.empty((steps + 1, problem.nx))
     us = np.empty((steps, problem.nu))
     latencies = np.zeros(steps if rti else 0)
     xs[0] = state.check(x0, "x0")
     plant_data = plant.create_data()
-    task, task_data = problem.running_models[0], problem.running_models[0].create_data()
+    task = problem.running_models[0]
+    task_data = task.create_data()
     final_data = problem.terminal_model.create_data()
     bar = _Progress(steps, steps >= 200 if progress is None else progress)
     cost, stats = 0.0, []
@@ -132,7 +136,7 @@ def simulate_policy(problem: ShootingProblem, result: SolverResult, x0,
     xs[0] = x
     datas = {}
     for k, model in enumerate(plant):
-        if feedback:  # u_k = u*_k + K_k (x_k ⊖ x*_k): the control law without a step k
+        if feedback:
             u = apply_policy(state, xs[k], result.xs[k], result.us[k], None, result.K[k])
         else:
             u = result.us[k].copy()
@@ -141,5 +145,3 @@ def simulate_policy(problem: ShootingProblem, result: SolverResult, x0,
         us[k], xs[k + 1] = u, data.xnext
     return xs, us
 
-
-__all__ = ["ClosedLoopResult", "StepStats", "simulate_closed_loop", "simulate_policy"]

@@ -1,6 +1,6 @@
 """The one backward pass of the DDP family: a Riccati-like sweep from node N-1 down to 0.
 
-At each node, with V' the value function of the next node (seed §3.9.2):
+At each node, with V' the value function of the next node:
 
     Qx  = Lx  + Fx' Vx'             Qu  = Lu  + Fu' Vx'
     Qxx = Lxx + Fx' Vxx' Fx         Qux = Lxu' + Fu' Vxx' Fx        Quu = Luu + Fu' Vxx' Fu
@@ -8,25 +8,20 @@ At each node, with V' the value function of the next node (seed §3.9.2):
     Vx  = Qx  + K' Quu k + K' Qu + Qux' k
     Vxx = Qxx + K' Quu K + K' Qux + Qux' K          (then symmetrised)
 
-The sweep itself is the compiled kernel :func:`ddpkit.solvers.kernels.backward_sweep`.
-Options select the members of the family:
+The sweep itself is the compiled kernel :func:`ddpkit.solvers.kernels.backward_sweep`;
+the options of :meth:`BackwardPass.run` select the members of the family:
 
-- ``hessian_terms``: a callback ``(t, lambda) -> (Hxx, Hux, Huu)`` giving what exact DDP
-  adds to node t's Hessian: the dynamics' second-order terms lambda·fxx, lambda·fux,
-  lambda·fuu with lambda = Vx', and the cost curvature a Gauss-Newton cost Hessian drops
-  (``ActionModel.second_order_terms``); ``(N, None)`` gives the terminal node's. They
-  enter Q exactly as cost Hessian terms do, so the sweep runs node by node with them added
-  to Lxx, Lxu, Luu; without them (Gauss-Newton) the whole horizon is one kernel call.
-- ``gaps``: multiple shooting (FDDP): Vx' is taken at the gap-corrected next state,
-  Vx' + Vxx' gap_{k+1}.
-- ``bounds``: box-constrained controls (BoxDDP, BoxFDDP): k solves the projected-Newton box
-  QP of Tassa, Mansard and Todorov 2014 within [u_lb - u_bar, u_ub - u_bar] warm-started
-  at the previous k, and K is the feedback on its free subspace (zero rows for the clamped
-  controls).
-- ``regularisation``: "state" is Tassa's V'xx + mu I in Qxx, Qux and Quu (a trust region
-  on the next state: mu -> inf keeps K, unlike "control", which puts mu I on Quu). The
-  regularised Q gives both the gains and the value update, so that V'xx + mu I keeps the
-  sweep's curvature positive where exact DDP's second-order terms are not.
+- ``regularisation`` "state" is Tassa's V'xx + mu I in Qxx, Qux and Quu (a trust region on
+  the next state: mu -> inf keeps K), "control" puts mu I on Quu alone. The regularised Q
+  gives both the gains and the value update, which keeps the sweep's curvature positive.
+- ``gaps`` (FDDP): Vx' is taken at the gap-corrected next state, Vx' + Vxx' gap_{k+1}.
+- ``bounds`` (BoxDDP, BoxFDDP): k solves the box QP of each node within the step bounds,
+  warm-started at the previous k; K is the feedback on its free subspace.
+- ``hessian_terms`` (DDP): a callback ``(t, lambda) -> (Hxx, Hux, Huu)``, lambda = Vx',
+  giving the dynamics' second-order terms lambda·fxx, lambda·fux, lambda·fuu and the cost
+  curvature a Gauss-Newton cost Hessian drops (``ActionModel.second_order_terms``);
+  ``(N, None)`` gives the terminal node's. They are added to Lxx, Lxu, Luu, so the sweep
+  runs node by node; without them the whole horizon is one kernel call.
 """
 
 from __future__ import annotations
@@ -39,7 +34,8 @@ _EMPTY = np.empty((0, 0))
 
 
 class BackwardPass:
-    """Workspace and sweep for a problem of N nodes, state tangent ndx, control nu.
+    """Workspace and sweep for a problem of N nodes, state tangent ndx, control nu, with
+    ``regularisation`` "state" or "control".
 
     After :meth:`run`, ``k`` ``K`` ``Vx`` ``Vxx`` ``Qu`` ``Quu`` hold the sweep's results,
     ``d1 = sum k'Qu`` and ``d2 = sum k'Quu k`` the terms of the expected change of the cost,
@@ -58,19 +54,20 @@ class BackwardPass:
         self.Vxx = np.zeros((N + 1, ndx, ndx))
         self.Qu = np.zeros((N, nu))
         self.Quu = np.zeros((N, nu, nu))
-        self.d1 = 0.0
-        self.d2 = 0.0
+        self.d1 = self.d2 = 0.0
         self.active = 0
         self.failed_node = -1
-        # One node's derivative blocks with the exact-Hessian terms added (DDP).
+        # One node's cost blocks with the exact-Hessian terms added, and the next node's V.
         self._node = {name: np.zeros(shape) for name, shape in (
             ("Lx", (2, ndx)), ("Lxx", (2, ndx, ndx)), ("Lxu", (1, ndx, nu)),
             ("Luu", (1, nu, nu)))}
 
     def run(self, problem, mu: float, gaps: np.ndarray | None = None,
             hessian_terms=None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
-        """Sweep over ``problem``'s stacked derivatives; False if some Quu is not positive
-        definite (``failed_node`` says where), in which case the caller raises mu."""
+        """Sweep over ``problem``'s stacked derivatives with regularisation ``mu``, ``gaps``
+        (N+1, ndx), the DDP ``hessian_terms`` callback and step ``bounds`` (lower, upper)
+        (N, nu), each None when unused. False if some Quu is not positive definite
+        (``failed_node`` says where), in which case the caller raises mu."""
         if hessian_terms is None:
             ok, node, d1, d2, active = self._sweep(problem, slice(0, self.N), mu, gaps, bounds)
         else:
@@ -83,8 +80,7 @@ class BackwardPass:
 
     def _sweep(self, problem, nodes: slice, mu, gaps, bounds, Lx=None, Lxx=None, Lxu=None,
                Luu=None):
-        """The kernel over ``nodes`` (a window [a, b)) of the horizon; the window's cost
-        blocks may be replaced (the exact-Hessian path)."""
+        """The kernel over the window ``nodes`` = [a, b), its cost blocks optionally replaced."""
         a, b = nodes.start, nodes.stop
         s, s1 = slice(a, b), slice(a, b + 1)
         with_gaps, with_box = gaps is not None, bounds is not None
@@ -99,15 +95,17 @@ class BackwardPass:
         return ok, (node + a if node >= 0 else -1), d1, d2, active
 
     def _sweep_exact(self, problem, mu, gaps, bounds, hessian_terms):
-        """Node by node: each node's Lxx, Lxu, Luu get lambda·f_xx, lambda·f_ux' and
-        lambda·f_uu, and the window's terminal row carries the next node's V."""
+        """Node by node with the exact-Hessian terms; where they make Quu indefinite, that
+        node falls back to Gauss-Newton."""
         w = self._node
         self.Vx[-1] = problem.Lx[-1]
         self.Vxx[-1] = problem.Lxx[-1] + hessian_terms(self.N, None)[0]
         d1 = d2 = 0.0
         active = 0
         for t in range(self.N - 1, -1, -1):
-            lam = self.Vx[t + 1] if gaps is None else self.Vx[t + 1] + self.Vxx[t + 1] @ gaps[t + 1]
+            lam = self.Vx[t + 1]
+            if gaps is not None:
+                lam = lam + self.Vxx[t + 1] @ gaps[t + 1]
             Hxx, Hux, Huu = hessian_terms(t, lam)
             w["Lx"][0], w["Lx"][1] = problem.Lx[t], self.Vx[t + 1]
             w["Lxx"][0] = problem.Lxx[t] + Hxx
@@ -116,8 +114,9 @@ class BackwardPass:
             w["Luu"][0] = problem.Luu[t] + Huu
             ok, node, d1_t, d2_t, active_t = self._sweep(problem, slice(t, t + 1), mu, gaps,
                                                          bounds, **w)
-            if not ok:  # the curvature makes Quu indefinite here: Gauss-Newton at this node
-                w["Lxx"][0], w["Lxu"][0], w["Luu"][0] = problem.Lxx[t], problem.Lxu[t], problem.Luu[t]
+            if not ok:
+                w["Lxx"][0], w["Lxu"][0], w["Luu"][0] = (problem.Lxx[t], problem.Lxu[t],
+                                                         problem.Luu[t])
                 ok, node, d1_t, d2_t, active_t = self._sweep(problem, slice(t, t + 1), mu,
                                                              gaps, bounds, **w)
             if not ok:

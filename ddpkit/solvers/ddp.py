@@ -1,7 +1,7 @@
 """The DDP-family main loop: derivatives, backward pass, line search, regularisation.
 
-One loop and one backward pass serve every solver; a solver class only states its
-configuration (class attributes ``exact_hessian``, ``multiple_shooting``, ``box``):
+One loop and one backward pass serve every solver; a solver class only sets the class
+attributes ``exact_hessian``, ``multiple_shooting`` and ``box``:
 
 | class     | Hessian        | shooting | controls |
 |-----------|----------------|----------|----------|
@@ -25,21 +25,21 @@ from ddpkit.solvers.backward import BackwardPass
 from ddpkit.solvers.forward import forward_pass
 from ddpkit.solvers.result import History, SolverResult
 
-
 _EMPTY = np.empty((0, 0))
-_EPS = float(np.finfo(float).eps)  # looked up once: np.finfo costs microseconds
+_EPS = float(np.finfo(float).eps)
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
+    """A read-only view of ``array``."""
     view = array.view()
     view.flags.writeable = False
     return view
 
 
 class SolverDDPFamily:
-    """Shared machinery of ILQR, DDP, FDDP, BoxDDP and BoxFDDP.
+    """Shared machinery of ILQR, DDP, FDDP, BoxDDP and BoxFDDP on ``problem``.
 
-    Keyword options (all configurable per solver instance):
+    Keyword options:
 
     - ``tol_grad`` (1e-6) and ``tol_stop`` (1e-9): converged when both ||Qu||_inf (for
       box solvers the projected gradient ||u - clip(u - Qu)||_inf) <= tol_grad and
@@ -51,7 +51,7 @@ class SolverDDPFamily:
     - ``tol_gap`` (1e-9): the largest gap entry that counts as a closed gap.
     - ``regularisation`` ("state"): Tassa's V'xx + mu I, or "control" for Quu + mu I.
     - ``mu0`` (0), ``mu_min`` (1e-6), ``mu_max`` (1e10), ``Delta0`` (2): the quadratic
-      schedule of Tassa 2012 (seed §3.9.6).
+      schedule of Tassa 2012 (:meth:`increase_mu`, :meth:`decrease_mu`).
     - ``alphas`` (1, 1/2, ..., 2^-10): the backtracking steps.
     - ``z_min``, ``z_max`` (0.1, 10): a step is accepted when the ratio z of actual to
       expected decrease lies strictly between them. When the model predicts an increase
@@ -61,22 +61,10 @@ class SolverDDPFamily:
       :meth:`step_bounds`.
     - ``verbose`` (False): print one row per iteration.
 
-    The solver's steps (Crocoddyl's calcDiff / computeDirection / tryStep), public so that
-    MPC and benchmarks drive the solver without its internals; :meth:`solve` is the loop
-    of these same steps:
-
-    1. :meth:`linearize` ``(xs, us)``: the derivatives at the point and, for multiple
-       shooting, its gaps f(x_k, u_k) ⊖ x_{k+1}; the point is remembered (referenced, not
-       copied: leave the arrays alone until the next linearisation).
-    2. :meth:`compute_direction` ``(mu)``: the backward pass there with regularisation mu,
-       raised by the schedule until every Quu is positive definite; the policy is then in
-       :attr:`k`, :attr:`K` and the expected change alpha d1 + alpha^2 d2 / 2 in
-       :attr:`expected_terms` (box bounds handled inside).
-    3. :meth:`try_step` ``(alpha)``: one forward pass u = ū + alpha k + K (x ⊖ x̄) from the
-       point into :attr:`xs_try`, :attr:`us_try`; returns its cost.
-    4. :meth:`line_search` ``(cost)``: :meth:`try_step` over ``alphas`` until
-       :meth:`accept` passes; then :meth:`decrease_mu` after a step, :meth:`increase_mu`
-       after a failure (Tassa's schedule on the attributes ``mu`` and ``Delta``).
+    :meth:`solve` loops over the public steps (Crocoddyl's calcDiff / computeDirection /
+    tryStep), which MPC and benchmarks also call directly: :meth:`linearize`,
+    :meth:`compute_direction`, :meth:`try_step` or :meth:`line_search`, then
+    :meth:`decrease_mu` after a step or :meth:`increase_mu` after a failure.
     """
 
     exact_hessian = False
@@ -128,13 +116,12 @@ class SolverDDPFamily:
     # -- the pieces of one iteration that the configuration selects ---------------------
 
     def initial_guess(self, init_xs, init_us) -> tuple[np.ndarray, np.ndarray]:
-        """Checked copies of the guess. Controls default to ``problem.initial_us()``.
-        Multiple shooting keeps ``init_xs`` as given (default: ``problem.initial_xs``,
-        the builder's guess or the rollout of the controls); single shooting always starts
-        from the rollout of the controls."""
+        """Checked copies (xs, us) of the guess; controls default to ``problem.initial_us()``
+        (clipped into the box for box solvers). Multiple shooting keeps ``init_xs``
+        (default ``problem.initial_xs(us)``); single shooting starts from the rollout of us."""
         problem = self.problem
         us = problem.initial_us() if init_us is None else problem.check_us(init_us, "init_us")
-        if self.box:  # iterates never leave the box, the first included
+        if self.box:
             us = np.clip(us, problem.u_lb, problem.u_ub)
         if self.multiple_shooting:
             xs = (problem.initial_xs(us) if init_xs is None
@@ -160,14 +147,13 @@ class SolverDDPFamily:
         return terms
 
     def step_bounds(self, us: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """Bounds of the control step in the backward pass (None without a box).
+        """Bounds (lower, upper) of the control step k in the backward pass at controls
+        ``us`` (None without a box).
 
-        "all" (Tassa, Mansard, Todorov 2014; Crocoddyl): every step k_k lies in
-        [u_lb - u_k, u_ub - u_k]. "active" (default): only the controls that sit at a
-        bound are bounded; the others step freely and the forward pass clamps the control
-        actually applied, u + alpha k + K dx. Bounding k alone bounds the wrong thing away
-        from the bounds: the feedback K dx cancels much of k, so a box on k forbids steps
-        whose applied controls are well inside the limits.
+        "all" (Tassa, Mansard, Todorov 2014; Crocoddyl): k_k in [u_lb - u_k, u_ub - u_k].
+        "active" (default): only the controls at a bound are bounded; the forward pass
+        clamps the applied u + alpha k + K dx. Away from the bounds the feedback K dx
+        cancels much of k, so a box on k would forbid steps well inside the limits.
         """
         if not self.box:
             return None
@@ -178,14 +164,13 @@ class SolverDDPFamily:
             upper = np.where(at_bound, upper, np.inf)
         return lower, upper
 
-    def _expected_terms(self, xs, us, gaps) -> tuple[float, float]:
+    def _expected_terms(self, gaps) -> tuple[float, float]:
         """(d1, d2) with expected change alpha d1 + alpha^2 d2 / 2.
 
         Without gaps, Tassa's d1 = sum k'Qu, d2 = sum k'Quu k. With gaps (FDDP), the
-        linearised rollout of the step, dx_{k+1} = Fx dx_k + Fu du_k + gap_{k+1} with
-        du_k = k_k + K_k dx_k and dx_0 = gap_0, scales with alpha (the forward pass closes
-        a fraction alpha of every gap), so the cost's quadratic model along it gives
-        d1 = sum Lx'dx + Lu'du and d2 = sum of its quadratic terms, exactly.
+        linearised rollout dx_{k+1} = Fx dx_k + Fu du_k + gap_{k+1}, du_k = k_k + K_k dx_k,
+        dx_0 = gap_0 scales with alpha (the forward pass closes a fraction alpha of every
+        gap), so the cost's quadratic model along it gives d1 and d2 exactly.
         """
         bp = self.backward
         if gaps is None:
@@ -200,9 +185,9 @@ class SolverDDPFamily:
         return alpha * self._d1 + 0.5 * alpha * alpha * self._d2
 
     def accept(self, dV: float, dV_exp: float, cost: float) -> bool:
-        """Ratio test on the actual change dV against the predicted dV_exp (see class
-        docstring); below the cost's rounding level any step that does not raise the cost
-        is accepted."""
+        """Whether a step of actual change ``dV`` and predicted change ``dV_exp`` from
+        ``cost`` passes the ratio test (``z_min``, ``z_max``, ``z_increase``); below the
+        cost's rounding level any step that does not raise the cost passes."""
         if not np.isfinite(dV):
             return False
         noise = 64 * _EPS * max(1.0, abs(cost))  # the sum's rounding
@@ -214,7 +199,7 @@ class SolverDDPFamily:
 
     def gradient_norm(self, us) -> float:
         """||Qu||_inf of the last backward pass; with a box, the projected gradient
-        ||u - clip(u - Qu, u_lb, u_ub)||_inf, zero at a KKT point."""
+        ||u - clip(u - Qu, u_lb, u_ub)||_inf at controls ``us``, zero at a KKT point."""
         Qu = self.backward.Qu
         if Qu.size == 0:
             return 0.0
@@ -279,13 +264,12 @@ class SolverDDPFamily:
         return self.mu
 
     def linearize(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
-        """Derivatives of the problem at (xs, us) and, for multiple shooting, the gaps
-        f(x_k, u_k) ⊖ x_{k+1} there: the point of the next :meth:`compute_direction` and
-        :meth:`try_step`. ``recalc=False`` skips the model values when ``problem.calc``
-        has just run at exactly (xs, us) (the accepted trial of a line search).
+        """Derivatives at (xs, us) and, for multiple shooting, the gaps f(x_k, u_k) ⊖ x_{k+1}:
+        the point of the next :meth:`compute_direction` and :meth:`try_step`.
 
-        The arrays are referenced, not copied. A zero gap vector counts as feasible: plain
-        rollouts and Tassa's expected change, as for single shooting."""
+        ``recalc=False`` skips the model values when ``problem.calc`` has just run at exactly
+        (xs, us). The arrays are referenced, not copied: leave them alone until the next
+        linearisation. A zero gap vector counts as feasible (single-shooting behaviour)."""
         self.problem.calc_diff(xs, us, recalc=recalc)
         self._xs, self._us = xs, us
         self._direction = False
@@ -304,27 +288,26 @@ class SolverDDPFamily:
         """The backward pass at the linearised point; True once it succeeded.
 
         ``mu`` restarts the schedule there (:meth:`reset_mu`); None continues from the
-        current ``self.mu`` and ``self.Delta`` (the loop of :meth:`solve`). While some Quu
-        is not positive definite, mu is raised (:meth:`increase_mu`); False when it passes
-        ``mu_max``. On success the policy is in :attr:`k`, :attr:`K`, the expected change
-        in :attr:`expected_terms`, and ``self.mu`` is the mu used."""
+        current ``mu`` and ``Delta``. While some Quu is not positive definite, mu is raised
+        (:meth:`increase_mu`); False when it passes ``mu_max``. On success the policy is in
+        :attr:`k`, :attr:`K`, the expected change in :attr:`expected_terms`, and ``mu`` is
+        the mu used (box bounds are handled inside)."""
         self._require("linearize")
         if mu is not None:
             self.reset_mu(mu)
-        xs, us, gaps = self._xs, self._us, self._gaps
-        hessian, bounds = self._hessian_terms(xs, us), self.step_bounds(us)
+        us, gaps = self._us, self._gaps
+        hessian, bounds = self._hessian_terms(self._xs, us), self.step_bounds(us)
         while not self._run_backward(us, self.mu, gaps, hessian, bounds):
             if self.increase_mu() > self.mu_max:
                 return False
-        self._d1, self._d2 = self._expected_terms(xs, us, gaps)
+        self._d1, self._d2 = self._expected_terms(gaps)
         self._direction = True
         return True
 
     def try_step(self, alpha: float) -> float:
-        """One forward pass at step ``alpha`` from the linearised point under the last
-        direction, u_k = ū_k + alpha k_k + K_k (x_k ⊖ x̄_k) (clamped for box solvers; for
-        multiple shooting a fraction alpha of each gap closed), into :attr:`xs_try`,
-        :attr:`us_try`. Returns its cost, inf if the rollout diverged."""
+        """One forward pass u_k = ū_k + alpha k_k + K_k (x_k ⊖ x̄_k) from the linearised point
+        (clamped for box solvers; for multiple shooting a fraction alpha of each gap
+        closed) into :attr:`xs_try`, :attr:`us_try`. Returns its cost, inf if it diverged."""
         self._require("compute_direction")
         return forward_pass(self.problem, self._xs, self._us, self.backward.k,
                             self.backward.K, alpha, self._xs_try, self._us_try, self._gaps,
@@ -341,6 +324,7 @@ class SolverDDPFamily:
         return 0.0, cost
 
     def _require(self, step: str) -> None:
+        """Raise RuntimeError unless ``step`` has run at the current point."""
         if self._xs is None or (step == "compute_direction" and not self._direction):
             raise RuntimeError(f"call {step}() first: the step needs its result")
 
@@ -349,13 +333,13 @@ class SolverDDPFamily:
     def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
               verbose: bool | None = None, callback=None,
               time_limit: float | None = None) -> SolverResult:
-        """Solve from the initial guess; returns a :class:`SolverResult`.
+        """Solve from the initial guess (:meth:`initial_guess`); returns a
+        :class:`SolverResult`.
 
-        ``callback(iteration, xs, us)``, if given, sees every iterate (read-only views),
-        the initial guess as iteration 0. ``time_limit`` (seconds) stops the solver before
-        an iteration that would start past it (the MPC budget). Each iteration is
-        :meth:`linearize`, :meth:`compute_direction`, the stopping test, :meth:`line_search`
-        and the mu schedule.
+        ``maxiter`` bounds the iterations, ``verbose`` (default: the option) prints the
+        history. ``callback(iteration, xs, us)``, if given, sees every iterate (read-only
+        views), the initial guess as iteration 0. ``time_limit`` (seconds) stops the solver
+        before an iteration that would start past it (the MPC budget).
         """
         if isinstance(maxiter, bool) or int(maxiter) != maxiter or maxiter < 0:
             raise ValueError(f"maxiter: expected a non-negative integer, got {maxiter!r}")
@@ -378,10 +362,9 @@ class SolverDDPFamily:
             callback(0, _read_only(xs), _read_only(us))
         for it in range(maxiter + 1):
             self.linearize(xs, us, recalc=not fresh)
+            ok = self.compute_direction()
             row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=self.mu,
                        gaps=self._gap_norm, active=0)
-            ok = self.compute_direction()
-            row["mu"] = self.mu
             if not ok:
                 status = f"regularisation mu exceeded mu_max = {self.mu_max:g}"
             else:
@@ -390,13 +373,15 @@ class SolverDDPFamily:
                 out_of_time = (time_limit is not None
                                and time.perf_counter() - start > time_limit)
                 status, converged = self._stop_test(row, stalled, it == maxiter, out_of_time)
+            if not status:
+                alpha, new_cost = self.line_search(cost)
+                row["alpha"] = alpha
+                iterations += 1
+            history.append(**row)
+            if verbose:
+                print(history.row(len(history) - 1))
             if status:
-                self._record(history, row, verbose)
                 break
-            alpha, new_cost = self.line_search(cost)
-            iterations += 1
-            row["alpha"] = alpha
-            self._record(history, row, verbose)
             if alpha > 0:
                 xs, self._xs_try = self._xs_try, xs
                 us, self._us_try = self._us_try, us
@@ -421,19 +406,17 @@ class SolverDDPFamily:
                             gaps=float(np.abs(problem.gaps(xs)).max()))
 
     def _run_backward(self, us, mu, gaps, hessian, bounds) -> bool:
-        """One backward pass; with "active" box bounds, repeated (at most nu N times, in
-        practice two or three) with the controls that the linearised closed-loop rollout
-        predicts past a bound added to the bounded set."""
+        """One backward pass; with "active" box bounds, repeated (at most nu N times) with
+        the controls the linearised closed-loop rollout predicts past a bound now bounded."""
         bp, p = self.backward, self.problem
-        if bounds is not None and self.box_bounds == "active":
+        active = bounds is not None and self.box_bounds == "active"
+        if active:
             lower, upper = bounds[0].copy(), bounds[1].copy()
             bounds, hit = (lower, upper), np.zeros((p.N, p.nu), dtype=bool)
         for _ in range(p.N * p.nu + 1):
             if not bp.run(p, mu, gaps, hessian, bounds):
                 return False
-            if bounds is None or self.box_bounds != "active":
-                return True
-            if not kernels.predicted_violations(
+            if not active or not kernels.predicted_violations(
                     p.Fx, p.Fu, bp.k, bp.K, _EMPTY if gaps is None else gaps,
                     gaps is not None, us, p.u_lb, p.u_ub, lower, hit):
                 return True
@@ -443,7 +426,7 @@ class SolverDDPFamily:
 
     def _stop_test(self, row: dict, stalled: bool, last: bool,
                    out_of_time: bool = False) -> tuple[str, bool]:
-        """(status, converged); the status is empty while the solver should go on."""
+        """(status, converged) of an iteration's ``row``; the status is empty to go on."""
         closed = row["gaps"] <= self.tol_gap
         if (closed and row["qu_inf"] <= self.tol_grad
                 and row["stop"] <= self.tol_stop * max(1.0, abs(row["cost"]))):
@@ -457,18 +440,12 @@ class SolverDDPFamily:
             return "time limit reached", False
         return "", False
 
-    @staticmethod
-    def _record(history: History, row: dict, verbose: bool) -> None:
-        history.append(**row)
-        if verbose:
-            print(history.row(len(history) - 1))
-
 
 class ILQR(SolverDDPFamily):
     """iLQR: Gauss-Newton DDP (the dynamics Hessian dropped), single shooting, free controls.
 
     The Gauss-Newton Hessian ``Fx' Vxx' Fx`` keeps Quu positive definite whenever
-    Luu is, which makes iLQR the robust default (seed §3.9.3).
+    Luu is, which makes iLQR the robust default.
     """
 
 

@@ -1,10 +1,10 @@
-"""The forward pass: a nonlinear rollout under the policy of the backward pass (Mayne 1966; Mastalli et al. 2020 for the gaps).
+"""The forward pass: a nonlinear rollout under the policy of the backward pass.
 
     u_k = u_bar_k + alpha k_k + K_k (x_k ⊖ x_bar_k)        (K is not scaled by alpha)
     x_{k+1} = f(x_k, u_k)
 
-For multiple shooting (FDDP) the rollout closes only a fraction alpha of each gap:
-x_{k+1} = f(x_k, u_k) ⊕ (alpha - 1) gap_{k+1}, with x_0 = x_bar_0 ⊕ alpha gap_0.
+For multiple shooting (FDDP, Mastalli et al. 2020) the rollout closes only a fraction alpha
+of each gap: x_{k+1} = f(x_k, u_k) ⊕ (alpha - 1) gap_{k+1}, with x_0 = x_bar_0 ⊕ alpha gap_0.
 With control bounds, u_k is clamped into [u_lb, u_ub].
 """
 
@@ -16,8 +16,9 @@ import numpy as np
 def forward_pass(problem, xs: np.ndarray, us: np.ndarray, k: np.ndarray, K: np.ndarray,
                  alpha: float, xs_out: np.ndarray, us_out: np.ndarray,
                  gaps: np.ndarray | None = None, clamp: bool = False) -> float:
-    """Roll out the policy into ``xs_out``/``us_out``; return the new total cost
-    (inf if the rollout leaves the finite numbers)."""
+    """Roll out the policy (k, K) at step ``alpha`` around (xs, us) into ``xs_out``/``us_out``,
+    closing the ``gaps`` (N+1, ndx) if given and clamping the controls if ``clamp``; return
+    the new total cost (inf if the rollout leaves the finite numbers)."""
     try:
         with np.errstate(all="ignore"):
             return _rollout(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp)
@@ -26,6 +27,7 @@ def forward_pass(problem, xs: np.ndarray, us: np.ndarray, k: np.ndarray, K: np.n
 
 
 def _rollout(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp) -> float:
+    """:func:`forward_pass` without the guard, one model run at a time."""
     if gaps is None:
         xs_out[0] = problem.x0
     else:

@@ -23,9 +23,9 @@ class History:
     """One row per backward pass, the last one at the returned iterate.
 
     Row i holds the iterate's ``cost``, its ``stop`` (|d1 + d2/2|, the expected change of
-    a full step, Crocoddyl's stopping measure) and ``qu_inf`` (max |Qu|), the ``mu`` of its backward pass, the
-    largest ``gaps`` entry, the number of ``active`` bounds, and the step ``alpha``
-    accepted from it (0 when the line search failed, and on the last row)."""
+    a full step) and ``qu_inf`` (max |Qu|), the ``mu`` of its backward pass, the largest
+    ``gaps`` entry, the number of ``active`` bounds, and the step ``alpha`` accepted from
+    it (0 when the line search failed, and on the last row)."""
 
     cost: list = field(default_factory=list)
     stop: list = field(default_factory=list)
@@ -36,6 +36,7 @@ class History:
     active: list = field(default_factory=list)
 
     def append(self, **row) -> None:
+        """Add a row given as one keyword per column."""
         for name, _, _ in COLUMNS:
             getattr(self, name).append(row[name])
 
@@ -48,11 +49,12 @@ class History:
 
     @staticmethod
     def header() -> str:
-        return "iter " + " ".join(f"{h:>16}" if n == "cost" else
-                                  f"{h:>6}" if n == "active" else f"{h:>9}"
-                                  for n, h, _ in COLUMNS)
+        """The header line of :meth:`table`."""
+        widths = {"cost": 16, "active": 6}
+        return "iter " + " ".join(f"{h:>{widths.get(n, 9)}}" for n, h, _ in COLUMNS)
 
     def row(self, i: int) -> str:
+        """Row ``i`` as a line of :meth:`table`."""
         cells = [fmt.format(getattr(self, name)[i]) for name, _, fmt in COLUMNS]
         return f"{i:>4} " + " ".join(cells)
 
