@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from operator import attrgetter
+
 import numpy as np
 
 
@@ -143,3 +145,15 @@ def as_choice(value, choices, name: str):
     if value not in choices:
         raise ValueError(f"{name}: expected one of {list(choices)}, got {value!r}")
     return value
+
+
+def unwritten(model, node: str, batch: str) -> NotImplementedError:
+    """The error of a model whose class writes neither form of the pair (node, batch)."""
+    return NotImplementedError(f"{type(model).__name__} writes neither {node} nor {batch}")
+
+
+def checked_property(name: str, check, doc: str) -> property:
+    """A property kept as ``_name``, set to ``check(self, value)`` (which validates)."""
+    attr = "_" + name
+    return property(attrgetter(attr), lambda self, value: setattr(self, attr, check(self, value)),
+                    doc=doc)

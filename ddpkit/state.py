@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import as_vector
+from ddpkit._checks import as_instance, as_vector
 
 
 def _vector_space(model: pin.Model) -> bool:
@@ -60,18 +60,13 @@ class State:
         """Return ``x`` as a float vector of size nx on the manifold, or raise ValueError."""
         return as_vector(x, self.nx, name)
 
-    # -- stacks of points: (n, nx) / (n, ndx) arrays ------------------------------------
-    #
-    # The library's states write these vectorised; a subclass that redefines a point
-    # operation gets these generic loops over it instead (see __init_subclass__).
-
     #: True when ⊕ and ⊖ are plain + and - (then Jdiff and Jintegrate are ± identities).
     euclidean = False
-
     #: True when ⊕ and ⊖ are Pinocchio's integrate and difference on q and + and - on v,
     #: so that a compiled kernel or ``pin.dIntegrate`` may do them in their stead.
     pinocchio_ops = False
-
+    # Stacks of points are (n, nx) / (n, ndx) arrays: the library's states vectorise the
+    # batch forms; a subclass that redefines a point operation gets the loops below instead.
     _POINT_OPS = {"diff": ("diff_batch",), "integrate": ("integrate_batch",),
                   "Jdiff": (), "Jintegrate": ("Jintegrate_batch",)}
 
@@ -80,7 +75,7 @@ class State:
         if cls.__module__ == __name__:
             return
         redefined = cls._POINT_OPS.keys() & cls.__dict__.keys()
-        for name in redefined:  # the parent's vectorised forms describe the parent's ops
+        for name in redefined:
             for batch in cls._POINT_OPS[name]:
                 if batch not in cls.__dict__:
                     setattr(cls, batch, getattr(State, batch))
@@ -112,6 +107,8 @@ class State:
 class StateVector(State):
     """Euclidean state of dimension n: ⊖ and ⊕ are plain subtraction and addition."""
 
+    euclidean = True
+
     def __init__(self, n: int) -> None:
         if int(n) != n or n < 1:
             raise ValueError(f"n: expected a positive integer, got {n!r}")
@@ -138,8 +135,6 @@ class StateVector(State):
         eye = np.eye(self.ndx)
         return eye, eye.copy()
 
-    euclidean = True
-
     def diff_batch(self, x0s: np.ndarray, x1s: np.ndarray, out: np.ndarray) -> np.ndarray:
         return np.subtract(x1s, x0s, out=out)
 
@@ -159,10 +154,10 @@ class StateMultibody(State):
     and their Jacobians ``pinocchio.dDifference`` / ``pinocchio.dIntegrate``.
     """
 
+    pinocchio_ops = True
+
     def __init__(self, pin_model: pin.Model) -> None:
-        if not isinstance(pin_model, pin.Model):
-            raise ValueError(f"pin_model: expected a pinocchio.Model, got {type(pin_model).__name__}")
-        self.pin_model = pin_model
+        self.pin_model = as_instance(pin_model, pin.Model, "pin_model", "a pinocchio.Model")
         self.nq = pin_model.nq
         self.nv = pin_model.nv
         super().__init__(self.nq + self.nv, 2 * self.nv)
@@ -170,14 +165,14 @@ class StateMultibody(State):
                                pin_model.lowerPositionLimit, -np.pi)
         self._upper = np.where(np.isfinite(pin_model.upperPositionLimit),
                                pin_model.upperPositionLimit, np.pi)
-        # Joints whose limits are absurdly wide (free flyers, continuous joints) draw in [-pi, pi].
-        with np.errstate(over="ignore"):  # limits of +-DBL_MAX overflow the difference
+        # rand draws in [-pi, pi] where the limits are absurdly wide (free flyers, continuous
+        # joints); limits of +-DBL_MAX overflow the difference.
+        with np.errstate(over="ignore"):
             wide = (self._upper - self._lower) > 1e3
         self._lower[wide], self._upper[wide] = -np.pi, np.pi
-        #: True when every joint's configuration is a vector space (nq = nv for each joint:
-        #: revolute, prismatic, ...), so that pin.integrate is q + dq, pin.difference is
-        #: q1 - q0, and their Jacobians are identities. Free flyers, spherical and
-        #: continuous (unit complex) joints make it False.
+        #: True when every joint's configuration is a vector space (revolute, prismatic...:
+        #: not free flyers, spherical or continuous joints), so that pin.integrate is q + dq,
+        #: pin.difference q1 - q0 and their Jacobians identities.
         self.configuration_euclidean = (
             all(pin_model.joints[j].nq == pin_model.joints[j].nv
                 for j in range(1, pin_model.njoints)) and _vector_space(pin_model))
@@ -187,7 +182,7 @@ class StateMultibody(State):
 
     def rand(self, rng: np.random.Generator | None = None) -> np.ndarray:
         rng = np.random.default_rng() if rng is None else rng
-        # Pinocchio's own sampler draws from its global seed; sample a tangent step instead.
+        # Not pin.randomConfiguration: it draws from Pinocchio's global generator, not rng.
         q = pin.integrate(self.pin_model, pin.neutral(self.pin_model),
                           rng.uniform(-1.0, 1.0, self.nv))
         for j in range(1, self.pin_model.njoints):
@@ -209,24 +204,21 @@ class StateMultibody(State):
                                x[nq:] + dx[nv:]])
 
     def Jdiff(self, x0: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        nq, nv = self.nq, self.nv
-        J0, J1 = np.zeros((self.ndx, self.ndx)), np.zeros((self.ndx, self.ndx))
-        J0[:nv, :nv], J1[:nv, :nv] = pin.dDifference(self.pin_model, x0[:nq], x1[:nq])
-        J0[nv:, nv:] = -np.eye(nv)
-        J1[nv:, nv:] = np.eye(nv)
-        return J0, J1
+        return self._with_v_blocks(pin.dDifference(self.pin_model, x0[:self.nq], x1[:self.nq]),
+                             -np.eye(self.nv))
 
     def Jintegrate(self, x: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        nq, nv = self.nq, self.nv
-        Jx, Jdx = np.zeros((self.ndx, self.ndx)), np.zeros((self.ndx, self.ndx))
-        Jx[:nv, :nv], Jdx[:nv, :nv] = pin.dIntegrate(self.pin_model, x[:nq], dx[:nv])
-        Jx[nv:, nv:] = np.eye(nv)
-        Jdx[nv:, nv:] = np.eye(nv)
-        return Jx, Jdx
+        return self._with_v_blocks(pin.dIntegrate(self.pin_model, x[:self.nq], dx[:self.nv]),
+                             np.eye(self.nv))
 
-    # -- batched helpers ------------------------------------------------------------------
-
-    pinocchio_ops = True
+    def _with_v_blocks(self, Jq: tuple, Jv0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Two (ndx, ndx) Jacobians: the q blocks Jq, and Jv0 and I on v."""
+        nv = self.nv
+        J0, J1 = np.zeros((self.ndx, self.ndx)), np.zeros((self.ndx, self.ndx))
+        J0[:nv, :nv], J1[:nv, :nv] = Jq
+        J0[nv:, nv:] = Jv0
+        J1[nv:, nv:] = np.eye(nv)
+        return J0, J1
 
     @property
     def euclidean(self) -> bool:

@@ -2,25 +2,23 @@
 
 Results are rows of a stack (:meth:`Activation.create_stack`: ``a`` (n,), ``Ar`` (n, nr),
 ``Arr`` (n, nr, nr), views into a cost sum's stacks). The built-ins write the batch forms
-``calc_batch(stack, r)`` / ``calc_diff_batch`` on stacked residuals r (n, nr); the
-per-node ``calc(adata, r)`` / ``calc_diff`` are derived (a node is a batch of one), and a
-user activation may write the per-node pair instead. Every built-in has a diagonal
-Hessian whose off-diagonal entries stay zero; constant parts (Arr of the quadratic
-activations) are written once by ``create_stack``.
+on stacked residuals r (n, nr) and have diagonal Hessians; a constant Arr is written once
+by ``create_stack``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ddpkit._checks import as_count, as_vector, as_weights
+from ddpkit._checks import as_count, as_vector, as_weights, unwritten
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 
 
 class Activation(OnePath):
     """Base class of activations a: R^nr -> R, with Ar = ∂a/∂r and Arr = ∂²a/∂r².
 
-    A subclass writes the batch pair or the per-node pair (the other is derived).
+    A subclass writes the batch pair ``calc_batch(stack, r)`` / ``calc_diff_batch`` or
+    the per-node pair ``calc(adata, r)`` / ``calc_diff`` (the other is derived).
     """
 
     PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
@@ -42,21 +40,19 @@ class Activation(OnePath):
 
     def calc(self, adata: Row, r: np.ndarray) -> None:
         """Fill ``adata.a``."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff(self, adata: Row, r: np.ndarray) -> None:
         """Fill ``adata.Ar`` and ``adata.Arr`` (after :meth:`calc` at the same r)."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
     def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
         """``stack.a`` of the residuals ``r`` (n, nr)."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
         """``stack.Ar`` and ``stack.Arr`` (after :meth:`calc_batch` at the same r)."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
     @classmethod
     def defined(cls, written: frozenset) -> None:
@@ -68,54 +64,52 @@ class Activation(OnePath):
 
 
 class ActivationQuad(Activation):
-    """a(r) = ½ ‖r‖²; Ar = r, Arr = I."""
+    """a(r) = ½ ‖r‖²; Ar = r, Arr = I.
+
+    The weighted and barrier activations reuse it: a = ½ eᵀ diag(w) e, Ar = w ∘ e of the
+    excess e (r itself here) with w = ``weights`` (1 when None); Arr = diag(w) is written
+    by create_stack."""
 
     diagonal_hessian = True
+    weights = None
+
+    def _excess(self, r: np.ndarray) -> np.ndarray:
+        return r
+
+    def _weighted(self, e: np.ndarray) -> np.ndarray:
+        return e if self.weights is None else self.weights * e
 
     def create_stack(self, n: int, **views) -> Stack:
         stack = super().create_stack(n, **views)
-        stack.Arr[:] = np.eye(self.nr)
+        stack.Arr[:] = np.eye(self.nr) if self.weights is None else np.diag(self.weights)
         return stack
 
     def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
-        np.einsum("ij,ij->i", r, r, out=stack.a)
+        e = self._excess(r)
+        np.einsum("ij,ij->i", e, self._weighted(e), out=stack.a)
         stack.a *= 0.5
 
     def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
-        stack.Ar[:] = r
+        stack.Ar[:] = self._weighted(self._excess(r))
 
 
-class ActivationWeightedQuad(Activation):
+class ActivationWeightedQuad(ActivationQuad):
     """a(r) = ½ rᵀ diag(w) r, with weights w >= 0; Ar = w ∘ r, Arr = diag(w)."""
-
-    diagonal_hessian = True
 
     def __init__(self, weights) -> None:
         w = as_weights(weights)
         super().__init__(w.size)
         self.weights = w
 
-    def create_stack(self, n: int, **views) -> Stack:
-        stack = super().create_stack(n, **views)
-        stack.Arr[:] = np.diag(self.weights)
-        return stack
 
-    def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
-        np.einsum("ij,ij->i", r, self.weights * r, out=stack.a)
-        stack.a *= 0.5
-
-    def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
-        np.multiply(self.weights, r, out=stack.Ar)
-
-
-class ActivationQuadBarrier(Activation):
+class ActivationQuadBarrier(ActivationQuad):
     """a(r) = ½ ‖max(0, r - ub)‖² + ½ ‖min(0, r - lb)‖² (zero inside [lb, ub]).
 
     Crocoddyl's ActivationModelQuadraticBarrier with ActivationBounds(lb, ub): bounds may be
     infinite (no bound on that side), and Arr counts a residual on a bound as active.
     """
 
-    diagonal_hessian = True
+    diagonal_hessian = True  # claimed again: calc_diff_batch is rewritten
 
     def __init__(self, lb, ub) -> None:
         n = np.size(lb)
@@ -133,15 +127,12 @@ class ActivationQuadBarrier(Activation):
         self.lb, self.ub = lb, ub
         self.weights = np.ones(n)
 
-    def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
+    def _excess(self, r: np.ndarray) -> np.ndarray:
         # r - clip(r, lb, ub) is max(0, r - ub) + min(0, r - lb) when lb <= ub.
-        excess = r - np.clip(r, self.lb, self.ub)
-        np.einsum("ij,ij->i", excess, self.weights * excess, out=stack.a)
-        stack.a *= 0.5
+        return r - np.clip(r, self.lb, self.ub)
 
     def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
-        excess = r - np.clip(r, self.lb, self.ub)
-        np.multiply(self.weights, excess, out=stack.Ar)
+        super().calc_diff_batch(stack, r)
         active = (r <= self.lb) | (r >= self.ub)
         diag = np.arange(self.nr)
         stack.Arr[:, diag, diag] = self.weights * active

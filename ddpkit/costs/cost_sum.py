@@ -2,18 +2,15 @@
 derivatives, evaluated on a stack of nodes.
 
 :meth:`CostSum.create_stack` lays the active terms out in stacks: ``r`` (n, nr), ``Z``
-(n, nr, nz) = [Rx, Ru], ``Ar``, ``Arr`` (block diagonal) and each term's residual and
-activation stacks, whose fields are views into them; so the Gauss-Newton sums of all nodes
-are a few batched products (a compiled kernel for diagonal activation Hessians). A node's
-data is a row of that stack; ``row.terms[name]`` reads one term's cost, residual and
-activation at that node.
+(n, nr, nz) = [Rx, Ru], ``Ar``, ``Arr`` (block diagonal), and each term's residual and
+activation stacks as views into them, so that the Gauss-Newton sums of all nodes are a few
+batched products (a compiled kernel for diagonal activation Hessians). A node's data is a
+row of that stack; ``row.terms[name]`` reads one term's cost, residual and activation.
 
-The node loop contract (see :mod:`ddpkit.costs.residual`): a multibody node computes node
-i's kinematics in its one workspace and calls ``fn(rows[i], i, xs, us, pin_data)`` for each
-``(fn, rows)`` of :meth:`CostSum.readers`, then, after the loop, :meth:`CostSum.calc_batch`
-and :meth:`CostSum.calc_diff_batch` with ``read=False``. A caller without a node loop
-(vector states, a single node) passes ``read=True``: the readers then run first, node by
-node, on ``stack.pinocchio``.
+A multibody node runs :meth:`CostSum.readers` in its node loop (the contract of
+:mod:`ddpkit.costs.residual`), then :meth:`CostSum.calc_batch` and
+:meth:`CostSum.calc_diff_batch` with ``read=False``; a caller without a node loop passes
+``read=True`` and the readers run first, node by node, on ``stack.pinocchio``.
 """
 
 from __future__ import annotations
@@ -33,6 +30,14 @@ from ddpkit.stack import OnePath, Row, Stack
 from ddpkit.state import State
 
 PHASES = ("calc", "calc_diff")
+
+
+def _node_form(batch):
+    """The per-node form of a batch-written cost sum: the batch on the node's stack of one."""
+    def node(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        batch(self, self._node(cdata), *one(x, u))
+    node.__doc__ = f"One node: :meth:`{batch.__name__}` on the node as a stack of one."
+    return node
 
 
 @dataclass(eq=False)  # terms compare by identity: a stack's layout is a tuple of them
@@ -89,7 +94,8 @@ class TermsRow(Row, Mapping):
 
 
 class CostSum(OnePath):
-    """l(x, u) = Σ over active terms of w · a(r(x, u)), in the order the terms were added.
+    """l(x, u) = Σ over active terms of w · a(r(x, u)), in the order the terms were added,
+    on a ``state`` with controls of size ``nu``.
 
     Derivatives are Gauss-Newton, with Z = [Rx, Ru] and W = diag(w) repeated over each
     term's rows: [Lx; Lu] = Zᵀ W Ar and [[Lxx, Lxu], [Lux, Luu]] = Zᵀ W Arr Z (the
@@ -141,9 +147,7 @@ class CostSum(OnePath):
             raise ValueError(f"name: expected a non-empty string, got {name!r}")
         if name in self._terms:
             raise ValueError(f"name: a cost term named {name!r} exists already")
-        if not isinstance(residual, Residual):
-            raise ValueError(f"residual: expected a ddpkit Residual, got "
-                             f"{type(residual).__name__}")
+        as_instance(residual, Residual, "residual", "a ddpkit Residual")
         if (residual.state.nx, residual.state.ndx) != (self.state.nx, self.state.ndx):
             raise ValueError(f"residual: its state has (nx, ndx) = "
                              f"{(residual.state.nx, residual.state.ndx)}, the cost sum's "
@@ -155,9 +159,7 @@ class CostSum(OnePath):
                              f"among the kinematics a node provides {sorted(KINEMATICS)}")
         weight = as_number(weight, "weight", strict=False, what="a finite number >= 0")
         activation = ActivationQuad(residual.nr) if activation is None else activation
-        if not isinstance(activation, Activation):
-            raise ValueError(f"activation: expected a ddpkit Activation, got "
-                             f"{type(activation).__name__}")
+        as_instance(activation, Activation, "activation", "a ddpkit Activation")
         if activation.nr != residual.nr:
             raise ValueError(f"activation: has nr = {activation.nr}, the residual nr = "
                              f"{residual.nr}")
@@ -204,8 +206,7 @@ class CostSum(OnePath):
         return self.create_stack(1, pin_data).row(0)
 
     def _lay_out(self, stack: Stack) -> None:
-        """The term arrays of ``stack`` for the active terms (never g, H, cost: the
-        dynamics model's stack shares them)."""
+        """The active terms' arrays (not g, H, cost: a dynamics model's stack shares them)."""
         active, n, ndx = self._active(), stack.n, self.state.ndx
         nr = sum(term.residual.nr for term in active)
         stack.add("r", (nr,))
@@ -234,8 +235,7 @@ class CostSum(OnePath):
         self._index(stack)
 
     def _index(self, stack: Stack) -> None:
-        """``stack``'s plan (term, residual stack, activation stack) and readers, bound
-        once so that the node loop does no lookups."""
+        """``stack``'s plan (term, residual stack, activation stack) and readers, bound once."""
         stack.plan, term_read = [], ([], [])
         for term in stack.layout:
             tstack, residual = stack.terms.by_name[term.name], term.residual
@@ -254,8 +254,7 @@ class CostSum(OnePath):
         stack.indexed = stack
 
     def _sync(self, stack: Stack) -> None:
-        """Lay ``stack`` out anew if the active terms changed. A view of a stale stack
-        (``root``) lays its root out and views it again."""
+        """Lay ``stack`` out anew if the active terms changed (a view: its root, then again)."""
         if stack.version != self.version:
             root = stack.root
             if root is stack:
@@ -269,35 +268,37 @@ class CostSum(OnePath):
             self._index(stack)
 
     def readers(self, stack: Stack, phase: str) -> list:
-        """The per-node readers of ``phase`` ("calc" or "calc_diff"): ``(fn, rows)`` pairs,
-        to call as ``fn(rows[i], i, xs, us, pin_data)`` right after node i's Pinocchio
-        calls (us None on terminal nodes), before :meth:`calc_batch` (:meth:`calc_diff_batch`)
-        with ``read=False``."""
+        """The readers of ``phase`` ("calc" or "calc_diff"): ``(fn, rows)`` pairs, to call as
+        ``fn(rows[i], i, xs, us, pin_data)`` right after node i's Pinocchio calls."""
         self._sync(stack)
         return stack.read[phase]
 
-    @staticmethod
-    def _read(readers: list, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        pin_data = stack.pinocchio
-        for i in range(stack.n):
-            for read, rows in readers:
-                read(rows[i], i, xs, us, pin_data)
-
     # -- evaluation --------------------------------------------------------------------------
+
+    def _run(self, phase: str, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+             read: bool) -> np.ndarray:
+        """The readers of ``phase`` on every node when ``read``, then every active term's
+        batch form; returns the term weights (read each time: a user may change them)."""
+        self._sync(stack)
+        if read:
+            pin_data = stack.pinocchio
+            for i in range(stack.n):
+                for fn, rows in stack.term_read[phase]:
+                    fn(rows[i], i, xs, us, pin_data)
+        weights, batch = np.empty(len(stack.plan)), phase + "_batch"
+        for j, (term, rstack, astack) in enumerate(stack.plan):
+            if phase == "calc" or not term.residual.constant_jacobians:
+                getattr(term.residual, batch)(rstack, xs, us)
+            getattr(term.activation, batch)(astack, rstack.r)
+            weights[j] = term.weight
+        return weights
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
                    read: bool = True) -> None:
         """``stack.cost`` and the terms' costs and residuals at states ``xs`` (n, nx) and
         controls ``us`` (n, nu) or None; ``read=False`` when the caller's node loop ran
         :meth:`readers`."""
-        self._sync(stack)
-        if read:
-            self._read(stack.term_read["calc"], stack, xs, us)
-        weights = np.empty(len(stack.plan))
-        for j, (term, rstack, astack) in enumerate(stack.plan):
-            term.residual.calc_batch(rstack, xs, us)
-            term.activation.calc_batch(astack, rstack.r)
-            weights[j] = term.weight  # read each time: a user may change a term's weight
+        weights = self._run("calc", stack, xs, us, read)
         np.multiply(stack.a, weights, out=stack.term_cost)
         stack.term_cost.sum(axis=1, out=stack.cost)
 
@@ -305,15 +306,7 @@ class CostSum(OnePath):
                         read: bool = True) -> None:
         """``stack.g`` and ``stack.H`` (so Lx ... Luu), after :meth:`calc_batch` at the same
         points; ``read`` as there."""
-        self._sync(stack)
-        if read:
-            self._read(stack.term_read["calc_diff"], stack, xs, us)
-        weights = np.empty(len(stack.plan))
-        for j, (term, rstack, astack) in enumerate(stack.plan):
-            if not term.residual.constant_jacobians:
-                term.residual.calc_diff_batch(rstack, xs, us)
-            term.activation.calc_diff_batch(astack, rstack.r)
-            weights[j] = term.weight
+        weights = self._run("calc_diff", stack, xs, us, read)
         Z, Ar, H, g = stack.Z, stack.Ar, stack.H, stack.g
         if stack.diagonal:
             _gauss_newton_diagonal(Z, weights, stack.nr_terms, Ar, stack.Arr_diag, H, g)
@@ -330,14 +323,8 @@ class CostSum(OnePath):
         self._sync(cdata.stack)
         return cdata.one()
 
-    def calc(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        """One node: ``cdata.cost`` and its terms' (:meth:`calc_batch`, read=True, on the
-        node as a stack of one)."""
-        CostSum.calc_batch(self, self._node(cdata), *one(x, u))
-
-    def calc_diff(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        """One node: Lx Lu Lxx Lxu Luu (:meth:`calc_diff_batch`, read=True)."""
-        CostSum.calc_diff_batch(self, self._node(cdata), *one(x, u))
+    calc = _node_form(calc_batch)
+    calc_diff = _node_form(calc_diff_batch)
 
     @classmethod
     def defined(cls, written: frozenset) -> None:
@@ -353,8 +340,8 @@ class CostSum(OnePath):
 
 
 def _loop_unless_read(node):
-    """The batch form of a per-node cost sum: a loop over the nodes, unless the caller's
-    node loop ran it already as the reader (read=False)."""
+    """The batch form of a per-node phase: a loop over the nodes, unless read=False (the
+    caller's node loop ran it as the reader)."""
     def batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
               read: bool = True) -> None:
         if read:
@@ -362,14 +349,6 @@ def _loop_unless_read(node):
                 node(self, row, xs[i], None if us is None else us[i])
     batch.__doc__ = f"The batch form of :meth:`{node.__name__}` (see readers)."
     return batch
-
-
-def _node_form(batch):
-    """The per-node form of a batch-written cost sum: the batch on the node's stack of one."""
-    def node(self, cdata: Row, x: np.ndarray, u: np.ndarray | None = None) -> None:
-        batch(self, self._node(cdata), *one(x, u))
-    node.__doc__ = f"One node: :meth:`{batch.__name__}` on the node as a stack of one."
-    return node
 
 
 @njit(cache=True, error_model="numpy")

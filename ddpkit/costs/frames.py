@@ -1,12 +1,10 @@
 """Kinematic residuals of a multibody state: frame placement, translation, rotation,
 velocity, and the centre of mass.
 
-Each is written in the batch form with its node-loop readers (see
-:mod:`ddpkit.costs.residual`): ``read_calc`` and ``read_calc_diff`` query node i's
-workspace right after its Pinocchio calls (Pinocchio's per-frame queries; a frame's
-placement through ``pin.updateFramePlacement``, so the node need not update every frame)
-and keep the result in node i's row; the batch forms then apply Pinocchio's Lie group maps
-(log6, Jlog6, log3, Jlog3) to what was kept. Residuals depend on x only, so Ru = 0.
+Each writes the batch form with its node-loop readers (see :mod:`ddpkit.costs.residual`):
+the readers keep in node i's row what Pinocchio's per-frame queries give in its workspace,
+and the batch forms apply the Lie group maps (log6, Jlog6, log3, Jlog3) to what was kept.
+Residuals depend on x only, so Ru = 0.
 """
 
 from __future__ import annotations
@@ -14,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector
-from ddpkit.costs.residual import Residual, default_nu
+from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector, checked_property
+from ddpkit.costs.residual import Residual, default_nu, done_by_readers
 from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
 
@@ -36,7 +34,10 @@ class _MultibodyResidual(Residual):
 
 
 class _FrameResidual(_MultibodyResidual):
-    """A residual of one frame, given by name or id."""
+    """A residual of one frame, given by name or id; its calc_diff reader keeps the frame's
+    Jacobian in ``_JACOBIAN`` (the reference frame) as rdata.J."""
+
+    _JACOBIAN = pin.LOCAL
 
     def __init__(self, state: StateMultibody, frame, nr: int, nu: int | None) -> None:
         super().__init__(state, nr, nu)
@@ -47,14 +48,24 @@ class _FrameResidual(_MultibodyResidual):
         return f"{type(self).__name__}(frame={self.frame_name!r}, nu={self.nu})"
 
     def placement(self, pin_data: pin.Data) -> pin.SE3:
-        """The frame's oMf in ``pin_data``: ``pin.updateFramePlacement`` recomputes the one
-        entry from oMi (the same product as updateFramePlacements) and returns it, three
-        times faster than reading ``pin_data.oMf[frame_id]`` from Python."""
+        """The frame's oMf in ``pin_data``, recomputed from oMi by
+        ``pin.updateFramePlacement`` (the node need not update every frame)."""
         return pin.updateFramePlacement(self.pin_model, pin_data, self.frame_id)
 
-    def jacobian(self, pin_data: pin.Data, reference: pin.ReferenceFrame) -> np.ndarray:
-        """The frame's Jacobian (6, nv) in ``reference``, from data.J."""
-        return pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, reference)
+    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
+        """rdata.J, the frame's Jacobian (6, nv), from data.J."""
+        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, self._JACOBIAN)
+
+    def _log_batch(self, stack: Stack, log) -> None:
+        """r = log(E) of each node's error E = rdata.error."""
+        stack.r[:] = np.array([log(rdata.error) for rdata in stack.nodes])
+
+    def _jlog_batch(self, stack: Stack, jlog, rows: slice) -> None:
+        """Rx = [Jlog(E) J[rows], 0] of each node's error E and Jacobian J."""
+        nodes = stack.nodes
+        J = np.array([rdata.J for rdata in nodes])
+        Jlog = np.array([jlog(rdata.error) for rdata in nodes])
+        np.matmul(Jlog, J[:, rows], out=stack.Rx[:, :, :self.state.nv])
 
 
 class ResidualFramePlacement(_FrameResidual):
@@ -67,61 +78,37 @@ class ResidualFramePlacement(_FrameResidual):
         super().__init__(state, frame, 6, nu)
         self.M_ref = M_ref
 
-    @property
-    def M_ref(self) -> pin.SE3:
-        """The reference placement of the frame in the world."""
-        return self._M_ref
-
-    @M_ref.setter
-    def M_ref(self, value: pin.SE3) -> None:
-        if not isinstance(value, pin.SE3):
-            raise ValueError(f"M_ref: expected a pinocchio.SE3, got {type(value).__name__}")
-        self._M_ref = pin.SE3(value)
+    M_ref = checked_property("M_ref", lambda self, value: pin.SE3(
+        as_instance(value, pin.SE3, "M_ref", "a pinocchio.SE3")),
+        "The reference placement of the frame in the world.")
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.rMf = M_ref⁻¹ oMf, the error placement (also for Jlog6 in calc_diff)."""
-        rdata.rMf = self._M_ref.actInv(self.placement(pin_data))
-
-    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.J, the frame's LOCAL Jacobian."""
-        rdata.J = self.jacobian(pin_data, pin.LOCAL)
+        """rdata.error = M_ref⁻¹ oMf."""
+        rdata.error = self._M_ref.actInv(self.placement(pin_data))
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        log6 = pin.log6
-        stack.r[:] = np.array([log6(rdata.rMf).vector for rdata in stack.nodes])
+        self._log_batch(stack, lambda M: pin.log6(M).vector)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        jlog6, nodes = pin.Jlog6, stack.nodes
-        J = np.array([rdata.J for rdata in nodes])
-        Jlog = np.array([jlog6(rdata.rMf) for rdata in nodes])
-        np.matmul(Jlog, J, out=stack.Rx[:, :, :self.state.nv])
+        self._jlog_batch(stack, pin.Jlog6, slice(None))
 
 
 class ResidualFrameTranslation(_FrameResidual):
     """r = p_f - p_ref (3, world frame); Rx = [linear rows of the LOCAL_WORLD_ALIGNED J, 0]."""
 
     needs = frozenset({"frames", "jacobians"})
+    _JACOBIAN = pin.LOCAL_WORLD_ALIGNED
 
     def __init__(self, state: StateMultibody, frame, p_ref, nu: int | None = None) -> None:
         super().__init__(state, frame, 3, nu)
         self.p_ref = p_ref
 
-    @property
-    def p_ref(self) -> np.ndarray:
-        """The reference position of the frame in the world."""
-        return self._p_ref
-
-    @p_ref.setter
-    def p_ref(self, value) -> None:
-        self._p_ref = as_vector(value, 3, "p_ref")
+    p_ref = checked_property("p_ref", lambda self, value: as_vector(value, 3, "p_ref"),
+                             "The reference position of the frame in the world.")
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.p, the frame's position in the world."""
         rdata.p = self.placement(pin_data).translation
-
-    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.J, the frame's LOCAL_WORLD_ALIGNED Jacobian."""
-        rdata.J = self.jacobian(pin_data, pin.LOCAL_WORLD_ALIGNED)
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         np.subtract(np.array([rdata.p for rdata in stack.nodes]), self._p_ref, out=stack.r)
@@ -139,32 +126,18 @@ class ResidualFrameRotation(_FrameResidual):
         super().__init__(state, frame, 3, nu)
         self.R_ref = R_ref
 
-    @property
-    def R_ref(self) -> np.ndarray:
-        """The reference orientation of the frame in the world (3x3)."""
-        return self._R_ref
-
-    @R_ref.setter
-    def R_ref(self, value) -> None:
-        self._R_ref = as_rotation(value, "R_ref")
+    R_ref = checked_property("R_ref", lambda self, value: as_rotation(value, "R_ref"),
+                             "The reference orientation of the frame in the world (3x3).")
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.rRf = R_refᵀ R_f, the error rotation (also for Jlog3 in calc_diff)."""
-        rdata.rRf = self._R_ref.T @ self.placement(pin_data).rotation
-
-    def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.J, the frame's LOCAL Jacobian."""
-        rdata.J = self.jacobian(pin_data, pin.LOCAL)
+        """rdata.error = R_refᵀ R_f."""
+        rdata.error = self._R_ref.T @ self.placement(pin_data).rotation
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        log3 = pin.log3
-        stack.r[:] = np.array([log3(rdata.rRf) for rdata in stack.nodes])
+        self._log_batch(stack, pin.log3)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        jlog3, nodes = pin.Jlog3, stack.nodes
-        J = np.array([rdata.J for rdata in nodes])
-        Jlog = np.array([jlog3(rdata.rRf) for rdata in nodes])
-        np.matmul(Jlog, J[:, 3:], out=stack.Rx[:, :, :self.state.nv])
+        self._jlog_batch(stack, pin.Jlog3, slice(3, None))  # the angular rows of J_local
 
 
 class ResidualFrameVelocity(_FrameResidual):
@@ -186,24 +159,17 @@ class ResidualFrameVelocity(_FrameResidual):
         self.reference = reference
         self.motion_ref = motion_ref
 
-    @property
-    def motion_ref(self) -> np.ndarray:
-        """The reference velocity as a 6-vector [linear; angular] (pin.Motion's order)."""
-        return self._motion_ref
-
-    @motion_ref.setter
-    def motion_ref(self, value) -> None:
-        if isinstance(value, pin.Motion):
-            value = value.vector
-        self._motion_ref = as_vector(value, 6, "motion_ref")
+    motion_ref = checked_property(
+        "motion_ref", lambda self, value: as_vector(
+            value.vector if isinstance(value, pin.Motion) else value, 6, "motion_ref"),
+        "The reference velocity as a 6-vector [linear; angular] (pin.Motion's order).")
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.v, the frame's velocity in ``reference``; for LOCAL_WORLD_ALIGNED also
-        the frame's rotation rdata.R and its LOCAL velocity rdata.v_local, which Rx needs."""
+        """rdata.v, the frame's velocity in ``reference``; for LOCAL_WORLD_ALIGNED also the
+        frame's rotation rdata.R and LOCAL velocity rdata.v_local, for read_calc_diff (the
+        rotation is oMf's, and computeABADerivatives does not refresh data.v)."""
         model, fid = self.pin_model, self.frame_id
         if self.reference != pin.LOCAL:
-            # Kept for read_calc_diff: the rotation (that getFrameVelocity reads in oMf) and
-            # the local velocity (computeABADerivatives does not refresh data.v).
             rdata.R = self.placement(pin_data).rotation
             rdata.v_local = pin.getFrameVelocity(model, pin_data, fid, pin.LOCAL)
         rdata.v = pin.getFrameVelocity(model, pin_data, fid, self.reference).vector
@@ -220,8 +186,7 @@ class ResidualFrameVelocity(_FrameResidual):
         # Pinocchio 4.0.0's LOCAL_WORLD_ALIGNED dv/dq differs from finite differences in its
         # linear rows (by -[w]x J_lin; Crocoddyl 3.2.1 inherits this), so differentiate
         # v_lwa = diag(R, R) v_local instead, with dR a = -R [a]x J_ang dq.
-        R, v = rdata.R, rdata.v_local
-        J_ang = dv_dv[3:]
+        R, v, J_ang = rdata.R, rdata.v_local, dv_dv[3:]
         Rx[:3, :nv] = R @ (dv_dq[:3] - pin.skew(v.linear) @ J_ang)
         Rx[3:, :nv] = R @ (dv_dq[3:] - pin.skew(v.angular) @ J_ang)
         Rx[:3, nv:] = R @ dv_dv[:3]
@@ -231,8 +196,7 @@ class ResidualFrameVelocity(_FrameResidual):
         np.subtract(np.array([rdata.v for rdata in stack.nodes]), self._motion_ref,
                     out=stack.r)
 
-    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        """Nothing more: read_calc_diff wrote each node's Rx."""
+    calc_diff_batch = done_by_readers
 
 
 class ResidualCoMPosition(_MultibodyResidual):
@@ -244,14 +208,8 @@ class ResidualCoMPosition(_MultibodyResidual):
         super().__init__(state, 3, nu)
         self.c_ref = c_ref
 
-    @property
-    def c_ref(self) -> np.ndarray:
-        """The reference position of the centre of mass in the world."""
-        return self._c_ref
-
-    @c_ref.setter
-    def c_ref(self, value) -> None:
-        self._c_ref = as_vector(value, 3, "c_ref")
+    c_ref = checked_property("c_ref", lambda self, value: as_vector(value, 3, "c_ref"),
+                             "The reference position of the centre of mass in the world.")
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """r = c - c_ref itself (a view of the stack's row)."""
@@ -261,8 +219,4 @@ class ResidualCoMPosition(_MultibodyResidual):
         """Rx = [Jcom, 0] itself."""
         rdata.Rx[:, :self.state.nv] = pin_data.Jcom
 
-    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        """Nothing more: read_calc wrote each node's r."""
-
-    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        """Nothing more: read_calc_diff wrote each node's Rx."""
+    calc_batch = calc_diff_batch = done_by_readers

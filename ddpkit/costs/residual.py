@@ -1,30 +1,25 @@
 """Residuals r(x, u) with their Jacobians Rx, Ru, and the two that need no kinematics.
 
-A residual is a model (stateless, may serve every node); its results are rows of a stack
-(:meth:`Residual.create_stack`: ``r`` (n, nr), ``Rx`` (n, nr, ndx), ``Ru`` (n, nr, nu)),
-whose shared scratch ``pinocchio`` is the ``pin.Data`` workspace of the node that owns
-them. The node never asks a residual to run a whole-model Pinocchio algorithm: it
-computes what the union of its residuals' :attr:`Residual.needs` asks for (see
-:data:`KINEMATICS`).
+A residual is a stateless model; its results are rows of a stack
+(:meth:`Residual.create_stack`) whose scratch ``pinocchio`` is the ``pin.Data`` workspace
+of the node that owns them. The node runs the Pinocchio algorithms that its residuals'
+:attr:`Residual.needs` ask for (see :data:`KINEMATICS`).
 
-The node loop contract. A multibody node computes each node's kinematics once, node after
-node, in its one workspace; right after node i's Pinocchio calls it calls the per-node
-readers ``read_calc(rdata_i, i, xs, us, pin_data)`` (``read_calc_diff`` for the
-derivatives), and after the loop the batch forms ``calc_batch(stack, xs, us)`` and
-``calc_diff_batch``. So a residual has two phases per evaluation:
+The node loop contract. A multibody node computes the kinematics node after node in its
+one workspace; right after node i's Pinocchio calls it calls the readers
+``read_calc(rdata_i, i, xs, us, pin_data)`` (``read_calc_diff`` for the derivatives), and
+after the loop the batch forms ``calc_batch(stack, xs, us)`` and ``calc_diff_batch``:
 
 - a built-in residual writes the batch form; its readers keep in the node's row what the
-  batch form needs from the workspace (a frame's placement, its Jacobian), and the
-  per-node ``calc(rdata, x, u)`` is derived: ``read_calc`` on ``rdata.pinocchio``, then
-  ``calc_batch`` on the node as a stack of one;
-- a user residual may write the per-node form ``calc(rdata, x, u)`` (reading
+  batch form needs from the workspace (a frame's placement, its Jacobian); its per-node
+  ``calc(rdata, x, u)`` is derived (the reader on ``rdata.pinocchio``, then the batch form
+  on the node as a stack of one);
+- a user residual may write the per-node ``calc(rdata, x, u)`` (reading
   ``rdata.pinocchio``, writing ``rdata.r`` in place) and ``calc_diff`` (``rdata.Rx``,
-  ``rdata.Ru``): it then runs as the node's reader, inside the loop while the workspace
-  holds node i, and its batch form does nothing more.
+  ``rdata.Ru``): it then runs as the node's reader, while the workspace holds node i.
 
-Residuals with nothing to read (:attr:`Residual.reads_in_loop` false) are left out of the
-loop. Jacobian blocks that never change (zeros, identities) are written once by
-``create_stack``; the batch forms write only the blocks that depend on the point.
+Residuals with nothing to read (:attr:`Residual.reads_in_loop`) are left out of the loop;
+Jacobian blocks that never change are written once by ``create_stack``.
 """
 
 from __future__ import annotations
@@ -32,20 +27,17 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import as_count, as_instance, as_vector
+from ddpkit._checks import as_count, as_instance, as_vector, checked_property, unwritten
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
 #: Kinematics a residual may need beyond the forward kinematics (data.oMi, data.v) that
-#: every node computes before the calc readers:
-#:
-#: - ``"frames"``: reads frame placements (a built-in updates its own with
-#:   ``pin.updateFramePlacement``; a per-node residual gets all of them, see
-#:   :attr:`ddpkit.costs.CostSum.frames_in_loop`);
-#: - ``"jacobians"``: ``pin.computeJointJacobians`` (data.J), before the calc_diff readers;
-#: - ``"velocity_derivatives"``: ``pin.computeForwardKinematicsDerivatives``, likewise;
-#: - ``"com"``: ``pin.centerOfMass(q, v)`` before the calc readers and
-#:   ``pin.jacobianCenterOfMass`` before the calc_diff readers.
+#: every node computes before the calc readers: ``"frames"``, frame placements (a built-in
+#: updates its own; a per-node residual gets all of them, see
+#: :attr:`ddpkit.costs.CostSum.frames_in_loop`); before the calc_diff readers,
+#: ``"jacobians"`` (``pin.computeJointJacobians``, data.J) and ``"velocity_derivatives"``
+#: (``pin.computeForwardKinematicsDerivatives``); ``"com"``, ``pin.centerOfMass(q, v)``
+#: before the calc readers and ``pin.jacobianCenterOfMass`` before the calc_diff readers.
 KINEMATICS = frozenset({"frames", "jacobians", "velocity_derivatives", "com"})
 
 
@@ -54,19 +46,18 @@ def one(x, u) -> tuple:
     return np.asarray(x)[None], None if u is None else np.asarray(u)[None]
 
 
-def _node_form(read, batch):
-    """The per-node form of a batch-written phase: the reader on the node's own data, then
-    the batch form on the node as a stack of one."""
+def _node_form(name: str, read, batch):
+    """The per-node form of a batch-written phase: its reader, then its batch form."""
     def node(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
         xs, us = one(x, u)
         read(self, rdata, 0, xs, us, rdata.pinocchio)
         batch(self, rdata.one(), xs, us)  # its rows keep their scratch
-    node.__doc__ = f"One node: ``{read.__name__}`` then :meth:`{batch.__name__}` on it."
+    node.__doc__ = f"One node: ``read_{name}`` then :meth:`{name}_batch` on it."
     return node
 
 
 def _reader_form(node):
-    """The reader of a per-node-written phase: the per-node form itself, run in the loop."""
+    """The reader of a per-node-written phase: the per-node form itself."""
     def read(self, rdata: Row, i: int, xs: np.ndarray, us: np.ndarray | None,
              pin_data) -> None:
         node(self, rdata, xs[i], None if us is None else us[i])  # the workspace holds node i
@@ -74,27 +65,25 @@ def _reader_form(node):
     return read
 
 
-def _done_in_loop(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-    """Nothing: the per-node form ran on each node as its reader, inside the node loop."""
+def done_by_readers(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
+    """Nothing more: the readers wrote each node's results, inside the node loop."""
 
 
 class Residual(OnePath):
     """Base class of residuals r(x, u) ∈ R^nr, with Rx = ∂r/∂x (tangent space) and Ru = ∂r/∂u.
 
-    ``u`` (``us``) is None on a terminal node; a residual that depends on u then raises
-    ValueError. Subclasses set ``needs`` to the kinematics they read (a subset of
-    :data:`KINEMATICS`) and write either the batch pair ``calc_batch(stack, xs, us)`` /
-    ``calc_diff_batch`` with the readers :meth:`read_calc` / :meth:`read_calc_diff`, or
-    the per-node pair ``calc(rdata, x, u)`` / ``calc_diff`` (see the module docstring).
-    Arrays are written in place (a cost sum gives views into its stacks).
+    ``state`` is the :class:`~ddpkit.State`, ``nr`` the residual's size, ``nu`` the control
+    size; ``u`` (``us``) is None on a terminal node, where a residual that depends on u
+    raises ValueError. Subclasses set ``needs`` (a subset of :data:`KINEMATICS`) and write
+    the batch pair with the readers :meth:`read_calc` / :meth:`read_calc_diff`, or the
+    per-node pair (see the module docstring), in place: a cost sum gives views.
     """
 
     PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
     needs: frozenset = frozenset()
     #: True when Rx and Ru never change after create_stack (a cost sum skips calc_diff).
     constant_jacobians = False
-    #: Whether (read_calc, read_calc_diff) read anything: a cost sum leaves the others
-    #: out of the node loop.
+    #: Whether (read_calc, read_calc_diff) read anything (else left out of the node loop).
     reads_in_loop = (False, False)
     #: True when some phase is written per node, reading ``rdata.pinocchio`` itself.
     reads_pinocchio = False
@@ -119,32 +108,29 @@ class Residual(OnePath):
     def read_calc(self, rdata: Row, i: int, xs: np.ndarray, us: np.ndarray | None,
                   pin_data) -> None:
         """Keep in node i's ``rdata`` what :meth:`calc_batch` needs from its kinematics in
-        ``pin_data`` (as :data:`KINEMATICS` says for calc); ``xs``, ``us`` are the pass's
-        states and controls (us None on terminal nodes). This default reads nothing."""
+        ``pin_data``, among the pass's ``xs``, ``us``. This default reads nothing."""
 
     def read_calc_diff(self, rdata: Row, i: int, xs: np.ndarray, us: np.ndarray | None,
                        pin_data) -> None:
-        """Keep in ``rdata`` what :meth:`calc_diff_batch` needs from node i's kinematics
-        (as :data:`KINEMATICS` says for calc_diff). This default reads nothing."""
+        """Keep in ``rdata`` what :meth:`calc_diff_batch` needs from node i's kinematics.
+        This default reads nothing."""
 
     def calc(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
         """Fill ``rdata.r``."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff(self, rdata: Row, x: np.ndarray, u: np.ndarray | None) -> None:
         """Fill ``rdata.Rx`` and ``rdata.Ru`` (after :meth:`calc` at the same point)."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         """``stack.r`` at states ``xs`` (n, nx) and controls ``us`` (n, nu) or None, after
         the readers of every node."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         """``stack.Rx`` and ``stack.Ru`` (after :meth:`calc_batch` at the same points)."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
     @classmethod
     def defined(cls, written: frozenset) -> None:
@@ -153,12 +139,11 @@ class Residual(OnePath):
             reader = "read_" + node
             if node in written:  # per node: run in the loop, where the workspace is node i's
                 setattr(cls, reader, _reader_form(cls.__dict__[node]))
-                setattr(cls, batch, _done_in_loop)
+                setattr(cls, batch, done_by_readers)
                 reads[k] = cls.reads_pinocchio = True
             elif batch in written or reader in cls.__dict__:
-                # Resolved now, so that a per-node subclass calling super().calc reaches
-                # this class's reader, not its own.
-                setattr(cls, node, _node_form(getattr(cls, reader), getattr(cls, batch)))
+                # Resolved now: a per-node subclass's super().calc reaches this class's reader.
+                setattr(cls, node, _node_form(node, getattr(cls, reader), getattr(cls, batch)))
                 reads[k] = reads[k] or reader in cls.__dict__
         cls.reads_in_loop = tuple(reads)
         diff = written | ({"read_calc_diff"} & cls.__dict__.keys())
@@ -195,24 +180,16 @@ class ResidualState(Residual):
         as_instance(state, State, "state", "a ddpkit State")
         super().__init__(state, state.ndx, default_nu(state, nu))
         self.x_ref = state.zero() if x_ref is None else x_ref
-        # State.Jdiff returns both Jacobians; for a plain StateMultibody only the q block of
-        # the second one varies, and pin.dDifference gives it alone at a third of the cost.
-        self._multibody = type(state) is StateMultibody
-        # On a Euclidean state x ⊖ x_ref = x - x_ref: Rx = I, written once by create_stack.
-        self._euclidean = state.euclidean
+        # For a plain StateMultibody only the q block of Rx varies: pin.dDifference gives it
+        # alone. On a Euclidean state Rx = I, written once by create_stack.
+        self._multibody, self._euclidean = type(state) is StateMultibody, state.euclidean
 
     @property
     def constant_jacobians(self) -> bool:
         return self._euclidean
 
-    @property
-    def x_ref(self) -> np.ndarray:
-        """The reference state (a point of the manifold)."""
-        return self._x_ref
-
-    @x_ref.setter
-    def x_ref(self, value) -> None:
-        self._x_ref = self.state.check(value, "x_ref")
+    x_ref = checked_property("x_ref", lambda self, value: self.state.check(value, "x_ref"),
+                             "The reference state (a point of the manifold).")
 
     def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
         stack = super().create_stack(n, pin_data, **views)
@@ -228,16 +205,15 @@ class ResidualState(Residual):
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         if self._euclidean:
-            return  # Rx = I was written by create_stack
-        if self._multibody:  # the q block, ∂(q ⊖ q_ref)/∂q
-            nq, nv = self.state.nq, self.state.nv
-            model, q_ref, ddifference, arg1 = self.state.pin_model, self._x_ref[:nq], \
-                pin.dDifference, pin.ARG1
-            stack.Rx[:, :nv, :nv] = np.array([ddifference(model, q_ref, q, arg1)
-                                              for q in xs[:, :nq]])
             return
-        for Rx, x in zip(stack.Rx, xs):
-            Rx[:] = self.state.Jdiff(self._x_ref, x)[1]
+        if self._multibody:  # the q block, ∂(q ⊖ q_ref)/∂q
+            nq, nv, model = self.state.nq, self.state.nv, self.state.pin_model
+            q_ref = self._x_ref[:nq]
+            stack.Rx[:, :nv, :nv] = np.array([pin.dDifference(model, q_ref, q, pin.ARG1)
+                                              for q in xs[:, :nq]])
+        else:
+            for Rx, x in zip(stack.Rx, xs):
+                Rx[:] = self.state.Jdiff(self._x_ref, x)[1]
 
 
 class ResidualControl(Residual):
@@ -249,14 +225,8 @@ class ResidualControl(Residual):
         super().__init__(state, as_count(nu, "nu", 1), nu)
         self.u_ref = np.zeros(self.nu) if u_ref is None else u_ref
 
-    @property
-    def u_ref(self) -> np.ndarray:
-        """The reference control."""
-        return self._u_ref
-
-    @u_ref.setter
-    def u_ref(self, value) -> None:
-        self._u_ref = as_vector(value, self.nu, "u_ref")
+    u_ref = checked_property("u_ref", lambda self, value: as_vector(value, self.nu, "u_ref"),
+                             "The reference control.")
 
     def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
         stack = super().create_stack(n, pin_data, **views)
