@@ -1,10 +1,19 @@
 """The ``ddpkit`` command: solve a built-in problem, run a sweep, the demo or the
-benchmark."""
+benchmark, or compile the kernels up front.
+
+Every argument is checked before anything is solved, and a bad one ends the command with
+one line, ``ddpkit COMMAND: error: ...``, and exit status 2: a user should not wait for a
+solve to learn that the output directory does not exist. The times printed are those of
+compiled code: a solve is preceded by a 2-iteration warm-up solve of the same solver on a
+tiny copy of the problem, whose time (compilation or cache loading) is printed apart.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -24,12 +33,29 @@ SOLVERS = {
 }
 
 
+#: The solver classes of ``ddpkit``, by command-line name.
+SOLVER_CLASSES = {"ilqr": "ILQR", "ddp": "DDP", "fddp": "FDDP", "boxddp": "BoxDDP",
+                  "boxfddp": "BoxFDDP"}
+#: The cart-pole's named weight sets (those of ``dk.problems.cartpole_swingup``).
+WEIGHTS = ("upright", "seed")
+#: The horizon of the tiny copy of each problem that is solved before the timed solve.
+WARM_UP_N = {"cartpole": 5, "panda": 3, "quadrotor": 3}
+
+
 def _describe(table: dict) -> str:
     return "\n".join(f"  {name:10} {text}" for name, text in table.items())
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``ddpkit solve: error: ...``, exit status 2) instead
+    of the usage block: the error is what the user needs, ``--help`` has the rest."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="ddpkit", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Trajectory optimisation with the DDP family on Pinocchio.",
         epilog="Run 'ddpkit COMMAND --help' for the options of a command.")
@@ -42,9 +68,14 @@ def _parser() -> argparse.ArgumentParser:
         epilog=f"problems:\n{_describe(PROBLEMS)}\n\nsolvers:\n{_describe(SOLVERS)}\n\n"
                "The box solvers solve the bounded variant of the problem (cart-pole "
                "|u| <= 10, Panda's effort limits, quadrotor 0.1 <= u <= 5).")
-    solve.add_argument("problem", choices=sorted(PROBLEMS), help="the problem to solve")
-    solve.add_argument("--solver", choices=sorted(SOLVERS), default="fddp",
-                       help="the solver (default fddp)")
+    solve.add_argument("problem", type=str.lower, choices=sorted(PROBLEMS),
+                       help="the problem to solve")
+    solve.add_argument("--solver", type=str.lower, choices=sorted(SOLVERS), default="fddp",
+                       help="the solver, in any case (default fddp)")
+    solve.add_argument("--weights", type=str.lower, choices=WEIGHTS, default=None,
+                       help="cart-pole only: 'upright' (default, as 'ddpkit demo' and "
+                            "cartpole_swingup()) reaches the top, 'seed' (terminal weights "
+                            "100, 100, 10, 10) stops short of it")
     solve.add_argument("--maxiter", type=int, default=200, metavar="N",
                        help="iteration limit (default 200)")
     solve.add_argument("--viz", action="store_true",
@@ -66,9 +97,9 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--plot", metavar="FILE", help="write the convergence plot (PNG)")
     demo.add_argument("--maxiter", type=int, default=300, metavar="N",
                       help="iteration limit (default 300)")
-    demo.add_argument("--weights", choices=["upright", "seed"], default="upright",
-                      help="terminal weights: 'upright' reaches the top, 'seed' (the "
-                           "reference problem's) stops short of it")
+    demo.add_argument("--weights", type=str.lower, choices=WEIGHTS, default="upright",
+                      help="terminal weights: 'upright' (default) reaches the top, 'seed' "
+                           "(100, 100, 10, 10) stops short of it")
     sub.add_parser("bench", add_help=False,
                    help="benchmark against Crocoddyl, from a source checkout (see "
                         "'ddpkit bench --help')")
@@ -86,31 +117,86 @@ def _parser() -> argparse.ArgumentParser:
                        help="local processes (default: every core)")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub.add_parser("list", help="list the built-in problems and solvers")
+    sub.add_parser("warmup", help="compile every kernel ddpkit uses into numba's on-disk "
+                                  "cache (for CI and installs; later runs load them)",
+                   description="Compile the solver kernels, then solve each reference "
+                               "problem, tiny, with FDDP and BoxFDDP for 2 iterations, "
+                               "which compiles the models' kernels; prints the time taken. "
+                               "Exit status 1 if a kernel is still not cached after it.")
     return parser
 
 
-def build_problem(name: str, bounded: bool):
-    """The built-in problem ``name`` with its reference weights (bounded variant for the box
-    solvers) and its initial guess (xs, us)."""
+def build_problem(name: str, bounded: bool, weights: str = "upright", **keywords):
+    """The built-in problem ``name`` as its builder makes it by default (the cart-pole with
+    the ``weights`` set, "upright" by default as ``cartpole_swingup()``; the bounded
+    variant for the box solvers), with ``keywords`` passed on to the builder (``N``), and
+    its initial guess (xs, us)."""
     from ddpkit import problems
 
     if name == "cartpole":
-        problem = problems.cartpole_swingup(weights="seed", u_bound=10.0 if bounded else None)
+        problem = problems.cartpole_swingup(weights=weights, u_bound=10.0 if bounded else None,
+                                            **keywords)
     elif name == "panda":
-        problem = problems.panda_reaching(bounded=bounded)
+        problem = problems.panda_reaching(bounded=bounded, **keywords)
     else:
-        problem = problems.quadrotor(bounded=bounded)
+        problem = problems.quadrotor(bounded=bounded, **keywords)
     return problem, np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
+
+
+def check_output(option: str, path: str) -> str | None:
+    """Why ``path`` cannot be written as the output of ``option``, or None: checked before
+    solving, so that a solve is never thrown away for a typo in a directory."""
+    target = Path(path)
+    parent = target.parent
+    if target.is_dir():
+        return f"{option}: {path} is a directory, expected a file name"
+    if not parent.is_dir():
+        return f"{option}: the directory {parent} does not exist"
+    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        return f"{option}: cannot write {path} (permission denied)"
+    if option == "--plot" and target.suffix:
+        from matplotlib.backend_bases import FigureCanvasBase
+
+        formats = FigureCanvasBase.get_supported_filetypes()
+        if target.suffix[1:].lower() not in formats:
+            return (f"{option}: matplotlib cannot write {target.suffix} files, expected one "
+                    f"of {', '.join('.' + f for f in sorted(formats))}")
+    return None
+
+
+def _check_solve(args) -> str | None:
+    """The first bad argument of ``ddpkit solve``, as the message to print, or None."""
+    if args.maxiter < 1:
+        return "--maxiter must be a positive integer"
+    if args.tol_grad is not None and not (math.isfinite(args.tol_grad)
+                                          and args.tol_grad >= 0):
+        return f"--tol-grad: expected a non-negative finite number, got {args.tol_grad}"
+    if args.weights is not None and args.problem != "cartpole":
+        return (f"--weights: only the cart-pole has weight sets ({', '.join(WEIGHTS)}), "
+                f"not {args.problem}")
+    outputs = [(option, getattr(args, option[2:])) for option in ("--json", "--plot", "--html")
+               if getattr(args, option[2:])]
+    for option, path in outputs:
+        message = check_output(option, path)
+        if message:
+            return message
+    for i, (option, path) in enumerate(outputs):
+        for other, other_path in outputs[i + 1:]:
+            if Path(path).resolve() == Path(other_path).resolve():
+                return f"{option} and {other}: the same file {path}, expected two"
+    return None
 
 
 def _solve(args) -> int:
     import ddpkit as dk
+    from ddpkit import warmup
 
-    if args.maxiter < 1:
-        return _error("solve", "--maxiter must be a positive integer")
-    solver_class = getattr(dk, {"ilqr": "ILQR", "ddp": "DDP", "fddp": "FDDP",
-                                "boxddp": "BoxDDP", "boxfddp": "BoxFDDP"}[args.solver])
-    problem, xs0, us0 = build_problem(args.problem, bounded=solver_class.box)
+    message = _check_solve(args)
+    if message:
+        return _error("solve", message)
+    solver_class = getattr(dk, SOLVER_CLASSES[args.solver])
+    weights = args.weights or "upright"
+    problem, xs0, us0 = build_problem(args.problem, solver_class.box, weights)
     if args.init_us == "quasi-static":
         from ddpkit.problems import problem_info
 
@@ -119,11 +205,16 @@ def _solve(args) -> int:
             return _error("solve", f"--init-us quasi-static: {args.problem} has none")
         us0 = np.tile(quasi_static, (problem.N, 1))
     options = {} if args.tol_grad is None else {"tol_grad": args.tol_grad}
-    result = solver_class(problem, **options).solve(xs0, us0, maxiter=args.maxiter,
-                                                    verbose=not args.quiet)
-    _report(args, problem, result)
+    solver = solver_class(problem, **options)
+    warmup.notice()  # after every check: a refused command compiles nothing
+    tiny = WARM_UP_N[args.problem]
+    first_call = warmup.warm_up_solver(
+        solver_class, lambda: build_problem(args.problem, solver_class.box, weights,
+                                            N=tiny)[0])
+    result = solver.solve(xs0, us0, maxiter=args.maxiter, verbose=not args.quiet)
+    _report(args, problem, result, first_call, tiny)
     if args.json:
-        _write_json(args.json, result)
+        _write_json(args.json, result, args)
     if args.plot:
         from ddpkit.plot import plot_convergence
 
@@ -144,11 +235,19 @@ def _solve(args) -> int:
     return 0 if result.converged else 1
 
 
-def _report(args, problem, result) -> None:
+def first_call_line(seconds: float, solver: str, N: int) -> str:
+    """The line that reports the warm-up solve apart from the timed one."""
+    return (f"  first call in this process: {1e3 * seconds:.1f} ms, a 2-iteration {solver} "
+            f"solve with N = {N} before it (compiling or loading the kernels), not counted")
+
+
+def _report(args, problem, result, first_call: float, tiny: int) -> None:
     per_iteration = result.solve_time / max(result.iterations, 1)
-    print(f"\n{args.problem} with {args.solver}: {result.status}")
-    print(f"  cost {result.cost:.10g} after {result.iterations} iterations, "
+    weights = f" ({args.weights or 'upright'} weights)" if args.problem == "cartpole" else ""
+    print(f"\n{args.problem}{weights} with {args.solver}: {result.status}")
+    print(f"  cost {result.cost:.10g} after {result.iterations} iterations, solve in "
           f"{1e3 * result.solve_time:.1f} ms ({1e3 * per_iteration:.3f} ms per iteration)")
+    print(first_call_line(first_call, args.solver, tiny))
     if args.problem == "cartpole":
         print(f"  final angle {result.xs[-1, 1]:+.5f} rad")
     else:
@@ -159,12 +258,18 @@ def _report(args, problem, result) -> None:
               f" mm from the target {info.target.tolist()}")
 
 
-def _write_json(path: str, result) -> None:
-    data = {"cost": result.cost, "iterations": result.iterations,
+def _write_json(path: str, result, args) -> None:
+    """Every field of the SolverResult (xs, us, K, k, cost, iterations, converged, status,
+    solve_time, gaps and each history column), and the problem and solver it came from."""
+    data = {"problem": args.problem, "solver": args.solver,
+            "cost": result.cost, "iterations": result.iterations,
             "converged": result.converged, "status": result.status,
+            "solve_time": result.solve_time, "gaps": float(result.gaps),
             **{key: getattr(result, key).tolist() for key in ("xs", "us", "K", "k")},
             "history": {name: np.asarray(values).tolist()
                         for name, values in result.history.as_arrays().items()}}
+    if args.problem == "cartpole":
+        data["weights"] = args.weights or "upright"
     Path(path).write_text(json.dumps(data))
     print(f"  solution written to {path}")
 
@@ -201,6 +306,23 @@ def _sweep(args) -> int:
     return 0
 
 
+def _warmup() -> int:
+    """``ddpkit warmup``: compile everything, print how long it took; exit status 1 if a
+    kernel is still not in numba's cache afterwards (a cache directory not writable)."""
+    from ddpkit import warmup
+
+    warmup.notice()
+    seconds = warmup.warm_up(stream=sys.stdout)
+    cold = warmup.cold_kernels()
+    total = len(warmup.kernels())
+    print(f"ddpkit warmup: {total - len(cold)} of {total} kernels compiled or loaded from "
+          f"numba's cache in {seconds:.1f} s")
+    if cold:
+        return _error("warmup", f"{len(cold)} kernels not cached after compiling (is numba's "
+                                f"cache directory writable?): {', '.join(cold)}")
+    return 0
+
+
 def _error(command: str, message: str) -> int:
     print(f"ddpkit {command}: error: {message}", file=sys.stderr)
     return 2
@@ -216,11 +338,16 @@ def main(argv: list[str] | None = None) -> int:
         return _solve(args)
     if args.command == "sweep":
         return _sweep(args)
+    if args.command == "warmup":
+        return _warmup()
     if args.command == "demo":
         from ddpkit.demo import cartpole_demo
 
         if args.maxiter < 1:
             return _error("demo", "--maxiter must be a positive integer")
+        message = check_output("--plot", args.plot) if args.plot else None
+        if message:
+            return _error("demo", message)
         outcome = cartpole_demo(plot=args.plot, maxiter=args.maxiter, weights=args.weights)
         return 0 if outcome["result"].converged else 1
     print("problems:\n" + _describe(PROBLEMS) + "\n\nsolvers:\n" + _describe(SOLVERS))

@@ -10,6 +10,9 @@ pixels that differ where the robot stands.
 from __future__ import annotations
 
 import base64
+import gzip
+import hashlib
+import json
 import os
 import re
 import shutil
@@ -26,6 +29,7 @@ import ddpkit as dk
 from ddpkit import viz
 
 CHROMIUM = shutil.which("chromium")
+NODE = shutil.which("node")
 needs_chromium = pytest.mark.skipif(
     CHROMIUM is None, reason="no chromium binary on PATH (Debian: apt-get install -y chromium)")
 #: Headless, no GPU, no background traffic, and every host name unresolvable: a page that
@@ -97,14 +101,66 @@ def test_browser_draws_the_panda(panda, panda_html, tmp_path):
     assert _robot_pixels(panda_html, empty) > 1500
 
 
+def _blobs(html: bytes) -> list[bytes]:
+    """The gzipped data of the page, unzipped: the viewer's script, then each command."""
+    return [gzip.decompress(base64.b64decode(blob))
+            for blob in re.findall(rb'"([A-Za-z0-9+/]{40,}=*)"', html)]
+
+
 def test_html_loads_nothing_from_the_network(panda_html):
     html = panda_html.read_bytes()
     assert not re.search(rb"<(script|link|img|iframe)[^>]*(src|href)\s*=", html, re.I)
-    scene = [base64.b64decode(blob) for blob in
-             re.findall(rb"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)]
-    assert len(scene) > 10  # the robot's meshes, the animation
-    urls = {url.decode() for text in [html, *scene] for url in URL.findall(text)}
+    blobs = _blobs(html)
+    assert b"MeshCat" in blobs[0] and len(blobs) > 10  # the viewer, the meshes, the animation
+    urls = {url.decode() for text in [html, *blobs] for url in URL.findall(text)}
     assert urls <= NAMESPACES
+
+
+def test_panda_reaching_html_is_under_3_mb(tmp_path):
+    """The full reference problem's animation (101 frames, 11 meshes): 15 MB before the
+    meshes were rounded and the page gzipped."""
+    problem = dk.problems.panda_reaching()
+    xs = np.tile(problem.x0, (problem.N + 1, 1))
+    xs[:, :7] += np.linspace(0.0, 0.5, problem.N + 1)[:, None]  # a moving arm
+    html = viz.export_html(problem, xs, tmp_path / "panda.html")
+    assert html.stat().st_size < 3e6
+    blobs = _blobs(html.read_bytes())
+    meshes = [blob for blob in blobs if b"<COLLADA" in blob]
+    assert len(meshes) == len(problem.info.visual_model.geometryObjects)
+
+
+def test_compact_dae_rounds_only_positions_and_normals():
+    text = ('<mesh>\n  <float_array id="a-mesh-positions-array" count="3">0.12345678 '
+            '-0.00001 1</float_array>\n  <float_array id="a-mesh-normals-array" count="3">'
+            '0.577 -0.5773503 0.005</float_array>\n  <float_array id="a-mesh-map-0-array" '
+            'count="2">0.123456 0.5</float_array></mesh>')
+    assert viz._compact_dae(text) == (
+        '<mesh><float_array id="a-mesh-positions-array" count="3">0.1235 0 1</float_array>'
+        '<float_array id="a-mesh-normals-array" count="3">0.58 -0.58 0</float_array>'
+        '<float_array id="a-mesh-map-0-array" count="2">0.123456 0.5</float_array></mesh>')
+
+
+@pytest.mark.skipif(NODE is None, reason="no node binary on PATH")
+def test_page_script_hands_meshcat_every_command_in_order(cartpole, tmp_path):
+    """The page's own script, run by node with a stand-in for meshcat's viewer: it unzips
+    the viewer's script and then each command, exactly, in the order of the file."""
+    problem, xs = cartpole
+    html = viz.export_html(problem, xs[::10], tmp_path / "cartpole.html").read_text()
+    (script,) = re.findall(r"<script>(.*?)</script>", html, re.S)
+    blobs = _blobs(html.encode())
+    harness = tmp_path / "harness.js"
+    harness.write_text(
+        "const crypto = require('crypto');\nconst seen = [];\n"
+        "const hash = b => crypto.createHash('sha256').update(b).digest('hex');\n"
+        "globalThis.document = {getElementById: () => null, head: {appendChild: s => {\n"
+        "  seen.push(hash(Buffer.from(s.textContent, 'utf8')));\n"
+        "  globalThis.MeshCat = {Viewer: class {handle_command_bytearray(b) {\n"
+        "    seen.push(hash(b)); if (seen.length === " + str(len(blobs)) + ") "
+        "console.log(JSON.stringify(seen)); }}};}},\n"
+        "  createElement: () => ({})};\n" + script)
+    run = subprocess.run([NODE, str(harness)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout) == [hashlib.sha256(blob).hexdigest() for blob in blobs]
 
 
 def test_live_display_listens_on_localhost_only(cartpole):
