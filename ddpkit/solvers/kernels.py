@@ -1,14 +1,19 @@
-"""Compiled (numba) kernels: the backward sweep, each node's box QP and FDDP's expected change.
+"""Compiled (numba) kernels of the backward sweep and of FDDP's expected change.
 
-They work in place on preallocated outputs, over the stacked derivative arrays
+They compute the backward pass of :mod:`ddpkit.solvers.backward`, the projected-Newton
+box QP of each node and FDDP's expected change (tests/reference_sweep.py holds plain
+numpy versions that the tests compare them with), over the stacked derivative arrays
 
     Fx (N, ndx, ndx)  Fu (N, ndx, nu)  Lx (N+1, ndx)  Lu (N, nu)
     Lxx (N+1, ndx, ndx)  Lxu (N, ndx, nu)  Luu (N, nu, nu)
 
-(tests/reference_sweep.py holds the plain numpy versions the tests compare them with).
-Arrays should be C-contiguous float64 and scalars Python or numpy floats/bools: other types
-compile another specialisation. The machine code is cached on disk (``cache=True``);
-:func:`warm_up` compiles or loads it at a known time.
+and filling preallocated outputs in place.
+
+All arrays should be C-contiguous float64 and the scalars Python floats/bools (or numpy
+float64/bool_): other types compile another specialisation. Every kernel is
+``@njit(cache=True)``: the machine code is stored next to this file (``__pycache__``) and
+loaded by later processes; :func:`warm_up` triggers compilation or loading at a known
+time.
 """
 
 from __future__ import annotations
@@ -29,15 +34,6 @@ BOXQP_MIN_IMPROVEMENT = 1e-15
 
 
 @njit(**_JIT)
-def _dot(a, b):
-    """a' b, summed in index order."""
-    s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i] * b[i]
-    return s
-
-
-@njit(**_JIT)
 def _half_quad(H, g, x, n):
     """0.5 * x' H x + g' x, associated as numpy's ``0.5 * x @ H @ x + g @ x``."""
     xHx = 0.0
@@ -46,7 +42,10 @@ def _half_quad(H, g, x, n):
         for i in range(n):
             s += (0.5 * x[i]) * H[i, j]
         xHx += s * x[j]
-    return xHx + _dot(g, x)
+    gx = 0.0
+    for i in range(n):
+        gx += g[i] * x[i]
+    return xHx + gx
 
 
 @njit(**_JIT)
@@ -85,11 +84,9 @@ def _factor_free(H, idx, nf, Hff, L):
 @njit(**_JIT)
 def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
     """Projected-Newton box QP (Tassa, Mansard, Todorov 2014; Bertsekas 1982), warm-started
-    at x: min 1/2 x'Hx + g'x s.t. lb <= x <= ub.
-
-    Each iteration: x <- clip(x, lb, ub), gradient g + Hx; the variables pinned at a bound
-    by the gradient are clamped, the others take the Newton step -H_ff^-1 g_f; the step is
-    projected into the box and backtracked (Armijo) until it decreases the objective.
+    at x: min 1/2 x'Hx + g'x s.t. lb <= x <= ub. Each step clamps the variables pinned at
+    a bound by the gradient, takes a Newton step on the free ones and searches it, projected
+    into the box, by Armijo backtracking.
 
     ``x`` (n,) holds the warm start on entry and the solution on exit. Scratch: ``free``
     (n,) bool, ``idx`` (n,) int64, ``L`` and ``work_mat`` (n, n), ``work_vec`` (4, n).
@@ -121,7 +118,8 @@ def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
         for a in range(nf):
             rhs[a] = grad[idx[a]]
         cho_solve_inplace(L, nf, rhs.reshape((n, 1)), 1)
-        step[:] = 0.0
+        for i in range(n):
+            step[i] = 0.0
         for a in range(nf):
             step[idx[a]] = -rhs[a]
         alpha = 1.0
@@ -141,7 +139,8 @@ def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
         if not accepted:
             break
         improvement = value - trial_value
-        x[:] = trial
+        for i in range(n):
+            x[i] = trial[i]
         value = trial_value
         if improvement <= BOXQP_MIN_IMPROVEMENT * max(1.0, abs(value)):
             break
@@ -154,8 +153,9 @@ def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
 
 # -- the backward sweep --------------------------------------------------------------------
 
-# Large products go to BLAS through np.dot, small ones stay loops (innermost along
-# contiguous rows): a BLAS call costs more than a product of a few dozen terms.
+# Small products as loops, the innermost one along contiguous rows; the sweep's large
+# products go to BLAS through np.dot (five times faster at ndx = 14 than these loops),
+# its small ones stay loops (a BLAS call costs more than a product of a few dozen terms).
 _BLAS_MIN = 512  # the number of multiply-adds from which a product goes to BLAS
 
 
@@ -214,16 +214,17 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
 
     mu >= 0 is the regularisation: ``control_reg`` False is Tassa's state regularisation
     V'xx + mu I (Qxx + mu Fx'Fx, Qux + mu Fu'Fx, Quu + mu Fu'Fu), True is Quu + mu I; the
-    regularised Q gives both the gains and the value update. ``gaps`` (N+1, ndx) are used
-    when ``use_gaps``; the step bounds ``lower``/``upper`` (N, nu) when ``use_box``, in which
-    case ``k`` holds the warm start of each node's box QP on entry. Unused arrays may be any
-    2-D float64 arrays (e.g. ``np.empty((0, 0))``).
+    regularised Q gives both the gains and the value update. ``gaps`` (N+1, ndx) are used when ``use_gaps``; the step
+    bounds ``lower``/``upper`` (N, nu) when ``use_box``, in which case ``k`` holds the
+    warm start of each node's box QP on entry. Unused arrays may be any 2-D float64
+    arrays (e.g. ``np.empty((0, 0))``).
 
     Outputs k (N, nu), K (N, nu, ndx), Vx (N+1, ndx), Vxx (N+1, ndx, ndx), Qu (N, nu),
     Quu (N, nu, nu) are written in place. On failure (a Quu, or Quu on the free set, not
     positive definite, or non-finite gains) ``ok`` is False, ``failed_node`` the node, the
-    outputs of the nodes above it are written and those at and below it are not; d1, d2,
-    active are then the partial sums over the nodes above it. On success failed_node is -1.
+    outputs of the nodes above it are written and those at and below it are not;
+    d1, d2, active are then the partial sums over the nodes above it. On success
+    failed_node is -1.
     """
     N = Fx.shape[0]
     ndx = Fx.shape[1]
@@ -249,6 +250,7 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
     T = np.empty((nu, ndx))  # Quu K + Qux
     Vxx_a = np.empty((ndx, ndx))
     Vxx_b = np.empty((ndx, ndx))
+    # box QP scratch
     x_qp = np.empty(nu)
     free = np.zeros(nu, dtype=np.bool_)
     idx = np.zeros(nu, dtype=np.int64)
@@ -256,8 +258,10 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
     work_vec = np.empty((4, nu))
     Bf = np.empty((nu, ndx))
 
-    Vx[N] = Lx[N]
-    Vxx[N] = Lxx[N]
+    for i in range(ndx):
+        Vx[N, i] = Lx[N, i]
+        for j in range(ndx):
+            Vxx[N, i, j] = Lxx[N, i, j]
     d1 = 0.0
     d2 = 0.0
     active = 0
@@ -266,21 +270,28 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
         # Vx_next = Vx[t+1] (+ Vxx[t+1] @ gaps[t+1])
         if use_gaps:
             _mv(Vxx_next, gaps[t + 1], Vx_next)
-            Vx_next += Vx[t + 1]
-        else:
-            Vx_next[:] = Vx[t + 1]
-        # The state regularisation V'xx + mu I enters every second-order product.
-        V[:] = Vxx_next
-        if state_reg:
             for i in range(ndx):
+                Vx_next[i] = Vx[t + 1, i] + Vx_next[i]
+        else:
+            for i in range(ndx):
+                Vx_next[i] = Vx[t + 1, i]
+        # The state regularisation V'xx + mu I enters every second-order product; the
+        # regularised Q serves the gains and the value update alike, so V' + mu I keeps
+        # its curvature positive along the sweep (Tassa, Erez, Todorov 2012).
+        for i in range(ndx):
+            for j in range(ndx):
+                V[i, j] = Vxx_next[i, j]
+            if state_reg:
                 V[i, i] += mu
         _gemm(Fx_t.T, V, FxT_V)
         _gemm(Fu_t.T, V, FuT_V)
         # Qx = Lx + Fx' Vx_next, Qu = Lu + Fu' Vx_next
         _gemv(Fx_t.T, Vx_next, Qx)
         _gemv(Fu_t.T, Vx_next, Qu_t)
-        Qx += Lx[t]
-        Qu_t += Lu[t]
+        for i in range(ndx):
+            Qx[i] = Lx[t, i] + Qx[i]
+        for i in range(nu):
+            Qu_t[i] = Lu[t, i] + Qu_t[i]
         # Qxx = Lxx + Fx' V Fx (symmetrised), Qux = Lxu' + Fu' V Fx,
         # Quu = Luu + Fu' V Fu (+ mu I for the control regularisation)
         _gemm(FxT_V, Fx_t, P)
@@ -291,18 +302,21 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
                 Qxx[j, i] = v
         _gemm(FuT_V, Fx_t, Qux)
         _gemm(FuT_V, Fu_t, Quu_t)
-        Qux += Lxu[t].T
-        Quu_t += Luu[t]
-        if control_reg and mu > 0.0:
-            for i in range(nu):
+        for i in range(nu):
+            for j in range(ndx):
+                Qux[i, j] = Lxu[t, j, i] + Qux[i, j]
+            for j in range(nu):
+                Quu_t[i, j] = Luu[t, i, j] + Quu_t[i, j]
+            if control_reg and mu > 0.0:
                 Quu_t[i, i] += mu
-        # gains: k = -Quu^-1 Qu, K = -Quu^-1 Qux (with a box: k from the box QP, K on
-        # its free set, zero rows for the clamped controls)
+        # gains
         if not use_box:
             if not cholesky(Quu_t, nu, L):
                 return False, t, d1, d2, active
-            B[:, 0] = Qu_t
-            B[:, 1:] = Qux
+            for i in range(nu):
+                B[i, 0] = Qu_t[i]
+                for j in range(ndx):
+                    B[i, j + 1] = Qux[i, j]
             cho_solve_inplace(L, nu, B, ndx + 1)
             for i in range(nu):
                 for j in range(ndx + 1):
@@ -313,7 +327,8 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
                 for j in range(ndx):
                     K[t, i, j] = -B[i, j + 1]
         else:
-            x_qp[:] = k[t]
+            for i in range(nu):
+                x_qp[i] = k[t, i]
             qp_ok, nf = box_qp(Quu_t, Qu_t, lower[t], upper[t], x_qp, free, idx, L,
                                work_mat, work_vec)
             if not qp_ok:
@@ -321,11 +336,14 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
             for i in range(nu):
                 if not np.isfinite(x_qp[i]):
                     return False, t, d1, d2, active
-            k[t] = x_qp
-            K[t] = 0.0
+            for i in range(nu):
+                k[t, i] = x_qp[i]
+                for j in range(ndx):
+                    K[t, i, j] = 0.0
             if nf > 0:
                 for a in range(nf):
-                    Bf[a] = Qux[idx[a]]
+                    for j in range(ndx):
+                        Bf[a, j] = Qux[idx[a], j]
                 cho_solve_inplace(L, nf, Bf, ndx)
                 for a in range(nf):
                     for j in range(ndx):
@@ -342,7 +360,9 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
         for i in range(ndx):
             Vx[t, i] = Qx[i] + Vx_a[i] + Vx_b[i]
         _gemm(Quu_t, K_t, T)
-        T += Qux
+        for i in range(nu):
+            for j in range(ndx):
+                T[i, j] += Qux[i, j]
         _gemm(K_t.T, T, Vxx_a)
         _gemm(Qux.T, K_t, Vxx_b)
         Vxx_t = Vxx[t]
@@ -351,11 +371,17 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
                 v = Qxx[i, j] + 0.5 * (Vxx_a[i, j] + Vxx_a[j, i] + Vxx_b[i, j] + Vxx_b[j, i])
                 Vxx_t[i, j] = v
                 Vxx_t[j, i] = v
-        Qu[t] = Qu_t
-        Quu[t] = Quu_t
-        # the expected change's terms: d1 = sum k'Qu, d2 = sum k'Quu k
-        d1 += _dot(k[t], Qu_t)
-        d2 += _dot(k[t], Quu_k)
+        for i in range(nu):
+            Qu[t, i] = Qu_t[i]
+            for j in range(nu):
+                Quu[t, i, j] = Quu_t[i, j]
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(nu):
+            s1 += k[t, i] * Qu_t[i]
+            s2 += k[t, i] * Quu_k[i]
+        d1 += s1
+        d2 += s2
     return True, -1, d1, d2, active
 
 
@@ -364,35 +390,73 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
 @njit(**_JIT)
 def expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps):
     """(d1, d2) of the linearised rollout dx_{t+1} = Fx dx + Fu du + gap_{t+1},
-    du = k + K dx, dx_0 = gap_0, as ``SolverDDPFamily._expected_terms`` with gaps:
-    d1 = sum Lx'dx + Lu'du, d2 = sum dx'Lxx dx + 2 dx'Lxu du + du'Luu du."""
+    du = k + K dx, dx_0 = gap_0, as ``SolverDDPFamily._expected_terms`` with gaps."""
     N = Fx.shape[0]
     ndx = Fx.shape[1]
     nu = Fu.shape[2]
-    dx = gaps[0].copy()
+    dx = np.empty(ndx)
+    dx_new = np.empty(ndx)
     du = np.empty(nu)
-    Ax = np.empty(ndx)
-    Bx = np.empty(ndx)
-    Au = np.empty(nu)
+    Lxx_dx = np.empty(ndx)
+    for i in range(ndx):
+        dx[i] = gaps[0, i]
     d1 = 0.0
     d2 = 0.0
     for t in range(N):
-        _mv(K[t], dx, du)
-        du += k[t]
-        d1 += _dot(Lx[t], dx) + _dot(Lu[t], du)
-        _mv(Lxx[t], dx, Ax)
-        q1 = _dot(dx, Ax)
-        _mv(Lxu[t], du, Ax)
-        q2 = _dot(dx, Ax)
-        _mv(Luu[t], du, Au)
-        d2 += q1 + 2.0 * q2 + _dot(du, Au)
-        _mv(Fx[t], dx, Ax)
-        _mv(Fu[t], du, Bx)
+        for i in range(nu):
+            s = 0.0
+            for j in range(ndx):
+                s += K[t, i, j] * dx[j]
+            du[i] = k[t, i] + s
         for i in range(ndx):
-            dx[i] = Ax[i] + Bx[i] + gaps[t + 1, i]
-    d1 += _dot(Lx[N], dx)
-    _mv(Lxx[N], dx, Ax)
-    d2 += _dot(dx, Ax)
+            s = 0.0
+            for j in range(ndx):
+                s += Lxx[t, i, j] * dx[j]
+            Lxx_dx[i] = s
+        a = 0.0
+        for i in range(ndx):
+            a += Lx[t, i] * dx[i]
+        b = 0.0
+        for i in range(nu):
+            b += Lu[t, i] * du[i]
+        d1 += a + b
+        q1 = 0.0
+        for i in range(ndx):
+            q1 += dx[i] * Lxx_dx[i]
+        q2 = 0.0
+        for i in range(ndx):
+            s = 0.0
+            for j in range(nu):
+                s += Lxu[t, i, j] * du[j]
+            q2 += dx[i] * s
+        q3 = 0.0
+        for i in range(nu):
+            s = 0.0
+            for j in range(nu):
+                s += Luu[t, i, j] * du[j]
+            q3 += du[i] * s
+        d2 += q1 + 2.0 * q2 + q3
+        for i in range(ndx):
+            s1 = 0.0
+            for j in range(ndx):
+                s1 += Fx[t, i, j] * dx[j]
+            s2 = 0.0
+            for j in range(nu):
+                s2 += Fu[t, i, j] * du[j]
+            dx_new[i] = s1 + s2 + gaps[t + 1, i]
+        for i in range(ndx):
+            dx[i] = dx_new[i]
+    a = 0.0
+    for i in range(ndx):
+        a += Lx[N, i] * dx[i]
+    d1 += a
+    q1 = 0.0
+    for i in range(ndx):
+        s = 0.0
+        for j in range(ndx):
+            s += Lxx[N, i, j] * dx[j]
+        q1 += dx[i] * s
+    d2 += q1
     return d1, d2
 
 
@@ -404,9 +468,12 @@ def predicted_violations(Fx, Fu, k, K, gaps, use_gaps, us, u_lb, u_ub, lower, ou
     N = Fx.shape[0]
     ndx = Fx.shape[1]
     nu = Fu.shape[2]
-    dx = gaps[0].copy() if use_gaps else np.zeros(ndx)
+    dx = np.zeros(ndx)
     dx_new = np.empty(ndx)
     du = np.empty(nu)
+    if use_gaps:
+        for i in range(ndx):
+            dx[i] = gaps[0, i]
     count = 0
     for t in range(N):
         for i in range(nu):
@@ -428,7 +495,8 @@ def predicted_violations(Fx, Fu, k, K, gaps, use_gaps, us, u_lb, u_ub, lower, ou
             for j in range(nu):
                 s += Fu[t, i, j] * du[j]
             dx_new[i] = s
-        dx[:] = dx_new
+        for i in range(ndx):
+            dx[i] = dx_new[i]
     return count
 
 
