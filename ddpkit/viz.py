@@ -106,13 +106,11 @@ def export_html(problem_or_models, xs, path: str | Path, dt: float | None = None
                 markers: Sequence | None = None) -> Path:
     """Write the animation of :func:`show` (same arguments) to ``path`` as one HTML file
     that a browser opens offline: the viewer's JavaScript and every mesh are inlined.
-    Starts no server; returns the path.
-
-    Meshes are sent once (the animation only moves them), their Collada coordinates
-    rounded (:data:`_ROUNDING`: a fraction of a pixel), and the viewer's script and each
-    of meshcat's commands gzipped, unzipped by the browser (``DecompressionStream``:
-    Chrome 80, Firefox 113, Safari 16.4): the Panda reaching animation takes 2.9 MB
-    instead of 15."""
+    Starts no server; returns the path."""
+    # Meshes are sent once (the animation only moves them), their Collada coordinates
+    # rounded (_ROUNDING: a fraction of a pixel), and the viewer's script and each of
+    # meshcat's commands gzipped, unzipped by the browser (DecompressionStream: Chrome 80,
+    # Firefox 113, Safari 16.4): the Panda reaching animation takes 2.9 MB instead of 15.
     scene = _scene(problem_or_models, xs, dt, markers)
     viewer = _meshcat().Visualizer(window=_OfflineWindow())
     _draw(viewer, scene)

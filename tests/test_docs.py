@@ -185,3 +185,18 @@ def test_links_resolve_and_index_lists_every_page():
     unlisted = [str(p.relative_to(ROOT)) for p in PAGES
                 if p.name != "index.md" and p.resolve() not in listed]
     assert not unlisted, f"docs/index.md does not list: {unlisted}"
+
+
+def test_pages_cite_nothing_a_user_does_not_have():
+    """No page but the generated api.md and math.md (owned elsewhere) cites BENCHMARKS.md or
+    "the seed", which ship with no install; docs/problems.md defines the problems instead."""
+    cited = re.compile(r"BENCHMARKS|seed §|the seed\b|seed's")
+    found = [f"{path.relative_to(ROOT)}:{number}" for path in FILES
+             if path.name not in ("api.md", "math.md")
+             for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+             if cited.search(line)]
+    assert not found, "pages citing BENCHMARKS.md or the seed:\n" + "\n".join(found)
+    problems = (DOCS / "problems.md").read_text(encoding="utf-8")
+    for value in ("N = 100", "dt = 0.02", "dt = 0.01", "N = 33", "(0.4, 0.2, 0.4)",
+                  "1e4", "87 N m", "0.1 ≤ u ≤ 5", "Mastalli", "Carpentier and Mansard"):
+        assert value in problems, value
