@@ -98,6 +98,11 @@ class ActionModel(ControlledModel, OnePath):
         """A fresh data object for one node (a stack of one)."""
         return self.create_stack(1).row(0)
 
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        """The controls that hold the system still at ``x`` (Crocoddyl's quasiStatic):
+        multibody nodes balance gravity; models without such controls raise."""
+        raise NotImplementedError(f"{type(self).__name__} has no quasi-static controls")
+
     #: True when calc_diff gives the exact Hessian of the cost (quadratic or analytic
     #: costs); False when it is an approximation (Gauss-Newton cost sums), whose dropped
     #: curvature exact DDP then adds (:meth:`second_order_terms`).

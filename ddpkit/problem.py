@@ -113,6 +113,23 @@ class ShootingProblem:
             return np.zeros((self.N, self.nu))
         return np.array(self.default_us, dtype=float).reshape(self.N, self.nu)
 
+    def quasi_static(self, xs=None) -> np.ndarray:
+        """The controls (N, nu) that hold each running node still at its state of ``xs``
+        (N or N+1 states; default x0 at every node): gravity compensation for multibody
+        nodes, hover thrust for a level quadrotor. A guess for single shooting that does
+        not fall; raises ValueError for a node whose model has no such controls."""
+        xs = (np.tile(self.x0, (self.N, 1)) if xs is None
+              else as_trajectory(xs, len(xs), self.nx, "xs"))
+        if len(xs) not in (self.N, self.N + 1):
+            raise ValueError(f"xs: expected {self.N} or {self.N + 1} states, got {len(xs)}")
+        us = np.empty((self.N, self.nu))
+        for k, model in enumerate(self.running_models):
+            try:
+                us[k] = model.quasi_static(xs[k])
+            except NotImplementedError as exc:
+                raise ValueError(f"running_models[{k}]: {exc}") from None
+        return us
+
     def initial_xs(self, us) -> np.ndarray:
         """The default states of an initial guess, as ``default_xs`` says."""
         if isinstance(self.default_xs, str):

@@ -129,7 +129,7 @@ def test_history_and_verbose_output(capsys):
 def test_cost_change_stop_is_configurable():
     problem = dk.problems.cartpole_swingup(weights="seed")
     loose = dk.ILQR(problem, tol_grad=0.0, tol_cost=1e-4).solve(maxiter=200)
-    assert loose.converged and "tol_cost" in loose.status
+    assert not loose.converged and "stalled" in loose.status and "tol_cost" in loose.status
     assert loose.iterations < 15
 
 

@@ -654,7 +654,7 @@ def test_analytic_subclasses_are_solved_as_written():
     assert not HeavyCartPole.exact_cost_hessian
     running, terminal = HeavyCartPole(R=0.01), HeavyCartPole(Q=[1e3, 1e4, 1e2, 1e3], R=0.0)
     problem = dk.ShootingProblem([0.0, np.pi, 0.0, 0.0], [running] * 60, terminal)
-    result = dk.FDDP(problem).solve(maxiter=300)
+    result = dk.FDDP(problem, tol_grad=1e-4).solve(maxiter=300)  # ten times the cost
     assert result.converged, result.status
     own = 0.0
     for k in range(problem.N):

@@ -101,6 +101,11 @@ class DifferentialActionModel(ControlledModel, OnePath):
         raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
                                   "calc_diff_batch")
 
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        """The controls that hold the system still at ``x`` (zero velocity and
+        acceleration); models without such controls raise NotImplementedError."""
+        raise NotImplementedError(f"{type(self).__name__} has no quasi-static controls")
+
     def affine_plan(self, stack: Stack) -> "AffinePlan | None":
         """The control-affine form ``M a = S u - b`` of the nodes of ``stack`` for an
         integrator's compiled forward pass, or None (this default: no such form)."""
@@ -333,6 +338,20 @@ class FreeFwdDynamics(DifferentialActionModel):
         np.negative(pdata.dtau_dq, out=dtau_dx[:, :nv])
         np.negative(pdata.dtau_dv, out=dtau_dx[:, nv:])
         np.matmul(Minv, dtau_dx, out=stack.Fx[i])
+
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        """u with tau(x, u) = g(q) (v = 0, a = 0): the least-squares solution of
+        ``dtau_du u = g(q) - tau(x, 0)``, exact when the actuation can balance gravity
+        (the Panda's g(q); the quadrotor's hover thrusts when level)."""
+        x = self.state.check(x, "x")
+        q, nv = x[:self.state.nq], self.nv
+        g = pin.computeGeneralizedGravity(self.pin_model, self.pin_model.createData(), q)
+        x_still = np.concatenate([q, np.zeros(nv)])
+        stack = self.actuation.create_stack(1)
+        zero = np.zeros((1, self.nu))
+        self.actuation.calc_batch(stack, x_still[None], zero)
+        self.actuation.calc_diff_batch(stack, x_still[None], zero)
+        return np.linalg.lstsq(stack.dtau_du[0], g - stack.tau[0], rcond=None)[0]
 
     def affine_plan(self, stack: Stack) -> AffinePlan | None:
         """The control-affine form of the stack's nodes (see :class:`AffinePlan`), or None

@@ -59,6 +59,10 @@ class IntegratedActionModel(ActionModel):
     u_ub = property(lambda self: self.differential.u_ub,
                     lambda self, value: setattr(self.differential, "u_ub", value))
 
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        """The differential model's quasi-static controls at ``x``."""
+        return self.differential.quasi_static(x)
+
     @property
     def dt(self) -> float:
         """The time step of this node (positive)."""

@@ -74,6 +74,8 @@ class BackwardPass:
             ok, node, d1, d2, active = self._sweep_exact(problem, mu, gaps, bounds,
                                                          hessian_terms)
         self.failed_node = node
+        # A policy that overflowed (finite derivatives, huge gains) fails like a factor.
+        ok = ok and np.isfinite(self.k).all() and np.isfinite(self.K).all()
         if ok:
             self.d1, self.d2, self.active = d1, d2, active
         return bool(ok)

@@ -15,6 +15,7 @@ attributes ``exact_hessian``, ``multiple_shooting`` and ``box``:
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -46,8 +47,9 @@ class SolverDDPFamily:
       ``stop`` <= tol_stop * max(1, |cost|), with the gaps closed. ``stop`` = |d1 + d2/2|
       is the expected change of a full step (Crocoddyl's th_stop measure): it keeps
       badly scaled problems (tiny weights, hence tiny gradients) from stopping early.
-    - ``tol_cost`` (1e-12): converged when an accepted step changes the cost by less than
-      ``tol_cost * max(1, |cost|)``; 0 disables this test.
+    - ``tol_cost`` (1e-12): stop, NOT converged, when an accepted step changes the cost by
+      less than ``tol_cost * max(1, |cost|)`` while the first-order test above fails (a
+      stall: the status says so); 0 disables this test.
     - ``tol_gap`` (1e-9): the largest gap entry that counts as a closed gap.
     - ``regularisation`` ("state"): Tassa's V'xx + mu I, or "control" for Quu + mu I.
     - ``mu0`` (0), ``mu_min`` (1e-6), ``mu_max`` (1e10), ``Delta0`` (2): the quadratic
@@ -111,7 +113,7 @@ class SolverDDPFamily:
         # largest entry, and whether compute_direction left a policy for it.
         self._xs = self._us = self._gaps = None
         self._gap_norm = 0.0
-        self._direction = False
+        self._direction = self._finite = False
 
     # -- the pieces of one iteration that the configuration selects ---------------------
 
@@ -129,6 +131,9 @@ class SolverDDPFamily:
             return xs, us.copy()
         if init_xs is not None:
             problem.check_xs(init_xs, "init_xs")
+            warnings.warn(f"init_xs: {type(self).__name__} is single shooting and starts from "
+                          "the rollout of the controls, so the state guess is not used; "
+                          "FDDP or BoxFDDP start from it", stacklevel=3)
         return problem.rollout(us), us.copy()
 
     def _hessian_terms(self, xs, us):
@@ -270,9 +275,13 @@ class SolverDDPFamily:
         ``recalc=False`` skips the model values when ``problem.calc`` has just run at exactly
         (xs, us). The arrays are referenced, not copied: leave them alone until the next
         linearisation. A zero gap vector counts as feasible (single-shooting behaviour)."""
-        self.problem.calc_diff(xs, us, recalc=recalc)
+        p = self.problem
+        p.calc_diff(xs, us, recalc=recalc)
         self._xs, self._us = xs, us
         self._direction = False
+        # Non-finite derivatives are a failed linearisation: no policy is computed from them.
+        self._finite = all(np.isfinite(a).all() for a in (p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx,
+                                                           p.Lxu, p.Luu))
         self.refresh_gaps()
 
     def refresh_gaps(self) -> None:
@@ -282,6 +291,8 @@ class SolverDDPFamily:
         self._require("linearize")
         gaps = self.problem.gaps(self._xs) if self.multiple_shooting else None
         self._gap_norm = 0.0 if gaps is None else float(np.abs(gaps).max())
+        if not np.isfinite(self._gap_norm):
+            self._finite = False
         self._gaps = None if gaps is None or self._gap_norm == 0.0 else gaps
 
     def compute_direction(self, mu: float | None = None) -> bool:
@@ -295,6 +306,8 @@ class SolverDDPFamily:
         self._require("linearize")
         if mu is not None:
             self.reset_mu(mu)
+        if not self._finite:
+            return False
         us, gaps = self._us, self._gaps
         hessian, bounds = self._hessian_terms(self._xs, us), self.step_bounds(us)
         while not self._run_backward(us, self.mu, gaps, hessian, bounds):
@@ -360,13 +373,17 @@ class SolverDDPFamily:
             print(History.header())
         if callback is not None:
             callback(0, _read_only(xs), _read_only(us))
+        good_k, good_K = np.zeros_like(bp.k), np.zeros_like(bp.K)
         for it in range(maxiter + 1):
             self.linearize(xs, us, recalc=not fresh)
             ok = self.compute_direction()
+            if ok:
+                good_k[:], good_K[:] = bp.k, bp.K
             row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=self.mu,
                        gaps=self._gap_norm, active=0)
             if not ok:
-                status = f"regularisation mu exceeded mu_max = {self.mu_max:g}"
+                status = (f"regularisation mu exceeded mu_max = {self.mu_max:g}" if self._finite
+                          else "non-finite derivatives at the iterate")
             else:
                 row.update(stop=abs(self.expected_change(1.0)), qu_inf=self.gradient_norm(us),
                            active=bp.active)
@@ -399,7 +416,9 @@ class SolverDDPFamily:
             cost = problem.calc(xs, us)
         if verbose:
             print(status)
-        return SolverResult(xs=xs.copy(), us=us.copy(), k=bp.k.copy(), K=bp.K.copy(),
+        if ok:  # else the last backward pass failed: keep the last policy computed
+            good_k, good_K = bp.k.copy(), bp.K.copy()
+        return SolverResult(xs=xs.copy(), us=us.copy(), k=good_k, K=good_K,
                             cost=cost, iterations=iterations, converged=converged,
                             status=status, history=history,
                             solve_time=time.perf_counter() - start,
@@ -433,7 +452,8 @@ class SolverDDPFamily:
             return (f"converged: ||Qu||_inf = {row['qu_inf']:.2e} <= tol_grad, "
                     f"stop = {row['stop']:.2e}"), True
         if closed and stalled:
-            return "converged: relative cost change below tol_cost", True
+            return ("stalled, not converged: relative cost change below tol_cost, "
+                    f"||Qu||_inf = {row['qu_inf']:.2e}"), False
         if last:
             return "maximum number of iterations reached", False
         if out_of_time:
