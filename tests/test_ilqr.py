@@ -54,7 +54,7 @@ def dense_lq_solution(problem):
 def test_lq_converges_in_one_iteration_to_the_dense_solution(rng):
     problem = lq_problem(rng)
     xs_ref, us_ref = dense_lq_solution(problem)
-    result = dk.ILQR(problem).solve(maxiter=10)
+    result = dk.ILQR(problem, mu0=0.0).solve(maxiter=10)  # no regularisation: one Newton step
     assert result.converged
     assert result.iterations == 1
     assert result.history.alpha[0] == 1.0

@@ -46,7 +46,7 @@ def test_convergence_png(swingup, tmp_path):
     assert 0 in result.history.gaps and max(result.history.gaps) > 0  # zeros on log scale
     plot_convergence(result, tmp_path / "convergence.png")
     _assert_png(tmp_path / "convergence.png")
-    ddp = dk.DDP(dk.problems.cartpole_swingup(N=40, dt=DT)).solve(maxiter=100)
+    ddp = dk.DDP(dk.problems.cartpole_swingup(N=40, dt=DT), mu0=0.0).solve(maxiter=100)
     assert 0 in ddp.history.mu and max(ddp.history.mu) > 0
     plot_convergence(ddp.history, tmp_path / "history.png", title="DDP")
     _assert_png(tmp_path / "history.png")

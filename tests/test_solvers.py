@@ -222,14 +222,35 @@ def test_the_steps_check_their_order_and_guard_their_results():
         solver.line_search(cost)
 
 
-def test_the_mu_schedule_is_tassas():
+def test_the_mu_schedule_is_tassas_with_a_floor():
     solver = dk.ILQR(dk.problems.cartpole_swingup(N=10), mu_min=1e-6, Delta0=2.0)
+    assert solver.mu0 == 1e-6 and dk.ILQR(dk.problems.cartpole_swingup(N=10)).mu0 == 1e-9
     solver.reset_mu(0.0)
     assert solver.increase_mu() == 1e-6 and solver.Delta == 2.0  # from 0: mu_min
     assert solver.increase_mu() == 4e-6 and solver.Delta == 4.0  # Delta grows too
     assert solver.decrease_mu() == 2e-6 and solver.Delta == 0.5  # Delta restarts below 1
-    assert solver.decrease_mu() == 0.0 and solver.Delta == 0.25  # 5e-7 < mu_min: plain Newton
+    assert solver.decrease_mu() == 1e-6 and solver.Delta == 0.25  # never below the floor
     solver.reset_mu(1.0)
     assert (solver.mu, solver.Delta) == (1.0, 1.0)
     with pytest.raises(ValueError, match="mu"):
         solver.reset_mu(-1.0)
+
+
+def test_small_accepted_steps_raise_mu():
+    """An accepted step of alpha <= alpha_small raises mu (Crocoddyl's th_stepinc): with
+    every alpha tiny, mu grows at each iteration instead of staying at its floor."""
+    problem = dk.problems.cartpole_swingup()
+    result = dk.FDDP(problem, alphas=[0.005], z_min=0.0).solve(maxiter=5)
+    mu = result.history.mu
+    assert all(a == 0.005 for a in result.history.alpha[:-1])
+    assert all(later > earlier for earlier, later in zip(mu[:-1], mu[1:]))
+    baseline = dk.FDDP(problem, alphas=[0.005], z_min=0.0, alpha_small=0.0).solve(maxiter=5)
+    assert set(baseline.history.mu) == {1e-9}
+
+
+def test_bad_regularisation_options():
+    problem = dk.problems.cartpole_swingup(N=10)
+    with pytest.raises(ValueError, match="mu_max: expected at least mu_min"):
+        dk.FDDP(problem, mu_min=1e-3, mu_max=1e-4)
+    with pytest.raises(ValueError, match="alpha_small"):
+        dk.FDDP(problem, alpha_small=-1.0)

@@ -52,8 +52,12 @@ class SolverDDPFamily:
       stall: the status says so); 0 disables this test.
     - ``tol_gap`` (1e-9): the largest gap entry that counts as a closed gap.
     - ``regularisation`` ("state"): Tassa's V'xx + mu I, or "control" for Quu + mu I.
-    - ``mu0`` (0), ``mu_min`` (1e-6), ``mu_max`` (1e10), ``Delta0`` (2): the quadratic
-      schedule of Tassa 2012 (:meth:`increase_mu`, :meth:`decrease_mu`).
+    - ``mu0`` (``mu_min``), ``mu_min`` (1e-9), ``mu_max`` (1e10), ``Delta0`` (2): the
+      quadratic schedule of Tassa 2012 (:meth:`increase_mu`, :meth:`decrease_mu`) with
+      ``mu_min`` a floor that mu never goes below (Crocoddyl's 1e-9), and
+      ``alpha_small`` (0.01): an accepted step of alpha <= alpha_small raises mu as a
+      failure would (as Crocoddyl does below its th_stepinc), so that a run of tiny steps,
+      the sign of a poor quadratic model, cannot go on with mu stuck at its floor.
     - ``alphas`` (1, 1/2, ..., 2^-10): the backtracking steps.
     - ``z_min``, ``z_max`` (0.1, 10): a step is accepted when the ratio z of actual to
       expected decrease lies strictly between them. When the model predicts an increase
@@ -75,8 +79,9 @@ class SolverDDPFamily:
 
     def __init__(self, problem: ShootingProblem, *, tol_grad: float = 1e-6,
                  tol_cost: float = 1e-12, tol_stop: float = 1e-9, tol_gap: float = 1e-9,
-                 regularisation: str = "state", mu0: float = 0.0, mu_min: float = 1e-6,
-                 mu_max: float = 1e10, Delta0: float = 2.0, alphas=None, z_min: float = 0.1,
+                 regularisation: str = "state", mu0: float | None = None,
+                 mu_min: float = 1e-9, mu_max: float = 1e10, Delta0: float = 2.0,
+                 alphas=None, alpha_small: float = 0.01, z_min: float = 0.1,
                  z_max: float = 10.0, z_increase: float = 2.0, box_bounds: str = "active",
                  verbose: bool = False) -> None:
         if not isinstance(problem, ShootingProblem):
@@ -86,9 +91,12 @@ class SolverDDPFamily:
         self.tol_cost = as_number(tol_cost, "tol_cost", strict=False)
         self.tol_stop = as_number(tol_stop, "tol_stop", strict=False)
         self.tol_gap = as_number(tol_gap, "tol_gap", strict=False)
-        self.mu0 = as_number(mu0, "mu0", strict=False)
         self.mu_min = as_number(mu_min, "mu_min")
+        self.mu0 = self.mu_min if mu0 is None else as_number(mu0, "mu0", strict=False)
         self.mu_max = as_number(mu_max, "mu_max")
+        if self.mu_max < max(self.mu_min, self.mu0):
+            raise ValueError(f"mu_max: expected at least mu_min and mu0, got {mu_max!r}")
+        self.alpha_small = as_number(alpha_small, "alpha_small", strict=False)
         self.Delta0 = as_number(Delta0, "Delta0")
         if self.Delta0 <= 1:
             raise ValueError(f"Delta0: expected a factor greater than 1, got {Delta0!r}")
@@ -261,11 +269,10 @@ class SolverDDPFamily:
 
     def decrease_mu(self) -> float:
         """Tassa's quadratic decrease, after an accepted step: Delta = min(1/Delta0,
-        Delta/Delta0), mu = mu Delta, set to 0 below mu_min (plain Newton steps near the
-        solution). Returns mu."""
+        Delta/Delta0), mu = max(mu_min, mu Delta) (the floor: near the solution these are
+        Newton steps all the same). Returns mu."""
         self.Delta = min(1.0 / self.Delta0, self.Delta / self.Delta0)
-        mu = self.mu * self.Delta
-        self.mu = mu if mu >= self.mu_min else 0.0
+        self.mu = max(self.mu_min, self.mu * self.Delta)
         return self.mu
 
     def linearize(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
@@ -404,7 +411,10 @@ class SolverDDPFamily:
                 us, self._us_try = self._us_try, us
                 stalled = abs(cost - new_cost) < self.tol_cost * max(1.0, abs(cost))
                 cost, fresh = new_cost, True
-                self.decrease_mu()
+                if alpha <= self.alpha_small:  # a poor model: regularise more
+                    self.increase_mu()
+                else:
+                    self.decrease_mu()
                 if callback is not None:
                     callback(iterations, _read_only(xs), _read_only(us))
             else:
