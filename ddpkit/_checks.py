@@ -9,6 +9,8 @@ import numpy as np
 
 def as_vector(value, size: int, name: str, allow_inf: bool = False) -> np.ndarray:
     """Return ``value`` as a new float vector of ``size`` entries, or raise ValueError."""
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name}: expected real numbers, got complex values")
     try:
         arr = np.array(value, dtype=float).reshape(-1) if np.ndim(value) <= 1 else None
     except (TypeError, ValueError):
@@ -25,6 +27,8 @@ def as_vector(value, size: int, name: str, allow_inf: bool = False) -> np.ndarra
 
 def as_trajectory(values, count: int, size: int, name: str) -> np.ndarray:
     """Return a (count, size) float array built from a sequence of vectors, or raise."""
+    if np.iscomplexobj(values) or any(np.iscomplexobj(v) for v in values):
+        raise ValueError(f"{name}: expected real numbers, got complex values")
     try:
         arr = np.array([np.asarray(v, dtype=float).reshape(-1) for v in values], dtype=float)
     except (TypeError, ValueError):

@@ -261,17 +261,11 @@ def _report(args, problem, result, first_call: float, tiny: int) -> None:
 def _write_json(path: str, result, args) -> None:
     """Every field of the SolverResult (xs, us, K, k, cost, iterations, converged, status,
     solve_time, gaps and each history column), and the problem and solver it came from."""
-    data = {"problem": args.problem, "solver": args.solver,
-            "cost": result.cost, "iterations": result.iterations,
-            "converged": result.converged, "status": result.status,
-            "solve_time": result.solve_time, "gaps": float(result.gaps),
-            **{key: getattr(result, key).tolist() for key in ("xs", "us", "K", "k")},
-            "history": {name: np.asarray(values).tolist()
-                        for name, values in result.history.as_arrays().items()}}
+    extra = {"problem": args.problem, "solver": args.solver}
     if args.problem == "cartpole":
-        data["weights"] = args.weights or "upright"
-    Path(path).write_text(json.dumps(data))
-    print(f"  solution written to {path}")
+        extra["weights"] = args.weights or "upright"
+    result.save(path, **extra)
+    print(f"  solution written to {path} (read it back with ddpkit.SolverResult.load)")
 
 
 def _bench(argv: list[str]) -> int:

@@ -34,6 +34,9 @@ def test_solve_cartpole_writes_json_and_plot(solver, tmp_path, capsys):
     # the "upright" weights of dk.problems.cartpole_swingup() and of `ddpkit demo`
     expected = 38.12263284 if solver == "boxfddp" else 34.40766215
     assert data["cost"] == pytest.approx(expected, rel=1e-6)
+    back = dk.SolverResult.load(out_json)  # the JSON reads back as a result
+    assert back.cost == data["cost"] and back.xs.shape == (101, 4)
+    assert back.history.cost == data["history"]["cost"]
     if solver == "boxfddp":
         assert np.abs(data["us"]).max() <= 10.0
     assert out_png.read_bytes()[:4] == b"\x89PNG"

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ddpkit._checks import as_number
 from ddpkit.action import ActionModel
 from ddpkit.control.mpc import MPC
 from ddpkit.problem import ShootingProblem
@@ -78,8 +79,7 @@ def simulate_closed_loop(mpc: MPC, plant: ActionModel, x0, steps: int, *,
         raise ValueError(f"plant: expected an ActionModel, got {type(plant).__name__}")
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise ValueError(f"steps: expected a positive integer, got {steps!r}")
-    if noise_std < 0:
-        raise ValueError(f"noise_std: expected a non-negative number, got {noise_std!r}")
+    noise_std = as_number(noise_std, "noise_std", strict=False)
     problem, state = mpc.problem, mpc.problem.state
     rng = np.random.default_rng() if rng is None else rng
     xs = np.empty((steps + 1, problem.nx))

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from ddpkit._checks import as_number
+from ddpkit._checks import as_count, as_number
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import kernels
 from ddpkit.solvers.backward import BackwardPass
@@ -102,6 +102,8 @@ class SolverDDPFamily:
             raise ValueError(f"Delta0: expected a factor greater than 1, got {Delta0!r}")
         self.alphas = (2.0 ** -np.arange(11) if alphas is None
                        else np.array([as_number(a, "alphas") for a in alphas]))
+        if self.alphas.size == 0:
+            raise ValueError("alphas: expected at least one step length, got none")
         self.z_min, self.z_max = float(z_min), float(z_max)
         if not 0 <= self.z_min < self.z_max:
             raise ValueError(f"z_min, z_max: expected 0 <= z_min < z_max, got {z_min}, {z_max}")
@@ -361,8 +363,7 @@ class SolverDDPFamily:
         views), the initial guess as iteration 0. ``time_limit`` (seconds) stops the solver
         before an iteration that would start past it (the MPC budget).
         """
-        if isinstance(maxiter, bool) or int(maxiter) != maxiter or maxiter < 0:
-            raise ValueError(f"maxiter: expected a non-negative integer, got {maxiter!r}")
+        maxiter = as_count(maxiter, "maxiter", 0)
         if time_limit is not None:
             time_limit = as_number(time_limit, "time_limit")
         verbose = self.verbose if verbose is None else verbose
@@ -370,7 +371,8 @@ class SolverDDPFamily:
         problem, bp = self.problem, self.backward
         xs, us = self.initial_guess(init_xs, init_us)
         bp.k[:] = 0.0  # the box QP warm-starts from k
-        cost = problem.calc(xs, us)
+        with np.errstate(all="ignore"):  # a diverging guess is reported below, not warned
+            cost = problem.calc(xs, us)
         if not np.isfinite(cost):
             raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
         self.reset_mu()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -86,6 +88,45 @@ class SolverResult:
     history: History
     solve_time: float
     gaps: float = 0.0
+
+    _ARRAYS = ("xs", "us", "K", "k")
+    _SCALARS = ("cost", "iterations", "converged", "status", "solve_time", "gaps")
+
+    def to_dict(self) -> dict:
+        """Every field as JSON-ready values: the arrays as nested lists, the history as
+        one list per column."""
+        data = {name: getattr(self, name) for name in self._SCALARS}
+        data.update(cost=float(self.cost), gaps=float(self.gaps),
+                    converged=bool(self.converged), iterations=int(self.iterations))
+        data.update({name: np.asarray(getattr(self, name)).tolist() for name in self._ARRAYS})
+        data["history"] = {name: np.asarray(column).tolist()
+                           for name, column in self.history.as_arrays().items()}
+        return data
+
+    def save(self, path, **extra) -> Path:
+        """Write the result as JSON (with ``extra`` keys, such as the problem's name);
+        :meth:`load` reads it back."""
+        path = Path(path)
+        path.write_text(json.dumps({**extra, **self.to_dict()}))
+        return path
+
+    @classmethod
+    def load(cls, path) -> "SolverResult":
+        """A result written by :meth:`save` or by ``ddpkit solve --json``."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"path: no such file {str(path)!r}")
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"path: {path} is not JSON ({exc})") from None
+        missing = [n for n in cls._ARRAYS + cls._SCALARS + ("history",) if n not in data]
+        if missing:
+            raise ValueError(f"path: {path} is not a saved SolverResult (no {missing})")
+        history = History(**{name: list(data["history"].get(name, []))
+                             for name, _, _ in COLUMNS})
+        return cls(**{name: np.array(data[name], dtype=float) for name in cls._ARRAYS},
+                   **{name: data[name] for name in cls._SCALARS}, history=history)
 
     def __repr__(self) -> str:
         return (f"SolverResult(cost={self.cost:.10g}, iterations={self.iterations}, "
