@@ -226,3 +226,21 @@ def test_bad_input(name):
         build(N=0)
     with pytest.raises(ValueError, match="^dt: expected a positive time step"):
         build(dt=-0.1)
+
+
+@pytest.mark.parametrize("name, reference", [("panda", "default"), ("hector", None),
+                                             ("solo12", "standing"),
+                                             ("talos_legs", "half_sitting")])
+def test_robots_load_without_meshes_as_example_robot_data_builds_them(name, reference):
+    """The builders read the kinematic model from the URDF and SRDF alone (the meshes only
+    when displayed): the very model and reference configuration of
+    example_robot_data.load."""
+    import example_robot_data as erd
+
+    from ddpkit.problems._common import load_robot
+
+    robot, full = load_robot(name, (), reference), erd.load(name)
+    assert robot.model == full.model
+    if reference is not None:
+        np.testing.assert_array_equal(robot.q_ref, full.model.referenceConfigurations[reference])
+    assert robot.visual_model.ngeoms == full.visual_model.ngeoms

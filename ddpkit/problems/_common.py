@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from os.path import join
 from typing import Mapping
 
 import numpy as np
@@ -30,43 +31,88 @@ INTEGRATORS: dict[str, type[IntegratedActionModel]] = {
 
 @dataclass(frozen=True)
 class Robot:
-    """A robot's kinematic model, visual model, reference configuration and source."""
+    """A robot's kinematic model, reference configuration and source; its visual model
+    (meshes, slow to load) is read from the source when asked for."""
 
     model: pin.Model
-    visual_model: pin.GeometryModel
     q_ref: np.ndarray
     source: RobotSource
+
+    @property
+    def visual_model(self) -> pin.GeometryModel:
+        return _load_visual(self.source).copy()
+
+
+def _loader(name: str):
+    try:
+        from example_robot_data import robots_loader
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(f"the {name} problem needs example-robot-data: "
+                          f"`pip install example-robot-data` ({exc})") from exc
+    return robots_loader
+
+
+def _kinematic_model(name: str) -> tuple[pin.Model, np.ndarray]:
+    """The robot's model as example-robot-data's loader builds it (URDF, free flyer,
+    SRDF reference configurations and rotor parameters), without its meshes: a tenth of
+    the time of ``example_robot_data.load``. Robots whose loader does more (an SDF file,
+    its own post-processing, such as talos_legs) are loaded whole."""
+    rl = _loader(name)
+    cls = rl.ROBOTS[name]
+    if not cls.urdf_filename or cls.__init__ is not rl.RobotLoader.__init__:
+        robot = rl.load(name)
+        return robot.model, robot.q0
+    df_path = join(cls.path, cls.urdf_subpath, cls.urdf_filename)
+    model_path = cls.model_path or rl.getModelPath(df_path)
+    urdf = join(model_path, df_path)
+    model = (pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer()) if cls.free_flyer
+             else pin.buildModelFromUrdf(urdf))
+    q0 = pin.neutral(model)
+    if cls.srdf_filename:
+        srdf = join(model_path, cls.path, cls.srdf_subpath, cls.srdf_filename)
+        q0 = rl.readParamsFromSrdf(model, srdf, False, cls.has_rotor_parameters,
+                                   cls.ref_posture)
+    if cls.free_flyer:  # as the loader's addFreeFlyerJointLimits
+        model.upperPositionLimit[:7], model.lowerPositionLimit[:7] = 1.0, -1.0
+    return model, q0
+
+
+def _reduced(source: RobotSource, model: pin.Model, visual=None):
+    """``model`` (and ``visual``) with the source's locked joints locked at its reference
+    configuration; the reference configuration of the kept joints."""
+    q_ref = (pin.neutral(model) if source.reference is None
+             else np.array(model.referenceConfigurations[source.reference]))
+    if not source.locked_joints:
+        return model, visual, q_ref
+    ids = [model.getJointId(joint) for joint in source.locked_joints]
+    if visual is None:
+        reduced = pin.buildReducedModel(model, ids, q_ref)
+    else:
+        reduced, visual = pin.buildReducedModel(model, visual, ids, q_ref)
+    kept = [model.joints[model.getJointId(name)] for name in reduced.names[1:]]
+    return reduced, visual, np.concatenate([q_ref[j.idx_q:j.idx_q + j.nq] for j in kept])
 
 
 @functools.lru_cache(maxsize=None)
 def _load(source: RobotSource) -> Robot:
-    try:
-        import example_robot_data as erd
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(f"the {source.name} problem needs example-robot-data: "
-                          f"`pip install example-robot-data` ({exc})") from exc
-    robot = erd.load(source.name)
-    model, visual = robot.model, robot.visual_model
-    q_ref = (pin.neutral(model) if source.reference is None
-             else np.array(model.referenceConfigurations[source.reference]))
-    if source.locked_joints:
-        full = model
-        ids = [full.getJointId(joint) for joint in source.locked_joints]
-        model, visual = pin.buildReducedModel(full, visual, ids, q_ref)
-        kept = [full.joints[full.getJointId(name)] for name in model.names[1:]]
-        q_ref = np.concatenate([q_ref[j.idx_q:j.idx_q + j.nq] for j in kept])
+    model, q_ref = _reduced(source, _kinematic_model(source.name)[0])[::2]
     q_ref.setflags(write=False)
-    return Robot(model, visual, q_ref, source)
+    return Robot(model, q_ref, source)
+
+
+@functools.lru_cache(maxsize=None)
+def _load_visual(source: RobotSource) -> pin.GeometryModel:
+    robot = _loader(source.name).load(source.name)
+    return _reduced(source, robot.model, robot.visual_model)[1]
 
 
 def load_robot(name: str, locked_joints: tuple[str, ...] = (),
                reference: str | None = None) -> Robot:
     """The example-robot-data robot ``name`` with ``locked_joints`` locked at its reference
     configuration ``reference`` (None: the neutral one), as fresh copies of a model that is
-    loaded and reduced once per process."""
+    loaded and reduced once per process (its meshes only when the visual model is read)."""
     robot = _load(RobotSource(name, tuple(locked_joints), reference))
-    return Robot(robot.model.copy(), robot.visual_model.copy(), robot.q_ref.copy(),
-                 robot.source)
+    return Robot(robot.model.copy(), robot.q_ref.copy(), robot.source)
 
 
 def check_frame(model: pin.Model, frame) -> int:
