@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ddpkit._checks import unwritten
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
@@ -70,21 +71,19 @@ class ActuationModel(OnePath):
 
     def calc(self, data: Row, x: np.ndarray, u: np.ndarray) -> None:
         """Fill ``data.tau``."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff(self, data: Row, x: np.ndarray, u: np.ndarray) -> None:
         """Fill ``data.dtau_du`` and ``data.dtau_dx`` (after :meth:`calc`)."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
         """:meth:`calc` on every node of ``stack``: fills ``stack.tau``."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray) -> None:
         """:meth:`calc_diff` on every node of ``stack``."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit._checks import as_vector
+from ddpkit._checks import as_vector, unwritten
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
 from ddpkit.action import ControlledModel
 from ddpkit.multibody.actuation import ActuationModel
@@ -82,24 +82,22 @@ class DifferentialActionModel(ControlledModel, OnePath):
     def calc(self, data: Row, x: np.ndarray, u: np.ndarray | None = None,
              with_cost: bool = True) -> None:
         """Fill ``data.xout`` (running nodes) and ``data.cost``."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff(self, data: Row, x: np.ndarray, u: np.ndarray | None = None,
                   with_cost: bool = True) -> None:
         """Fill Fx Fu (running nodes) and the cost derivatives, after :meth:`calc`."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
                    with_cost: bool = True) -> None:
         """:meth:`calc` on every node of ``stack``: ``stack.xout`` and ``stack.cost``."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc nor calc_batch")
+        raise unwritten(self, "calc", "calc_batch")
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
                         with_cost: bool = True) -> None:
         """:meth:`calc_diff` on every node of ``stack`` (after :meth:`calc_batch`)."""
-        raise NotImplementedError(f"{type(self).__name__} writes neither calc_diff nor "
-                                  "calc_diff_batch")
+        raise unwritten(self, "calc_diff", "calc_diff_batch")
 
     def quasi_static(self, x: np.ndarray) -> np.ndarray:
         """The controls that hold the system still at ``x`` (zero velocity and
