@@ -11,14 +11,19 @@ the problem's solver reads the stacks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ddpkit._checks import as_bounds
+from ddpkit._checks import as_bounds, as_number, as_vector
 from ddpkit.policy import apply_policy
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State
+
+if TYPE_CHECKING:  # imported by check_derivatives when called (they import this module)
+    from ddpkit.costs.residual import Residual
+    from ddpkit.multibody.free_fwd import DifferentialActionModel
 
 #: The derivative arrays of a node, with their shapes as functions of (ndx, nu).
 DERIVATIVES = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
@@ -298,20 +303,88 @@ class NumDiff(ActionModel):
         return hess
 
 
+#: The two finite-difference steps of :func:`check_derivatives`: a small one, whose error is
+#: mostly round-off (~ eps |f| / h), and a large one, whose error is mostly truncation
+#: (~ h^2 |f'''| / 6); each entry keeps the one of smaller estimated error.
+CHECK_STEPS = (1e-6, 1e-3)
+
+#: The scale floor of :func:`block_error`, relative to the largest derivative checked: a
+#: block that is exactly zero is compared absolutely, against this floor.
+SCALE_FLOOR = 1e-12
+
+_EPS = float(np.finfo(float).eps)
+HESSIANS = ("Lxx", "Lxu", "Luu")
+
+
+@dataclass
+class WorstEntry:
+    """The entry of a block where analytic and finite-difference values differ most."""
+
+    block: str
+    index: tuple
+    analytic: float
+    numeric: float
+
+    @property
+    def label(self) -> str:
+        """The entry as ``Lu[3]`` or ``Fx[2, 5]``."""
+        return f"{self.block}[{', '.join(str(i) for i in self.index)}]"
+
+    def __str__(self) -> str:
+        return self.label
+
+
 @dataclass
 class DerivativeCheck:
-    """Outcome of :func:`check_derivatives`: the relative error of each derivative."""
+    """Outcome of :func:`check_derivatives`, one entry per derivative block.
+
+    ``errors[name]`` is the block's relative error (:func:`block_error`), ``tolerance[name]``
+    the tolerance it was held to, ``worst[name]`` its :class:`WorstEntry` (None for an
+    empty block). ``raised`` names the blocks whose tolerance was raised to the finite
+    differences' own estimated error; ``floor`` is the absolute scale floor of the check;
+    ``analytic`` and ``numeric`` hold the compared arrays. ``str(check)`` is a table.
+    """
 
     errors: dict
     tolerance: dict
+    worst: dict = field(default_factory=dict)
+    raised: frozenset = frozenset()
+    floor: float = 0.0
+    subject: str = ""
+    analytic: dict = field(default_factory=dict, repr=False)
+    numeric: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def failed(self) -> list:
+        """The names of the blocks whose error exceeds their tolerance (NaN included)."""
+        return [k for k, e in self.errors.items() if not e <= self.tolerance[k]]
 
     @property
     def ok(self) -> bool:
-        return all(self.errors[k] <= self.tolerance[k] for k in self.errors)
+        """True when every block is within its tolerance."""
+        return not self.failed
 
     def __str__(self) -> str:
-        rows = [f"{k:>4}: {v:.2e} (tol {self.tolerance[k]:.0e})" for k, v in self.errors.items()]
-        return "\n".join(rows)
+        failed = self.failed
+        verdict = "OK" if not failed else f"FAIL ({', '.join(failed)})"
+        lines = [f"{self.subject or 'derivatives'}: {verdict}",
+                 f"{'block':<14} {'error':>9} {'tol':>9}  {'status':<6} {'worst entry':<20} "
+                 f"{'analytic':>12} {'finite diff':>12}"]
+        for name, error in self.errors.items():
+            status = "FAIL" if name in failed else "OK"
+            tol = f"{self.tolerance[name]:.1e}" + ("*" if name in self.raised else " ")
+            w = self.worst.get(name)
+            entry = (f"{w.label:<20} {w.analytic:>12.4e} {w.numeric:>12.4e}" if w is not None
+                     else f"{'(empty)':<20}")
+            lines.append(f"{name:<14} {error:>9.2e} {tol:>10} {status:<6} {entry}".rstrip())
+        lines.append(f"error = max|analytic - finite diff| / max(max|finite diff|, "
+                     f"{self.floor:.1e}) per block")
+        if self.raised:
+            lines.append("* tolerance raised to the finite differences' estimated error")
+        if any(n in failed for n in ("Lx", "Lu")) and any(n in self.errors for n in HESSIANS):
+            lines.append("(the Hessians are differences of the analytic Lx, Lu: fix those "
+                         "first)")
+        return "\n".join(lines)
 
 
 def relative_error(a: np.ndarray, b: np.ndarray) -> float:
@@ -321,37 +394,276 @@ def relative_error(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
 
 
-def check_derivatives(model: ActionModel, x: np.ndarray | None = None,
-                      u: np.ndarray | None = None, terminal: bool = False,
-                      hessians: bool = True, tol: float = 1e-6, tol_hessian: float = 1e-4,
-                      rng: np.random.Generator | None = None,
-                      raise_error: bool = True) -> DerivativeCheck:
-    """Compare a model's analytic derivatives with :class:`NumDiff` at (x, u).
+def block_error(a: np.ndarray, b: np.ndarray, floor: float) -> float:
+    """The relative error of a block ``a`` against its reference ``b``, scaled by the
+    block's own size:
 
-    x and u default to random points (``state.rand()`` and a standard normal u).
-    ``terminal=True`` checks the terminal node (u is None: Lx and Lxx only).
-    ``hessians=False`` skips Lxx Lxu Luu (for Gauss-Newton models, whose Hessians are
-    approximations by design). Raises AssertionError listing the errors unless
-    ``raise_error`` is False.
+        max |a - b| / max(max |b|, floor)
+
+    ``floor`` (> 0) only matters for a block whose reference is (nearly) zero, which is
+    then compared absolutely: :func:`check_derivatives` passes ``SCALE_FLOOR`` (1e-12)
+    times the largest derivative it checks. An empty block has error 0; NaN propagates.
     """
-    rng = np.random.default_rng() if rng is None else rng
-    x = model.state.rand(rng) if x is None else np.asarray(x, dtype=float)
-    if terminal:
-        u = None
-    elif u is None:
-        u = rng.standard_normal(model.nu)
-    analytic, numeric = model.create_data(), NumDiff(model)
-    numeric_data = numeric.create_data()
-    model.calc(analytic, x, u)
-    model.calc_diff(analytic, x, u)
-    numeric.calc_diff(numeric_data, x, u)
-    names = ["Lx"] + (["Lxx"] if hessians else [])
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size == 0:
+        return 0.0
+    return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), floor))
+
+
+def _jacobian_by_differences(fn, nz: int) -> tuple[np.ndarray, np.ndarray]:
+    """(D, err): the Jacobian at 0 of ``fn(dz) -> (y, m)`` (y flat, in tangent
+    coordinates; m the magnitudes of the computed values behind each y, for round-off)
+    by central differences ``D_h = (y(h e_i) - y(-h e_i)) / 2h``, and each entry's
+    estimated error ``2 |D_h - D_2h| + 4 eps m / h``, for each step of ``CHECK_STEPS``;
+    each entry keeps the step of smaller estimated error."""
+    best = err = None
+    for h in CHECK_STEPS:
+        columns = {}
+        for step in (h, 2 * h):
+            cols, mags = [], []
+            for i in range(nz):
+                dz = np.zeros(nz)
+                dz[i] = step
+                yp, mp = fn(dz)
+                ym, mm = fn(-dz)
+                cols.append((yp - ym) / (2 * step))
+                mags.append(np.maximum(mp, mm))
+            columns[step] = np.array(cols).T, np.array(mags).T
+        D, m = columns[h]
+        e = 2 * np.abs(D - columns[2 * h][0]) + 4 * _EPS * m / h
+        if best is None:
+            best, err = D, e
+        else:
+            take = e < err
+            best, err = np.where(take, D, best), np.where(take, e, err)
+    if best is None or best.size == 0:
+        return np.zeros((0, nz)), np.zeros((0, nz))
+    return best, err
+
+
+def _perturb(state: State, x, u, dz):
+    """(x ⊕ dz[:ndx], u + dz[ndx:])."""
+    ndx = state.ndx
+    return state.integrate(x, dz[:ndx]), None if u is None else u + dz[ndx:]
+
+
+def _model_blocks(model, x, u, hessians: bool, discrete: bool):
+    """Analytic and finite-difference blocks of an ActionModel (``discrete``, next state
+    ``xnext`` compared by ⊖) or a DifferentialActionModel (``xout`` compared by -):
+    {name: (analytic, numeric, estimated error, is a Hessian)}."""
+    state, ndx = model.state, model.state.ndx
+    nz = ndx + (0 if u is None else model.nu)
+    out = "xnext" if discrete else "xout"
+    data, probe = model.create_data(), model.create_data()
+    model.calc(data, x, u)
+    model.calc_diff(data, x, u)
+    analytic = {n: np.array(getattr(data, n), dtype=float) for n in DERIVATIVES}
+    f0 = None if u is None else np.array(getattr(data, out), dtype=float)
+
+    def values(dz):
+        xp, up = _perturb(state, x, u, dz)
+        model.calc(probe, xp, up)
+        cost = probe.cost
+        if u is None:
+            return np.array([cost]), np.array([abs(cost)])
+        f = getattr(probe, out)
+        y = state.diff(f0, f) if discrete else np.array(f, dtype=float)
+        m = np.full(y.size, np.max(np.abs(f))) if discrete else np.abs(f)
+        return np.append(y, cost), np.append(m, abs(cost))
+
+    J, E = _jacobian_by_differences(values, nz)
+    blocks = {}
+    if u is None:
+        blocks["Lx"] = (analytic["Lx"], J[0], E[0], False)
+    else:
+        nf = J.shape[0] - 1
+        blocks["Fx"] = (analytic["Fx"], J[:nf, :ndx], E[:nf, :ndx], False)
+        blocks["Fu"] = (analytic["Fu"], J[:nf, ndx:], E[:nf, ndx:], False)
+        blocks["Lx"] = (analytic["Lx"], J[nf, :ndx], E[nf, :ndx], False)
+        blocks["Lu"] = (analytic["Lu"], J[nf, ndx:], E[nf, ndx:], False)
+    if not hessians:
+        return blocks
+
+    def gradient(dz):
+        xp, up = _perturb(state, x, u, dz)
+        model.calc(probe, xp, up)
+        model.calc_diff(probe, xp, up)
+        J_int = state.Jintegrate(x, dz[:ndx])[1]
+        g, m = probe.Lx @ J_int, np.abs(probe.Lx) @ np.abs(J_int)
+        if u is None:
+            return g, m
+        return np.concatenate([g, probe.Lu]), np.concatenate([m, np.abs(probe.Lu)])
+
+    H, E = _jacobian_by_differences(gradient, nz)
+    blocks["Lxx"] = (analytic["Lxx"], H[:ndx, :ndx], E[:ndx, :ndx], True)
     if u is not None:
-        names = ["Fx", "Fu", "Lx", "Lu"] + (["Lxx", "Lxu", "Luu"] if hessians else [])
-    errors = {n: relative_error(getattr(analytic, n), getattr(numeric_data, n)) for n in names}
-    tolerance = {n: (tol_hessian if len(n) == 3 else tol) for n in names}
-    check = DerivativeCheck(errors, tolerance)
+        blocks["Lxu"] = (analytic["Lxu"], H[:ndx, ndx:], E[:ndx, ndx:], True)
+        blocks["Luu"] = (analytic["Luu"], H[ndx:, ndx:], E[ndx:, ndx:], True)
+    return blocks
+
+
+def _residual_blocks(residual, x, u):
+    """Rx, Ru of a Residual against differences of r(x ⊕ dx, u + du); on a multibody state
+    the node's kinematics (the contract of :mod:`ddpkit.costs.residual`) are computed in
+    a fresh ``pinocchio.Data`` at every point."""
+    from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls
+    from ddpkit.state import StateMultibody
+
+    state = residual.state
+    before_calc = before_diff = None
+    pin_data = None
+    if isinstance(state, StateMultibody):
+        pin_data = state.pin_model.createData()
+        before_calc = calc_calls(state.pin_model, NEEDS, True, running=False)
+        before_diff = diff_calls(state.pin_model, NEEDS, True, running=False)
+    rdata = residual.create_data(pin_data)
+
+    def calc(xp, up):
+        if before_calc is not None:
+            before_calc(pin_data, xp[:state.nq], xp[state.nq:])
+        residual.calc(rdata, xp, up)
+
+    calc(x, u)
+    if before_diff is not None:
+        before_diff(pin_data, x[:state.nq], x[state.nq:])
+    residual.calc_diff(rdata, x, u)
+    Rx, Ru = np.array(rdata.Rx, dtype=float), np.array(rdata.Ru, dtype=float)
+    ndx = state.ndx
+
+    def values(dz):
+        calc(*_perturb(state, x, u, dz))
+        return np.array(rdata.r, dtype=float), np.abs(rdata.r)
+
+    J, E = _jacobian_by_differences(values, ndx + (0 if u is None else residual.nu))
+    blocks = {"Rx": (Rx, J[:, :ndx], E[:, :ndx], False)}
+    if u is not None:
+        blocks["Ru"] = (Ru, J[:, ndx:], E[:, ndx:], False)
+    return blocks
+
+
+def _state_blocks(state: State, x0, x1, dx):
+    """The two Jacobians of Jdiff(x0, x1) and of Jintegrate(x0, dx), against differences
+    of ``x1 ⊖ x0`` and ``x0 ⊕ dx`` in the tangent space."""
+    ndx = state.ndx
+    J0, J1 = state.Jdiff(x0, x1)
+    Jx, Jdx = state.Jintegrate(x0, dx)
+    y0 = state.integrate(x0, dx)
+    size = max(np.max(np.abs(x0)), np.max(np.abs(x1)), np.max(np.abs(y0)))
+
+    def of(fn):
+        return lambda dz: (fn(dz), np.full(ndx, size))
+
+    fns = {"Jdiff_x0": (J0, of(lambda dz: state.diff(state.integrate(x0, dz), x1))),
+           "Jdiff_x1": (J1, of(lambda dz: state.diff(x0, state.integrate(x1, dz)))),
+           "Jintegrate_x": (Jx, of(lambda dz: state.diff(
+               y0, state.integrate(state.integrate(x0, dz), dx)))),
+           "Jintegrate_dx": (Jdx, of(lambda dz: state.diff(y0, state.integrate(x0, dx + dz))))}
+    blocks = {}
+    for name, (analytic, fn) in fns.items():
+        D, E = _jacobian_by_differences(fn, ndx)
+        blocks[name] = (np.array(analytic, dtype=float), D, E, False)
+    return blocks
+
+
+def _worst(name: str, a: np.ndarray, b: np.ndarray) -> WorstEntry | None:
+    if a.size == 0:
+        return None
+    diff = np.abs(a - b)
+    flat = int(np.nanargmax(diff)) if np.isfinite(diff).any() else 0
+    index = np.unravel_index(flat, a.shape)
+    return WorstEntry(name, tuple(int(i) for i in index), float(a[index]), float(b[index]))
+
+
+def check_derivatives(obj: ActionModel | DifferentialActionModel | Residual | State,
+                      x: np.ndarray | None = None, u: np.ndarray | None = None,
+                      terminal: bool = False, hessians: bool = True, tol: float = 1e-6,
+                      tol_hessian: float = 1e-4, rng: np.random.Generator | None = None,
+                      raise_error: bool = True) -> DerivativeCheck:
+    """Compare analytic derivatives with central finite differences at (x, u).
+
+    ``obj`` is one of:
+
+    - an :class:`ActionModel`: Fx, Fu (of ``f(x ⊕ dx, u + du) ⊖ f(x, u)``), Lx, Lu and,
+      unless ``hessians=False``, Lxx, Lxu, Luu;
+    - a :class:`~ddpkit.multibody.DifferentialActionModel`: Fx = ∂xout/∂x, Fu = ∂xout/∂u
+      and the same cost derivatives;
+    - a :class:`~ddpkit.costs.Residual`: Rx, Ru of r(x ⊕ dx, u + du); on a multibody state
+      the kinematics of the node contract (forward kinematics, frame placements, centre of
+      mass; then joint Jacobians, velocity derivatives, Jcom) are computed in a fresh
+      ``pinocchio.Data`` given to ``create_data``;
+    - a :class:`~ddpkit.state.State`: ``Jdiff_x0``, ``Jdiff_x1`` of ``x1 ⊖ x0`` (x0 = x,
+      x1 random) and ``Jintegrate_x``, ``Jintegrate_dx`` of ``x ⊕ dx`` (dx random), against
+      differences of ``diff`` and ``integrate`` in the tangent space (u must be None).
+
+    States are perturbed on their manifold (``x ⊕ h e_i``) and points compared in the
+    tangent space. First derivatives are differences of calc; Hessians are differences of
+    the analytic gradient, ``∂/∂z [Jintegrate(x, z)ᵀ Lx(x ⊕ z), Lu]`` (so a Gauss-Newton
+    model needs ``hessians=False``). Each entry uses the step of ``CHECK_STEPS`` (1e-6 or
+    1e-3) of smaller estimated error ``err = 2 |D_h - D_2h| + 4 eps |f| / h``.
+
+    Each block B is judged by its own size (:func:`block_error`):
+
+        error_B = max |a - b| / max(max |b|, floor),  floor = 1e-12 · max over blocks |b|
+
+    (a block that is exactly zero is thus compared absolutely), against
+    ``tol_B = max(tol, max err / max(max |b|, floor))``: ``tol`` (``tol_hessian`` for the
+    Hessians), raised where the finite differences themselves are less accurate (marked
+    ``*`` in the table). ``str(check)`` gives per block the error, tolerance, OK or FAIL,
+    and the worst entry (``Lu[3]``, ``Fx[2, 5]``) with its analytic and finite-difference
+    values; ``check.ok``, ``check.errors``, ``check.worst`` hold the same.
+
+    x and u default to random points (``state.rand(rng)`` and a standard normal u);
+    ``terminal=True`` checks a terminal node (u is None: Lx and Lxx, or Rx). Raises
+    AssertionError with the table unless ``raise_error`` is False; ValueError on bad input.
+    """
+    from ddpkit.costs.residual import Residual
+    from ddpkit.multibody.free_fwd import DifferentialActionModel
+
+    kinds = (ActionModel, DifferentialActionModel, Residual, State)
+    if not isinstance(obj, kinds):
+        raise ValueError("obj: expected an ActionModel, a DifferentialActionModel, a Residual "
+                         f"or a State, got {type(obj).__name__}")
+    tol = as_number(tol, "tol")
+    tol_hessian = as_number(tol_hessian, "tol_hessian")
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng: expected a numpy Generator, got {type(rng).__name__}")
+    rng = np.random.default_rng() if rng is None else rng
+    state = obj if isinstance(obj, State) else obj.state
+    x = state.rand(rng) if x is None else state.check(x, "x")
+    name = type(obj).__name__
+    if isinstance(obj, State):
+        if u is not None:
+            raise ValueError(f"u: a State has no control, got {u!r}")
+        blocks = _state_blocks(obj, x, state.rand(rng), 0.5 * rng.standard_normal(state.ndx))
+        subject = f"{name} at a random pair of points"
+    else:
+        if terminal:
+            u = None
+        else:
+            u = rng.standard_normal(obj.nu) if u is None else as_vector(u, obj.nu, "u")
+        where = "a terminal node" if u is None else "a running node"
+        if isinstance(obj, Residual):
+            blocks = _residual_blocks(obj, x, u)
+        else:
+            blocks = _model_blocks(obj, x, u, hessians, isinstance(obj, ActionModel))
+        subject = f"{name} at {where}"
+    largest = max((float(np.max(np.abs(b))) for _, b, _, _ in blocks.values() if b.size),
+                  default=0.0)
+    floor = SCALE_FLOOR * largest if largest > 0 else float(np.finfo(float).tiny)
+    errors, tolerance, worst, raised = {}, {}, {}, set()
+    for block, (a, b, err, hessian) in blocks.items():
+        a = a.reshape(b.shape)
+        errors[block] = block_error(a, b, floor)
+        scale = max(float(np.max(np.abs(b))), floor) if b.size else 1.0
+        base = tol_hessian if hessian else tol
+        noise = float(np.max(err)) / scale if b.size else 0.0
+        tolerance[block] = max(base, noise)
+        if noise > base:
+            raised.add(block)
+        worst[block] = _worst(block, a, b)
+    check = DerivativeCheck(errors, tolerance, worst, frozenset(raised), floor, subject,
+                            {k: v[0] for k, v in blocks.items()},
+                            {k: v[1] for k, v in blocks.items()})
     if raise_error and not check.ok:
-        raise AssertionError(f"derivatives of {type(model).__name__} differ from finite "
-                             f"differences:\n{check}")
+        raise AssertionError(f"derivatives of {name} differ from finite differences:\n{check}")
     return check

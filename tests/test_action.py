@@ -78,6 +78,7 @@ def test_check_derivatives_detects_an_error(rng):
         dk.check_derivatives(WrongCartPole(), rng=rng)
     check = dk.check_derivatives(WrongCartPole(), rng=rng, raise_error=False)
     assert not check.ok and check.errors["Fu"] > 1e-5 and check.errors["Fx"] < 1e-8
+    assert check.failed == ["Fu"] and check.worst["Fu"].index == (3, 0)
 
 
 def test_numdiff_is_a_model(rng):
