@@ -228,8 +228,8 @@ class NumDiff(ActionModel):
     def __init__(self, model: ActionModel, eps: float = 1e-6, eps_hessian: float = 1e-4) -> None:
         super().__init__(model.state, model.nu, model.u_lb, model.u_ub)
         self.model = model
-        self.eps = float(eps)
-        self.eps_hessian = float(eps_hessian)
+        self.eps = as_number(eps, "eps")
+        self.eps_hessian = as_number(eps_hessian, "eps_hessian")
 
     @staticmethod
     def _scratch(data: Row) -> None:

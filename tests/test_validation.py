@@ -82,3 +82,11 @@ def test_results_save_and_load(tmp_path, problem):
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ValueError, match="is not a saved SolverResult"):
         dk.SolverResult.load(tmp_path / "bad.json")
+
+
+@pytest.mark.parametrize("eps", [0.0, -1e-6, np.nan, np.inf])
+def test_numdiff_steps(eps):
+    with pytest.raises(ValueError, match="^eps: expected a positive finite number"):
+        dk.NumDiff(dk.CartPoleModel(), eps=eps)
+    with pytest.raises(ValueError, match="^eps_hessian: expected a positive"):
+        dk.NumDiff(dk.CartPoleModel(), eps_hessian=eps)
