@@ -3,6 +3,7 @@ ProblemInfo, read with problem_info) says what it carries."""
 
 from ddpkit.problems._common import distance_to_target, frame_position
 from ddpkit.problems.cartpole import cartpole_swingup
+from ddpkit.problems.double_pendulum import double_pendulum
 from ddpkit.problems.info import ProblemInfo, RobotSource, problem_info
 from ddpkit.problems.panda import panda_reaching
 from ddpkit.problems.quadrotor import quadrotor
