@@ -147,6 +147,12 @@ def test_mpc_input_errors():
         MPC(problem).step([0.0, np.nan, 0.0, 0.0])
     with pytest.raises(ValueError, match="plant"):
         simulate_closed_loop(MPC(problem), "plant", X0, 10)
+    with pytest.raises(ValueError, match="trust_radius"):
+        MPC(problem, trust_radius=-1.0)
+    with pytest.raises(ValueError, match="control_limit"):
+        MPC(problem, control_limit=np.inf)
+    with pytest.raises(ValueError, match="state_scale"):
+        MPC(problem, state_scale=[1.0, 1.0])
 
 
 def test_feedback_needs_a_preparation():
@@ -166,3 +172,70 @@ def test_feedback_needs_a_preparation():
     mpc.step(problem.x0)  # step() moves the plan on: the prepared policy no longer fits
     with pytest.raises(RuntimeError, match=r"prepare\(\)"):
         mpc.feedback(problem.x0)
+
+
+def big_push(speed):
+    """A push of ``speed`` rad/s on the pole at step 20."""
+    return lambda t, x: np.array([0.0, 0.0, 0.0, speed]) if t == 20 else np.zeros(4)
+
+
+@pytest.mark.parametrize("solver", [dk.FDDP, dk.ILQR])
+def test_rti_without_a_push_flags_nothing(solver, plant):
+    run = simulate_closed_loop(MPC(dk.problems.cartpole_swingup(N=40, x0=X0), solver),
+                               plant, X0, 100, rti=True)
+    assert [s.status for s in run.stats] == ["ok"] * 100
+    assert all(s.converged and not s.flagged for s in run.stats)
+    assert abs(run.xs[-1, 1]) < 0.01
+
+
+@pytest.mark.parametrize("solver", [dk.FDDP, dk.ILQR])
+@pytest.mark.parametrize("speed", [6.0, 8.0])
+def test_rti_recovers_from_a_push_its_plan_cannot_follow(solver, speed, plant):
+    """Before the recovery the plan was kept where the push left it, the feedback
+    extrapolated K_0 (x ⊖ x̄_0) further every step, controls reached 1e275 N and every
+    step said converged. Now the step after the push re-solves from the measurement."""
+    mpc = MPC(dk.problems.cartpole_swingup(N=40, x0=X0), solver)
+    run = simulate_closed_loop(mpc, plant, X0, 150, rti=True, disturbance=big_push(speed))
+    assert np.isfinite(run.us).all() and np.abs(run.us).max() < 500.0
+    assert np.isfinite(run.xs).all()
+    flagged = [t for t, s in enumerate(run.stats) if s.flagged]
+    assert flagged and all(20 < t <= 30 for t in flagged)
+    assert all(run.stats[t].status == "recovered" and not run.stats[t].converged
+               for t in flagged)
+    assert np.abs(run.xs[:, 1]).max() < 1.1  # never past horizontal: it is caught
+    assert np.abs(run.xs[120:, 1]).max() < 0.05 and abs(run.xs[-1, 1]) < 0.01
+
+
+@pytest.mark.parametrize("option", [{"trust_radius": 2.0}, {"control_limit": 100.0}])
+def test_feedback_distrusts_the_policy_far_from_its_plan(option, plant):
+    """With a trust radius or a control limit the feedback at the pushed measurement itself
+    re-solves instead of applying the linear policy's 237 N."""
+    mpc = MPC(dk.problems.cartpole_swingup(N=40, x0=X0), dk.FDDP, **option)
+    run = simulate_closed_loop(mpc, plant, X0, 150, rti=True, disturbance=big_push(6.0))
+    assert run.stats[21].status == "recovered" and not run.stats[21].converged
+    assert not any(s.flagged for s in run.stats[:21])
+    assert np.isfinite(run.us).all() and np.abs(run.us).max() < 200.0
+    assert abs(run.xs[-1, 1]) < 0.01
+
+
+def test_the_last_finite_control_when_everything_fails():
+    """A measurement no solve survives (1e308 rad/s): the last finite control, clamped into
+    the bounds of a box solver, flagged "fallback", never converged."""
+    wild = np.array([0.0, 0.0, 0.0, 1e308])
+    problem = dk.problems.cartpole_swingup(N=20, x0=X0, u_bound=2.0)
+    mpc = MPC(problem, dk.BoxDDP, maxiter=3)  # single shooting: the rollout must survive
+    u = mpc.step(X0)
+    assert mpc.last_stats.status == "ok" and 0 < abs(u[0]) <= 2.0
+    with np.errstate(all="ignore"):
+        fallback = mpc.step(wild)
+    assert mpc.last_stats.status == "fallback" and not mpc.last_stats.converged
+    assert np.array_equal(fallback, u)
+    mpc = MPC(dk.problems.cartpole_swingup(N=20, x0=X0), dk.FDDP, initial_maxiter=50)
+    mpc.prepare()
+    u = mpc.feedback(X0)
+    with np.errstate(all="ignore"):
+        fallback = mpc.feedback(wild)
+    assert mpc.last_stats.status == "fallback" and not mpc.last_stats.converged
+    assert np.array_equal(fallback, u) and np.isfinite(fallback).all()
+    mpc.prepare()  # the next preparation starts over from the last good measurement
+    assert np.isfinite(mpc.feedback(X0)).all()
