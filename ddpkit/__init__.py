@@ -23,6 +23,17 @@ from ddpkit.state import State, StateMultibody, StateVector
 
 __version__ = "0.1.0"
 
+#: Modules imported when first used (meshcat, matplotlib and h5py load only then).
+_LAZY = ("viz", "plot", "sweep")
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f"ddpkit.{name}")
+    raise AttributeError(f"module 'ddpkit' has no attribute {name!r}")
+
 __all__ = [
     "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad",
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",

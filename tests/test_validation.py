@@ -90,3 +90,12 @@ def test_numdiff_steps(eps):
         dk.NumDiff(dk.CartPoleModel(), eps=eps)
     with pytest.raises(ValueError, match="^eps_hessian: expected a positive"):
         dk.NumDiff(dk.CartPoleModel(), eps_hessian=eps)
+
+
+def test_display_modules_are_reachable_from_the_package():
+    import sys
+
+    assert dk.viz.export_html and dk.plot.plot_convergence and dk.sweep.run
+    assert "ddpkit.viz" in sys.modules
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        dk.nothing
