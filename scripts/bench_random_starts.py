@@ -260,10 +260,12 @@ def _run_mim(task: tuple) -> tuple[int, dict]:
 
 
 def _quiet() -> None:
-    """Worker start: its standard output to /dev/null (mim-solvers' SolverFDDP prints a
-    warning on every construction); the results travel through the pool's pipe."""
+    """Worker start: its standard output and error to /dev/null (mim-solvers' SolverDDP and
+    SolverFDDP print a warning on every construction); the results, and the errors of a
+    solve that raised, travel through the pool's pipe."""
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
     os.close(devnull)
 
 
