@@ -9,4 +9,4 @@ from ddpkit.problems.panda import panda_reaching
 from ddpkit.problems.quadrotor import quadrotor
 
 __all__ = ["ProblemInfo", "RobotSource", "cartpole_swingup", "distance_to_target",
-           "frame_position", "panda_reaching", "problem_info", "quadrotor"]
+           "double_pendulum", "frame_position", "panda_reaching", "problem_info", "quadrotor"]
