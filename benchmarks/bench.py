@@ -1,4 +1,4 @@
-"""ddpkit against Crocoddyl on the reference problems of BENCHMARKS.md.
+"""ddpkit against Crocoddyl on the reference problems of docs/problems.md.
 
     python scripts/bench.py [--problems panda quadrotor cartpole] [--repeat 7]
                             [--scaling | --no-scaling] [--quick] [--json FILE]
@@ -760,7 +760,7 @@ def _compile_times() -> dict:
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="ddpkit bench",
-        description="ddpkit against Crocoddyl on the problems of BENCHMARKS.md. Crocoddyl is "
+        description="ddpkit against Crocoddyl on the problems of docs/problems.md. Crocoddyl is "
                     f"optional: `{INSTALL_LINE}`.")
     ap.add_argument("--problems", nargs="+", choices=PROBLEMS, default=list(PROBLEMS),
                     metavar="NAME", help=f"subset of {', '.join(PROBLEMS)} (default: all)")
@@ -791,7 +791,7 @@ def _header(croc_msg: str, blas: str, repeat: int) -> dict:
         "loadavg": os.getloadavg() if hasattr(os, "getloadavg") else None,
         "blas": blas, "repeat": repeat,
     }
-    print("ddpkit benchmark against Crocoddyl (BENCHMARKS.md)")
+    print("ddpkit benchmark against Crocoddyl (docs/problems.md)")
     print(f"  date {info['date']}; python {info['python']}, numpy {info['numpy']}, numba "
           f"{info['numba']}, pinocchio {info['pinocchio']}, ddpkit {info['ddpkit']}")
     print(f"  {croc_msg}")

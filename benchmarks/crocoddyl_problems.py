@@ -1,12 +1,12 @@
-"""The three reference problems of shared BENCHMARKS.md, built in Crocoddyl 3.2.1.
+"""The three reference problems of docs/problems.md, built in Crocoddyl 3.2.1.
 
 These builders are the Crocoddyl side of the ddpkit-vs-Crocoddyl comparison:
 each returns ``(problem, init_xs, init_us)`` where ``problem`` is a
-``crocoddyl.ShootingProblem`` and the initial guess is the one BENCHMARKS.md
+``crocoddyl.ShootingProblem`` and the initial guess is the one docs/problems.md
 prescribes (lists of numpy arrays).  ``solve`` runs one of Crocoddyl's solvers
 on it and returns a small summary dict.
 
-Conventions (all as in BENCHMARKS.md and Crocoddyl):
+Conventions (all as in docs/problems.md and Crocoddyl):
 
 * ``IntegratedActionModelEuler`` is semi-implicit: ``v+ = v + dt a``,
   ``q+ = q (+) dt v+``.  A running node's cost is ``dt * l(x, u)``; the
@@ -40,12 +40,12 @@ __all__ = [
 
 _INSTALL_HINT = "pip install crocoddyl==3.2.1 pin==4.0.0"
 
-# BENCHMARKS.md section 1 (Panda reaching).
+# docs/problems.md, Panda reaching (Panda reaching).
 PANDA_TARGET = np.array([0.4, 0.2, 0.4])
 PANDA_HAND_FRAME = "panda_hand"
 PANDA_LOCKED_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
 
-# BENCHMARKS.md section 2 (quadrotor).
+# docs/problems.md, quadrotor (quadrotor).
 QUAD_TARGET = np.array([1.0, 0.0, 1.0])
 QUAD_FRAME = "base_link"
 QUAD_D_COG = 0.1525
@@ -54,7 +54,7 @@ QUAD_CM = 1e-6
 QUAD_U_MIN = 0.1
 QUAD_U_MAX = 5.0
 
-# BENCHMARKS.md section 3 (cart-pole swing-up).
+# docs/problems.md, cart-pole swing-up (cart-pole swing-up).
 CARTPOLE_M_CART = 1.0
 CARTPOLE_M_POLE = 0.1
 CARTPOLE_LENGTH = 1.0
@@ -111,7 +111,7 @@ def _unbounded(model, nu):
 
 
 def panda_model():
-    """The Panda of BENCHMARKS.md §1: fingers locked at "default" -> nq = nv = 7.
+    """The Panda of docs/problems.md, Panda reaching: fingers locked at "default" -> nq = nv = 7.
 
     Returns ``(model, q0)``.
     """
@@ -127,7 +127,7 @@ def panda_model():
 
 
 def panda_reaching(N: int = 100, dt: float = 0.01, bounded: bool = False):
-    """Panda reaching (BENCHMARKS.md §1) in Crocoddyl.
+    """Panda reaching (docs/problems.md, Panda reaching) in Crocoddyl.
 
     Running ``l = 1·½‖p_hand − p*‖² + 1·½‖[q − q0; v]‖² + 0.01·½‖u − g(q0)‖²``,
     terminal ``1e4·½‖p_hand − p*‖² + 1e2·½‖v‖²``; free forward dynamics with full
@@ -205,7 +205,7 @@ def _panda_model_cached():
 
 
 def quadrotor(N: int = 33, dt: float = 3e-2, bounded: bool = False):
-    """Crocoddyl's quadrotor example (BENCHMARKS.md §2).
+    """Crocoddyl's quadrotor example (docs/problems.md, quadrotor).
 
     Hector with 4 thrusters at (±d, 0, 0) CCW and (0, ±d, 0) CW,
     d = 0.1525, torque coefficient cm/cf.  Running
@@ -291,7 +291,7 @@ def _hector_model_cached():
 
 
 def cartpole_dynamics(x, u):
-    """Analytic cart-pole of BENCHMARKS.md §3.
+    """Analytic cart-pole of docs/problems.md, cart-pole swing-up.
 
     Returns ``(acc, dacc_dx, dacc_du)``: ``acc = [p_dd, theta_dd]`` (2,),
     ``dacc_dx`` (2, 4) with respect to ``[p, theta, v, omega]`` and ``dacc_du`` (2,).
@@ -411,7 +411,7 @@ def cartpole(
     actuation: str = "python",
     pole_penalty: float = 1e10,
 ):
-    """Cart-pole swing-up (BENCHMARKS.md §3) in Crocoddyl.
+    """Cart-pole swing-up (docs/problems.md, cart-pole swing-up) in Crocoddyl.
 
     ``model="urdf"``: ddpkit/models/cartpole.urdf through Pinocchio,
     ``DifferentialActionModelFreeFwdDynamics`` and ``IntegratedActionModelEuler``.

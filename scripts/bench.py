@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""ddpkit against Crocoddyl on the problems of shared BENCHMARKS.md: see benchmarks/bench.py.
+"""ddpkit against Crocoddyl on the reference problems (docs/problems.md): see benchmarks/bench.py.
 
     python scripts/bench.py [--problems panda quadrotor cartpole] [--repeat 7]
                             [--scaling | --no-scaling] [--quick] [--json FILE]

@@ -95,7 +95,7 @@ def main(argv=None) -> int:
         result = dk.FDDP(problem).solve(maxiter=3)
         rows = _calls(problem, result.xs, result.us)
         floor = sum(t for _, _, t in rows)
-        # Both libraries' FDDP from BENCHMARKS.md's guess, interleaved as in ddpkit bench.
+        # Both libraries' FDDP from the reference guess, interleaved as in ddpkit bench.
         xs, us = np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
         cproblem = None
         if croc is not None:

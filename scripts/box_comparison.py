@@ -2,7 +2,7 @@
 
     python scripts/box_comparison.py [--repeat 5]
 
-Problems of shared BENCHMARKS.md, each solved from its initial guess (xs = [x0]*(N+1)):
+The reference problems (docs/problems.md), each solved from its initial guess (xs = [x0]*(N+1)):
 the quadrotor with 0.1 <= u <= 5 (us = 0), Panda reaching with |u| <= effortLimit
 (us = g(q0)), the cart-pole swing-up with |u| <= 10 (us = 0). Crocoddyl's cart-pole is the
 URDF model with the exact Python actuation tau = [u, 0]. Every final iterate, whichever
@@ -133,7 +133,7 @@ def document(rows, repeat):
 
 `python scripts/box_comparison.py` regenerates this page: every row below comes from one
 run, on one machine, of ddpkit and Crocoddyl 3.2.1 (single-threaded wheel, `pin==4.0.0`),
-each solver starting from the initial guess of the shared BENCHMARKS.md
+each solver starting from the reference initial guess (docs/problems.md)
 (`xs = [x0]*(N+1)`; `us = 0` for the quadrotor and the cart-pole, `us = g(q0)` for Panda),
 with at most {MAXITER} iterations. The FDDP rows solve Panda without the box, for
 reference. Crocoddyl's cart-pole is the URDF model with the exact
@@ -158,7 +158,7 @@ includes a Python callback per node; its other problems are all C++.
   construction included; the machine was shared, and wall-clock time would also count the
   waits for a core). The rows are timed in turn, {repeat} rounds, so that a change of load
   affects them alike. Absolute times on this busy machine are well above those of
-  BENCHMARKS.md; compare rows with each other.
+  docs/problems.md; compare rows with each other.
 
 ## ddpkit's "active" box bounds
 

@@ -4,9 +4,9 @@ at the optimum. Writes docs/convergence.md and docs/convergence_rates.png.
     python scripts/convergence_rates.py        # about two minutes, most of it on Panda
 
 Both solvers run with tol_grad = 1e-10 and tol_cost = 0, and e_k = ||Qu||_inf of iterate k
-(``history.qu_inf``) is the error. Problems: the seed cart-pole (``weights="seed"``, its
+(``history.qu_inf``) is the error. Problems: the cart-pole with its "seed" weights (``weights="seed"``, its
 optimum stops 0.2 rad short of upright), from zero controls; Panda reaching a target out of
-reach, from BENCHMARKS' guess for ILQR and, for both solvers, from ILQR's iterate WARM.
+reach, from the reference guess for ILQR and, for both solvers, from ILQR's iterate WARM.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def main():
     alphas = np.array(warm.history.alpha[:-1])
     text = f"""# Convergence rates of ILQR and DDP
 
-`python scripts/convergence_rates.py` regenerates this page and its plot (seed §3.9.14).
+`python scripts/convergence_rates.py` regenerates this page and its plot.
 
 The error of iterate k is e_k = ‖Qu‖∞ (`result.history.qu_inf`), the largest entry of the
 gradient of the cost with respect to the controls, which vanishes at a minimum. Near a
@@ -201,12 +201,12 @@ sweep instead of one compiled call), so {faster} solve is the faster one:
 `panda_reaching(target={PANDA_TARGET})`: 1.50 m from the shoulder (joint 2, 0.333 m above
 the base) and 1.55 m from the base, far beyond the arm's reach. The optimum stretches the arm
 towards it and the hand stops {gap:.3f} m short (cost {p_ilqr.cost:.6f}, nearly all of it
-the terminal 1e4·½‖p(q) − p*‖²). From BENCHMARKS' guess ILQR takes short steps (median
+the terminal 1e4·½‖p(q) − p*‖²). From the reference guess ILQR takes short steps (median
 accepted α = 1/{1 / np.median(alphas[alphas > 0]):.0f}); DDP, at {tp_ddp / n_p:.1f} s per
 iteration, starts from ILQR's iterate {WARM} (e = {ep_ilqr[0]:.2e}), and so does a second ILQR
 run. Below, k counts from there.
 
-{summary([("ILQR", "BENCHMARKS' guess", ep_full, t_warm + tp_ilqr),
+{summary([("ILQR", "the reference guess", ep_full, t_warm + tp_ilqr),
           ("ILQR", f"ILQR iterate {WARM}", ep_ilqr, tp_ilqr),
           ("DDP", f"ILQR iterate {WARM}", ep_ddp, tp_ddp)])}
 

@@ -1,9 +1,9 @@
 #!/usr/bin/env python
-"""Reproduce Crocoddyl's reference numbers of shared BENCHMARKS.md.
+"""Reproduce Crocoddyl's reference numbers of the reference problems (docs/problems.md).
 
 Builds the three benchmark problems in Crocoddyl 3.2.1 (benchmarks/crocoddyl_problems.py),
-solves them from the BENCHMARKS initial guess and prints, for every run, the
-iterations, the final cost, the task error and the BENCHMARKS value it should
+solves them from the reference initial guess and prints, for every run, the
+iterations, the final cost, the task error and the reference value it should
 match.  Needs `pip install crocoddyl==3.2.1 pin==4.0.0 example-robot-data`.
 
     python scripts/crocoddyl_reference.py [--repeat 5] [--check]
@@ -80,7 +80,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--repeat", type=int, default=5, help="solves per run for the timing median")
     ap.add_argument("--maxiter", type=int, default=1000)
-    ap.add_argument("--check", action="store_true", help="exit 1 if a BENCHMARKS value differs")
+    ap.add_argument("--check", action="store_true", help="exit 1 if a reference value differs")
     args = ap.parse_args(argv)
 
     try:
@@ -123,7 +123,7 @@ def main(argv=None):
             f"{1e3 * t:>9.2f} {1e3 * t / max(res['iterations'], 1):>8.3f}  "
             f"{'yes' if ok else 'NO'}{'' if res['converged'] else ' (not converged)'}"
         )
-    print(f"\n{len(RUNS) - failures}/{len(RUNS)} runs match BENCHMARKS.md where it quotes a value")
+    print(f"\n{len(RUNS) - failures}/{len(RUNS)} runs match the reference values where one is quoted")
     if args.check and failures:
         return 1
     return 0

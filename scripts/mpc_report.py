@@ -1,4 +1,4 @@
-"""Regenerate docs/mpc.md: the MPC experiments of the seed's §3.9.10 on the cart-pole.
+"""Regenerate docs/mpc.md: the MPC experiments (online iLQR, warm starts, real-time iteration) on the cart-pole.
 
     python scripts/mpc_report.py [--docs DIR] [--no-demos]
 
@@ -360,7 +360,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
     lines = [
         "# MPC report",
         "",
-        "The experiments of the seed's §3.9.10 (online iLQR, warm-started MPC, real-time "
+        "The classic MPC experiments with DDP (online iLQR, warm-started MPC, real-time "
         "iteration) on the cart-pole, measured with `ddpkit.control.mpc.MPC`, then the outcomes of "
         "the three MPC demos on the cart-pole, the Panda and the quadrotor. This page is "
         "generated: `python scripts/mpc_report.py` reruns everything and rewrites it with "
@@ -377,7 +377,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
         f"the pole (+{PUSH:g} rad/s of angular velocity) at t = {DT * (PUSH_STEP + 1):.2f} "
         f"s, for {STEPS * DT:g} s. The closed-loop cost is the task cost of the run: the "
         "running cost at each applied (x, u) and the terminal cost at the final state. "
-        "The seed's exercise names iLQR; on this problem FDDP from the warm start takes "
+        "Online iLQR is the usual choice; on this problem FDDP from the warm start takes "
         "the same Gauss-Newton steps (`--solver ilqr` reruns the page with ILQR), and its "
         "control step is cheaper in ddpkit today (ILQR's `solve` rolls its initial "
         "controls out again, node by node in Python, even when given their rollout).",
@@ -406,7 +406,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
         f"whirl round, it {near}. The plans of successive cold steps are unconverged "
         "plans from different guesses, and their first controls do not add up to a "
         f"swing-up. With a budget of 50 the cold start takes {speedup:.0f}x the warm "
-        "start's median time per step. This is the seed's point: neighbouring problems of "
+        "start's median time per step. The point of warm starts: neighbouring problems of "
         "a receding horizon are nearly the same problem, and the shifted solution is the "
         "guess that keeps a local method in one basin, 1-3 iterations from the optimum.",
         "",
@@ -432,7 +432,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
         f"{static[-1]:.1e} N in {len(static) - 1} iterations, a ratio of {ratio:.2f} per "
         "iteration (iterations 1 to 20), down to the references' accuracy: the local "
         "linear convergence of Gauss-Newton, "
-        "the κ of the seed's contraction bound. In closed loop the optimum moves with the "
+        "the κ of the real-time iteration's contraction bound (Diehl, Bock, Schlöder 2005). In closed loop the optimum moves with the "
         "state at every step and the iteration tracks it: during the swing-up the problem "
         "changes faster than one iteration per step can follow (the error reaches half a "
         "newton, for forces of 10 to 15 N); once the pole is up the error contracts down "
@@ -440,7 +440,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
         "is a linear "
         "extrapolation of the policy, off by more than a newton) throws it up, and it "
         "contracts again, more slowly than on the fixed problem because the state is "
-        "still moving. Bounded by the disturbance and decaying: the seed's theorem at "
+        "still moving. Bounded by the disturbance and decaying: the contraction result at "
         "work. The heavier pole, a model error the MPC never sees, hardly changes the "
         "picture: each step's problem starts from the measured state.",
         "",
@@ -470,7 +470,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
         "![latency](mpc_latency.png)",
         "",
         f"The feedback takes {1e6 * feedback:.0f} µs (median), {latency_ratio:.0f}x less "
-        "than the warm-started full solve, and well within the seed's 0.1-1 ms for the "
+        "than the warm-started full solve, and well within the 0.1-1 ms usually quoted for the "
         "feedback phase; most of it is Python call overhead. The preparation costs "
         f"{prep_iterations:.1f} iterations' worth of the warm full solve (its median time "
         "over its mean iteration count), spent before the measurement arrives.",

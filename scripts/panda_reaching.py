@@ -1,4 +1,4 @@
-"""Panda reaching (BENCHMARKS.md §1): solve, print the iterations and the outcome.
+"""Panda reaching (docs/problems.md, Panda reaching): solve, print the iterations and the outcome.
 
     python scripts/panda_reaching.py [--solver {boxddp,boxfddp,ddp,fddp,ilqr}]
                                      [--maxiter 500] [--tol-grad 1e-8] [--viz] [--html FILE]

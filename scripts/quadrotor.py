@@ -1,4 +1,4 @@
-"""Quadrotor flight (BENCHMARKS.md §2): solve, print the iterations and the outcome.
+"""Quadrotor flight (docs/problems.md, quadrotor): solve, print the iterations and the outcome.
 
     python scripts/quadrotor.py [--solver {boxddp,boxfddp,ddp,fddp,ilqr}] [--maxiter 500]
                                 [--tol-grad 1e-8] [--init-us {default,quasi-static}] [--viz]

@@ -20,7 +20,7 @@ if str(ROOT) not in sys.path:
 
 @functools.lru_cache(maxsize=None)
 def robot_model(name: str) -> pin.Model:
-    """Pinocchio model of a robot; Panda with its fingers locked (BENCHMARKS.md §1)."""
+    """Pinocchio model of a robot; Panda with its fingers locked (docs/problems.md, Panda reaching)."""
     import example_robot_data as erd
 
     robot = erd.load(name)

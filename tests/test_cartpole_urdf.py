@@ -1,4 +1,4 @@
-"""The cart-pole URDF (ddpkit/models/cartpole.urdf) matches BENCHMARKS.md section 3.
+"""The cart-pole URDF (ddpkit/models/cartpole.urdf) matches docs/problems.md, cart-pole swing-up.
 
 Checks, with Pinocchio's ABA, that the URDF reproduces the analytic cart-pole
 equations (theta = 0 upright, positive u pushes the cart to +x and makes theta
@@ -19,7 +19,7 @@ DT = 0.02
 
 
 def analytic_acc(q, v, u):
-    """Accelerations [p_dd, theta_dd] of BENCHMARKS.md section 3."""
+    """Accelerations [p_dd, theta_dd] of docs/problems.md, cart-pole swing-up."""
     th, om = q[1], v[1]
     s, c = np.sin(th), np.cos(th)
     den = M_CART + M_POLE * s * s

@@ -1,4 +1,4 @@
-"""The DDP family on the multibody reference problems of BENCHMARKS.md (§1 Panda, §2
+"""The DDP family on the multibody reference problems of docs/problems.md (Panda,
 quadrotor): every solver reaches the same optimum, and the box solvers keep their bounds
 and beat Crocoddyl's box solvers where those are weak."""
 
@@ -14,7 +14,7 @@ QUADROTOR_BOX_CROCODDYL = 0.006482  # Crocoddyl's BoxFDDP after 229 iterations (
 
 
 def benchmark_guess(problem, us=None):
-    """BENCHMARKS' initial guess: xs = [x0] * (N + 1) and the problem's default controls."""
+    """the reference initial guess: xs = [x0] * (N + 1) and the problem's default controls."""
     return (np.tile(problem.x0, (problem.N + 1, 1)),
             problem.initial_us() if us is None else us)
 

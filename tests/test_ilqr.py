@@ -8,7 +8,7 @@ import scipy.linalg
 import ddpkit as dk
 from ddpkit.control.simulation import simulate_policy
 
-SEED_OPTIMUM = 25.65760487  # Crocoddyl and trajax agree (BENCHMARKS.md §3)
+SEED_OPTIMUM = 25.65760487  # Crocoddyl and trajax agree (docs/problems.md, cart-pole swing-up)
 
 
 def lq_problem(rng, N=20, n=4, m=2):

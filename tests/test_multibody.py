@@ -28,7 +28,7 @@ HECTOR_D, HECTOR_CTORQUE = 0.1525, 1e-6 / 6.6e-5
 # -- builders ---------------------------------------------------------------------------
 
 def hector_thrusters() -> list[Thruster]:
-    """BENCHMARKS.md §2: (d,0,0) CCW, (0,d,0) CW, (-d,0,0) CCW, (0,-d,0) CW."""
+    """docs/problems.md, quadrotor: (d,0,0) CCW, (0,d,0) CW, (-d,0,0) CCW, (0,-d,0) CW."""
     d, eye = HECTOR_D, np.eye(3)
     layout = [((d, 0, 0), "ccw"), ((0, d, 0), "cw"), ((-d, 0, 0), "ccw"), ((0, -d, 0), "cw")]
     return [Thruster(pin.SE3(eye, np.array(p, dtype=float)), HECTOR_CTORQUE, s)
@@ -532,7 +532,7 @@ def test_crocoddyl_rk4_jacobian_is_approximate_on_a_free_flyer(rng):
 
 
 def test_costs_match_crocoddyl_on_panda(rng):
-    """BENCHMARKS.md §1 costs through our node and Crocoddyl's: same cost and (Gauss-Newton)
+    """docs/problems.md, Panda reaching costs through our node and Crocoddyl's: same cost and (Gauss-Newton)
     derivatives on running and terminal nodes, so the shared kinematics are right."""
     croc = pytest.importorskip("crocoddyl", reason="the node-by-node reference is Crocoddyl")
     costs_lib = pytest.importorskip("ddpkit.costs", reason="ddpkit.costs not available")

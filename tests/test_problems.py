@@ -1,4 +1,4 @@
-"""The Panda reaching and quadrotor problems (BENCHMARKS.md §1 and §2): derivatives,
+"""The Panda reaching and quadrotor problems (docs/problems.md, Panda reaching and §2): derivatives,
 node-by-node agreement with the same problems built in Crocoddyl, the benchmark optima,
 and bad input."""
 
@@ -10,7 +10,7 @@ import pytest
 import ddpkit as dk
 from ddpkit.problems import distance_to_target, panda_reaching, quadrotor
 
-#: Crocoddyl FDDP's optima (BENCHMARKS.md): the solutions must match them to 1e-6.
+#: Crocoddyl FDDP's optima (docs/problems.md): the solutions must match them to 1e-6.
 PANDA_COST = 0.9863604749
 QUADROTOR_COST = 0.00520864133
 #: The solvers' default ||Qu||_inf <= 1e-6 stops FDDP on the quadrotor 1.2e-4 (relative)
@@ -32,7 +32,7 @@ def problems() -> dict[str, dk.ShootingProblem]:
 
 
 def benchmark_guess(problem: dk.ShootingProblem):
-    """BENCHMARKS.md's initial guess: xs = [x0]*(N+1) and the problem's default controls."""
+    """the reference initial guess: xs = [x0]*(N+1) and the problem's default controls."""
     return np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
 
 
@@ -66,7 +66,7 @@ def fddp_quadrotor(problems):
     return solve(dk.FDDP, problems["quadrotor"])
 
 
-# -- the problems as BENCHMARKS.md defines them -------------------------------------------
+# -- the problems as docs/problems.md defines them -------------------------------------------
 
 def test_panda_problem_is_benchmark_1(problems):
     problem = problems["panda"]

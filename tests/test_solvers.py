@@ -1,5 +1,5 @@
 """The DDP family on the analytic models: exact second-order terms, convergence rates,
-FDDP from an infeasible guess, box constraints (BENCHMARKS.md §3)."""
+FDDP from an infeasible guess, box constraints (docs/problems.md, cart-pole swing-up)."""
 
 import numpy as np
 import pytest

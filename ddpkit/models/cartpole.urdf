@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  Cart-pole of shared BENCHMARKS.md section 3.
+  Cart-pole of docs/problems.md (the cart-pole swing-up).
 
   State x = [p, theta, v, omega]; theta = 0 is the pole upright.
   * cart_joint: prismatic along +x (world -> cart), cart mass M = 1 kg.
