@@ -338,18 +338,9 @@ class FreeFwdDynamics(DifferentialActionModel):
         np.matmul(Minv, dtau_dx, out=stack.Fx[i])
 
     def quasi_static(self, x: np.ndarray) -> np.ndarray:
-        """u with tau(x, u) = g(q) (v = 0, a = 0): the least-squares solution of
-        ``dtau_du u = g(q) - tau(x, 0)``, exact when the actuation can balance gravity
-        (the Panda's g(q); the quadrotor's hover thrusts when level)."""
-        x = self.state.check(x, "x")
-        q, nv = x[:self.state.nq], self.nv
-        g = pin.computeGeneralizedGravity(self.pin_model, self.pin_model.createData(), q)
-        x_still = np.concatenate([q, np.zeros(nv)])
-        stack = self.actuation.create_stack(1)
-        zero = np.zeros((1, self.nu))
-        self.actuation.calc_batch(stack, x_still[None], zero)
-        self.actuation.calc_diff_batch(stack, x_still[None], zero)
-        return np.linalg.lstsq(stack.dtau_du[0], g - stack.tau[0], rcond=None)[0]
+        """The controls that hold the robot still at x's configuration
+        (:func:`quasi_static_controls`)."""
+        return quasi_static_controls(self.actuation, self.state.check(x, "x")[:self.state.nq])
 
     def affine_plan(self, stack: Stack) -> AffinePlan | None:
         """The control-affine form of the stack's nodes (see :class:`AffinePlan`), or None
@@ -363,6 +354,19 @@ class FreeFwdDynamics(DifferentialActionModel):
             plan = stack.plan = AffinePlan(self, stack)
         plan.armature = self.armature  # it may have been reassigned since
         return plan
+
+
+def quasi_static_controls(actuation: ActuationModel, q: np.ndarray) -> np.ndarray:
+    """u with tau(x, u) = g(q) at x = [q, 0] (a = 0): the least-squares solution of
+    ``dtau_du u = g(q) - tau(x, 0)``, exact when the actuation can balance gravity (the
+    Panda's g(q); the quadrotor's hover thrusts when level)."""
+    model = actuation.state.pin_model
+    g = pin.computeGeneralizedGravity(model, model.createData(), q)
+    x_still = np.concatenate([q, np.zeros(actuation.nv)])[None]
+    stack, zero = actuation.create_stack(1), np.zeros((1, actuation.nu))
+    actuation.calc_batch(stack, x_still, zero)
+    actuation.calc_diff_batch(stack, x_still, zero)
+    return np.linalg.lstsq(stack.dtau_du[0], g - stack.tau[0], rcond=None)[0]
 
 
 def _check_costs(costs, state: State, nu: int):

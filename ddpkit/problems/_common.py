@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_choice, as_count, as_dt, as_frame, as_number
-from ddpkit.multibody.actuation import ActuationModel, LinearActuation
+from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.costs import CostSum
 from ddpkit.multibody.integrators import (IntegratedActionModel, IntegratedEuler, IntegratedRK4,
                                           IntegratedSemiImplicitEuler)
@@ -52,7 +52,7 @@ def _loader(name: str):
     return robots_loader
 
 
-def _kinematic_model(name: str) -> tuple[pin.Model, np.ndarray]:
+def _kinematic_model(name: str) -> pin.Model:
     """The robot's model as example-robot-data's loader builds it (URDF, free flyer,
     SRDF reference configurations and rotor parameters), without its meshes: a tenth of
     the time of ``example_robot_data.load``. Robots whose loader does more (an SDF file,
@@ -60,21 +60,18 @@ def _kinematic_model(name: str) -> tuple[pin.Model, np.ndarray]:
     rl = _loader(name)
     cls = rl.ROBOTS[name]
     if not cls.urdf_filename or cls.__init__ is not rl.RobotLoader.__init__:
-        robot = rl.load(name)
-        return robot.model, robot.q0
+        return rl.load(name).model
     df_path = join(cls.path, cls.urdf_subpath, cls.urdf_filename)
     model_path = cls.model_path or rl.getModelPath(df_path)
     urdf = join(model_path, df_path)
     model = (pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer()) if cls.free_flyer
              else pin.buildModelFromUrdf(urdf))
-    q0 = pin.neutral(model)
-    if cls.srdf_filename:
+    if cls.srdf_filename:  # the reference configurations and rotor parameters
         srdf = join(model_path, cls.path, cls.srdf_subpath, cls.srdf_filename)
-        q0 = rl.readParamsFromSrdf(model, srdf, False, cls.has_rotor_parameters,
-                                   cls.ref_posture)
+        rl.readParamsFromSrdf(model, srdf, False, cls.has_rotor_parameters, cls.ref_posture)
     if cls.free_flyer:  # as the loader's addFreeFlyerJointLimits
         model.upperPositionLimit[:7], model.lowerPositionLimit[:7] = 1.0, -1.0
-    return model, q0
+    return model
 
 
 def _reduced(source: RobotSource, model: pin.Model, visual=None):
@@ -95,7 +92,7 @@ def _reduced(source: RobotSource, model: pin.Model, visual=None):
 
 @functools.lru_cache(maxsize=None)
 def _load(source: RobotSource) -> Robot:
-    model, q_ref = _reduced(source, _kinematic_model(source.name)[0])[::2]
+    model, _, q_ref = _reduced(source, _kinematic_model(source.name))
     q_ref.setflags(write=False)
     return Robot(model, q_ref, source)
 
@@ -142,14 +139,6 @@ def merge_weights(defaults: Mapping[str, float], weights: Mapping[str, float] | 
         merged[key] = as_number(value, f"weights[{key!r}]", strict=False,
                                 what="a finite number >= 0")
     return merged
-
-
-def quasi_static_controls(actuation: LinearActuation, q: np.ndarray) -> np.ndarray:
-    """The controls that hold the robot still at ``q``: the least-squares solution of
-    ``S u = g(q)`` (exact when the actuation can balance gravity)."""
-    model = actuation.state.pin_model
-    g = pin.computeGeneralizedGravity(model, model.createData(), q)
-    return np.linalg.lstsq(actuation.S, g, rcond=None)[0]
 
 
 def multibody_problem(state: StateMultibody, actuation: ActuationModel, running: CostSum,

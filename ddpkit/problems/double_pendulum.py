@@ -10,8 +10,9 @@ import pinocchio as pin
 from ddpkit.costs import ActivationWeightedQuad, CostSum, Residual, ResidualControl
 from ddpkit.multibody.actuation import ActuationSelect
 from ddpkit.problem import ShootingProblem
+from ddpkit.multibody.free_fwd import quasi_static_controls
 from ddpkit.problems._common import (annotate, check_frame, load_robot, merge_weights,
-                                     multibody_problem, quasi_static_controls)
+                                     multibody_problem)
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
 

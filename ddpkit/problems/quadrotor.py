@@ -12,8 +12,9 @@ from ddpkit.multibody.actuation import ActuationThrusters, Thruster
 from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualControl,
                           ResidualFramePlacement, ResidualState)
 from ddpkit.problem import ShootingProblem
+from ddpkit.multibody.free_fwd import quasi_static_controls
 from ddpkit.problems._common import (annotate, check_frame, load_robot,
-                                     merge_weights, multibody_problem, quasi_static_controls)
+                                     merge_weights, multibody_problem)
 from ddpkit.state import StateMultibody
 
 #: The cost weights of the reference problem.
