@@ -235,16 +235,19 @@ class FreeFwdDynamics(DifferentialActionModel):
         ``phase`` ("calc" or "calc_diff", see :mod:`ddpkit.multibody.kinematics`), then
         each reader ``fn(rows[i], i, xs, us, data)`` of the costs' ``readers``."""
         costs = self.costs if with_cost else None
-        readers = _NO_READERS if costs is None else costs.readers(stack.costs, phase)
+        if costs is None:
+            needs, frames, readers = frozenset(), False, _NO_READERS
+        else:
+            needs, frames = costs.needs, costs.frames_in_loop
+            readers = costs.readers(stack.costs, phase)
+        # Keyed by all that the calls depend on, so a stack's views may share the cache.
         loops = stack.__dict__.setdefault("loops", {})
-        loop = loops.get((phase, running))
-        if loop is None or loop[0] is not readers:  # a new list whenever the costs change
-            needs, frames = (frozenset(), False) if costs is None else (costs.needs,
-                                                                      costs.frames_in_loop)
+        key = (phase, running, needs, frames)
+        calls = loops.get(key)
+        if calls is None:
             make = calc_calls if phase == "calc" else diff_calls
-            loop = loops[phase, running] = (readers, make(self.pin_model, needs, frames,
-                                                          running))
-        return loop[1], readers
+            calls = loops[key] = make(self.pin_model, needs, frames, running)
+        return calls, readers
 
     def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None, method: str,
                with_cost: bool = True) -> None:
@@ -348,9 +351,10 @@ class FreeFwdDynamics(DifferentialActionModel):
         actuation = self.actuation
         if not actuation.computes_S_u or actuation.constant_dtau_du is None:
             return None
-        plan = stack.__dict__.get("plan")
-        if plan is None or (self.costs is not None
-                            and plan.readers is not self.costs.readers(stack.costs, "calc")):
+        plan = stack.__dict__.get("plan")  # a view of the stack has its own plan
+        if plan is None or plan.stack is not stack or (
+                self.costs is not None
+                and plan.readers is not self.costs.readers(stack.costs, "calc")):
             plan = stack.plan = AffinePlan(self, stack)
         plan.armature = self.armature  # it may have been reassigned since
         return plan
