@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ddpkit._checks import as_bounds, as_number, as_vector
-from ddpkit.policy import apply_policy
+from ddpkit.policy import control_law
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State
 
@@ -27,6 +27,8 @@ if TYPE_CHECKING:  # imported by check_derivatives when called (they import this
 
 #: The derivative arrays of a node, with their shapes as functions of (ndx, nu).
 DERIVATIVES = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")
+
+_NO_BOUNDS = np.zeros(0)  # the control law's bounds when it does not clamp
 
 #: A node's data (a row of its model's stack) and a run of nodes' results (the stack).
 ActionData, ActionBatch = Row, Stack
@@ -202,11 +204,12 @@ class ActionModel(ControlledModel, OnePath):
         not finite. This default calls :meth:`calc` node after node; a model may give a
         compiled loop of the same equations.
         """
-        state = self.state
+        state, clamp, alpha = self.state, bounds is not None, float(alpha)
         for i, data in enumerate(stack.nodes):
-            u = apply_policy(state, xs_out[i], xs[i], us[i], k[i], K[i], alpha,
-                             None if bounds is None else (bounds[0][i], bounds[1][i]))
-            us_out[i] = u
+            u = us_out[i]  # the one control law, without apply_policy's argument checks
+            dx = np.ascontiguousarray(state.diff(xs[i], xs_out[i]), dtype=float)
+            control_law(us[i], k[i], K[i], dx, alpha, bounds[0][i] if clamp else _NO_BOUNDS,
+                        bounds[1][i] if clamp else _NO_BOUNDS, clamp, u)
             self.calc(data, xs_out[i], u)
             if gaps is None:
                 xs_out[i + 1] = stack.xnext[i]
