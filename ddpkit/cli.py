@@ -288,9 +288,8 @@ def _sweep(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         return _error("sweep", "--workers must be a positive integer")
-    try:
-        spec = sweep.load_spec(args.spec)
-        out = sweep.run(spec, args.out, args.executor, args.workers,
+    try:  # run checks the spec and the output path before its first solve
+        out = sweep.run(args.spec, args.out, args.executor, args.workers,
                         progress=False if args.no_progress else None)
     except ValueError as exc:
         return _error("sweep", str(exc))

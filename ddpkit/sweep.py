@@ -8,7 +8,7 @@ A sweep is described by a small TOML file::
     maxiter = 200
     [grid]                         # every combination of these builder keywords
     dt = [0.02, 0.03]
-    [random]                       # and/or `count` random draws from `seed`
+    [random]                       # and/or `count` draws of a generator seeded with `seed`
     seed = 1
     count = 100
     target = { low = [-1, -1, 0.5], high = [1, 1, 1.5] }   # uniform in a box
@@ -35,7 +35,7 @@ import numpy as np
 from ddpkit import problems as builders
 from ddpkit.batch import FailedSolve, solve_many, solver_class
 
-#: The arrays of a dataset row, besides the trajectory's.
+#: The bytes a row keeps of a solve's status message.
 STATUS_BYTES = 256
 BUILDERS = ("cartpole_swingup", "panda_reaching", "quadrotor")
 
@@ -92,8 +92,8 @@ def _is_draw(name: str, draw) -> bool:
 
 def tasks(spec: dict, ndx: int) -> list[dict]:
     """The sweep's keyword sets, in a fixed order: the grid's combinations, each with
-    every random draw (numbers drawn from the seed, so a rerun draws the same); a tangent
-    draw of x0 is a ``dx0`` of ``ndx`` numbers."""
+    every random draw (from a generator seeded with ``seed``, so a rerun draws the same);
+    a tangent draw of x0 is a ``dx0`` of ``ndx`` numbers."""
     grid = spec["grid"]
     combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
     random = dict(spec["random"])
