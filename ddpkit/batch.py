@@ -49,6 +49,7 @@ class FailedSolve:
 
     @property
     def status(self) -> str:
+        """"failed: <error>", as a SolverResult's status says why it stopped."""
         return f"failed: {self.error}"
 
 

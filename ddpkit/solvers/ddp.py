@@ -284,13 +284,9 @@ class SolverDDPFamily:
         ``recalc=False`` skips the model values when ``problem.calc`` has just run at exactly
         (xs, us). The arrays are referenced, not copied: leave them alone until the next
         linearisation. A zero gap vector counts as feasible (single-shooting behaviour)."""
-        p = self.problem
-        p.calc_diff(xs, us, recalc=recalc)
+        self.problem.calc_diff(xs, us, recalc=recalc)
         self._xs, self._us = xs, us
-        self._direction = False
-        # Non-finite derivatives are a failed linearisation: no policy is computed from them.
-        self._finite = all(np.isfinite(a).all() for a in (p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx,
-                                                           p.Lxu, p.Luu))
+        self._direction, self._finite = False, True
         self.refresh_gaps()
 
     def refresh_gaps(self) -> None:
@@ -320,11 +316,20 @@ class SolverDDPFamily:
         us, gaps = self._us, self._gaps
         hessian, bounds = self._hessian_terms(self._xs, us), self.step_bounds(us)
         while not self._run_backward(us, self.mu, gaps, hessian, bounds):
+            # Non-finite derivatives poison the pass (its policy is checked finite): no mu
+            # can help, so stop. Checked only here, off the path of a pass that succeeds.
+            if not self._derivatives_finite():
+                self._finite = False
+                return False
             if self.increase_mu() > self.mu_max:
                 return False
         self._d1, self._d2 = self._expected_terms(gaps)
         self._direction = True
         return True
+
+    def _derivatives_finite(self) -> bool:
+        p = self.problem
+        return all(np.isfinite(a).all() for a in (p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu))
 
     def try_step(self, alpha: float) -> float:
         """One forward pass u_k = ū_k + alpha k_k + K_k (x_k ⊖ x̄_k) from the linearised point
