@@ -70,3 +70,21 @@ def test_quasi_static_controls():
         dk.problems.cartpole_swingup().quasi_static()
     with pytest.raises(ValueError, match="xs: expected 33 or 34 states"):
         quad.quasi_static(xs[:5])
+
+
+class BrokenFirstGradient(dk.CartPoleModel):
+    """A NaN in Lx of node 0 only, where no gain of the backward pass reads it."""
+
+    def calc_diff_batch(self, stack, xs, us=None):
+        super().calc_diff_batch(stack, xs, us)
+        if us is not None and stack.n > 1:
+            stack.Lx[0, 0] = np.nan
+
+
+@pytest.mark.parametrize("solver", SOLVERS, ids=lambda s: s.__name__)
+def test_a_non_finite_gradient_at_the_first_node_stops_too(solver):
+    problem = dk.ShootingProblem([0.0, np.pi, 0.0, 0.0], [BrokenFirstGradient(R=0.01)] * 30,
+                                 dk.CartPoleModel(Q=[1e3, 1e4, 1e2, 1e3], R=0.0))
+    result = solver(problem).solve(maxiter=20)
+    assert not result.converged and "non-finite derivatives" in result.status
+    assert all(np.isfinite(getattr(result, n)).all() for n in ("xs", "us", "k", "K"))

@@ -323,6 +323,10 @@ class SolverDDPFamily:
                 return False
             if self.increase_mu() > self.mu_max:
                 return False
+        p = self.problem  # node 0's Lx and Lxx feed no gain: the pass cannot tell
+        if not (np.isfinite(p.Lx[0]).all() and np.isfinite(p.Lxx[0]).all()):
+            self._finite = False
+            return False
         self._d1, self._d2 = self._expected_terms(gaps)
         self._direction = True
         return True
