@@ -223,5 +223,12 @@ def results_equal(a, b) -> bool:
     if isinstance(a, FailedSolve) or isinstance(b, FailedSolve):
         return isinstance(a, FailedSolve) and isinstance(b, FailedSolve) and a.error == b.error
     return (a.cost == b.cost and a.iterations == b.iterations and a.status == b.status
-            and all(np.array_equal(getattr(a, n), getattr(b, n))
-                    for n in ("xs", "us", "k", "K")))
+            and all(_same(getattr(a, n), getattr(b, n)) for n in ("xs", "us", "k", "K")))
+
+
+def _same(a, b) -> bool:
+    """Equal arrays, or equal lists of each node's arrays (different control sizes)."""
+    if isinstance(a, list) or isinstance(b, list):
+        return (isinstance(a, list) and isinstance(b, list) and len(a) == len(b)
+                and all(np.array_equal(x, y) for x, y in zip(a, b)))
+    return np.array_equal(a, b)

@@ -61,7 +61,7 @@ def plot_trajectory(problem: ShootingProblem, result_or_xs_us, path: str | Path 
         raise ValueError("result_or_xs_us: expected a SolverResult or a pair (xs, us), got "
                          f"{type(result_or_xs_us).__name__}")
     xs = as_matrix(result_or_xs_us[0], (problem.N + 1, problem.nx), "xs")
-    us = as_matrix(result_or_xs_us[1], (problem.N, problem.nu), "us")
+    us = problem.check_us(result_or_xs_us[1], "us")  # padded where nodes have fewer
     dt = time_step(problem)
     t = np.arange(problem.N + 1) * (dt or 1.0)
     nq = getattr(problem.state, "nq", None)
@@ -72,8 +72,7 @@ def plot_trajectory(problem: ShootingProblem, result_or_xs_us, path: str | Path 
     for ax, (name, values) in zip(axes, groups):
         _lines(ax, t, values, name)
     _lines(axes[-1], t, us, "u")
-    lb = np.array([model.u_lb for model in problem.running_models])
-    ub = np.array([model.u_ub for model in problem.running_models])
+    lb, ub = problem.u_lb, problem.u_ub
     for i in range(problem.nu):
         for bound in (lb[:, i], ub[:, i]):
             if np.isfinite(bound).any():

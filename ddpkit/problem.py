@@ -4,6 +4,13 @@ The problem owns every node's results as arrays stacked over the horizon (``Fx``
 (N, ndx, ndx), ``Lx`` of shape (N+1, ndx), ...). Each run of consecutive nodes that share
 one model object is one of that model's stacks, made of views into the problem's arrays,
 and each node's data is a row of it: a solver reads whole arrays, a model writes its run.
+
+Nodes may have different control sizes (an impulse node of a gait has none). The stacks
+are then ``nu = max_k nu_k`` wide and node k's model sees the first ``nu_k`` columns; the
+rest is padding that no model writes: zero controls, zero derivatives, and a unit Luu so
+that the backward pass's Quu stays positive definite with k = 0 and K = 0 there. Such a
+problem takes and gives Crocoddyl-style lists of controls (a node's own size, an empty
+vector at an impulse node) as well as padded (N, nu) arrays.
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ddpkit._checks import as_trajectory
+from ddpkit._checks import as_trajectory, as_vector
 from ddpkit.action import ActionModel
 from ddpkit.stack import Row, Stack
 
@@ -34,7 +41,11 @@ class ShootingProblem:
         first = self.running_models[0]
         self.state = first.state
         self.N = len(self.running_models)
-        self.nx, self.ndx, self.nu = self.state.nx, self.state.ndx, first.nu
+        #: Each running node's number of controls; ``nu`` is the largest, the stacks' width.
+        self.nus = np.array([m.nu for m in self.running_models], dtype=int)
+        self.nx, self.ndx, self.nu = self.state.nx, self.state.ndx, int(self.nus.max())
+        #: True when every node has ``nu`` controls (controls are then plain (N, nu) arrays).
+        self.uniform_nu = bool((self.nus == self.nu).all())
         self._x0 = self.state.check(x0, "x0")
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
@@ -62,16 +73,19 @@ class ShootingProblem:
         self.Lxx = np.zeros((N + 1, ndx, ndx))
         self.Lxu = np.zeros((N, ndx, nu))
         self.Luu = np.zeros((N, nu, nu))
-        self.u_lb = np.array([m.u_lb for m in self.running_models]).reshape(N, nu)
-        self.u_ub = np.array([m.u_ub for m in self.running_models]).reshape(N, nu)
+        self.u_lb = np.full((N, nu), -np.inf)
+        self.u_ub = np.full((N, nu), np.inf)
         #: (model, start, stop, stack) for each run of nodes sharing one model object.
         self.runs: list[tuple[ActionModel, int, int, Stack]] = []
         for model, a, b in _runs(self.running_models):
-            s = slice(a, b)
+            s, m = slice(a, b), model.nu
+            self.u_lb[s, :m], self.u_ub[s, :m] = model.u_lb, model.u_ub
+            padding = np.arange(m, nu)
+            self.Luu[s, padding, padding] = 1.0  # k = 0, K = 0 on controls the node lacks
             stack = model.create_stack(
-                b - a, xnext=self.xnext[s], cost=self.costs[s], Fx=self.Fx[s], Fu=self.Fu[s],
-                Lx=self.Lx[s], Lu=self.Lu[s], Lxx=self.Lxx[s], Lxu=self.Lxu[s],
-                Luu=self.Luu[s])
+                b - a, xnext=self.xnext[s], cost=self.costs[s], Fx=self.Fx[s],
+                Fu=self.Fu[s, :, :m], Lx=self.Lx[s], Lu=self.Lu[s, :m], Lxx=self.Lxx[s],
+                Lxu=self.Lxu[s, :, :m], Luu=self.Luu[s, :m, :m])
             self.runs.append((model, a, b, stack))
         self.terminal_stack = self.terminal_model.create_stack(
             1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:])
@@ -104,14 +118,42 @@ class ShootingProblem:
         return xs
 
     def check_us(self, us, name: str = "us") -> np.ndarray:
-        """``us`` as an (N, nu) array, or raise ValueError."""
-        return as_trajectory(us, self.N, self.nu, name)
+        """``us`` as an (N, nu) array, or raise ValueError. With different control sizes:
+        N vectors of each node's size (Crocoddyl's lists), or an (N, nu) array whose
+        padding is zero; returned padded."""
+        if self.uniform_nu:
+            return as_trajectory(us, self.N, self.nu, name)
+        if isinstance(us, np.ndarray) and us.ndim == 2:
+            padded = as_trajectory(us, self.N, self.nu, name)
+            for k, m in enumerate(self.nus):
+                if padded[k, m:].any():
+                    raise ValueError(f"{name}[{k}]: node {k} has {m} controls, so entries "
+                                     f"{m}.. are padding and must be zero")
+            return padded
+        try:
+            count = len(us)
+        except TypeError:
+            raise ValueError(f"{name}: expected {self.N} control vectors") from None
+        if count != self.N:
+            raise ValueError(f"{name}: expected {self.N} control vectors, got {count}")
+        padded = np.zeros((self.N, self.nu))
+        for k, (u, m) in enumerate(zip(us, self.nus)):
+            padded[k, :m] = as_vector(u, m, f"{name}[{k}]")
+        return padded
+
+    def per_node(self, a: np.ndarray):
+        """A padded per-node array (N, nu, ...) such as ``us``, ``k`` or ``K`` as the user
+        sees it: itself (a copy) when every node has nu controls, else a list of each
+        node's rows ``a[k, :nu_k]``."""
+        if self.uniform_nu:
+            return np.array(a)
+        return [np.array(a[k, :m]) for k, m in enumerate(self.nus)]
 
     def initial_us(self) -> np.ndarray:
-        """The default controls of an initial guess: ``default_us`` or zeros."""
+        """The default controls of an initial guess: ``default_us`` or zeros (padded)."""
         if self.default_us is None:
             return np.zeros((self.N, self.nu))
-        return np.array(self.default_us, dtype=float).reshape(self.N, self.nu)
+        return self.check_us(self.default_us, "default_us")
 
     def quasi_static(self, xs=None) -> np.ndarray:
         """The controls (N, nu) that hold each running node still at its state of ``xs``
@@ -122,13 +164,13 @@ class ShootingProblem:
               else as_trajectory(xs, len(xs), self.nx, "xs"))
         if len(xs) not in (self.N, self.N + 1):
             raise ValueError(f"xs: expected {self.N} or {self.N + 1} states, got {len(xs)}")
-        us = np.empty((self.N, self.nu))
+        us = np.zeros((self.N, self.nu))
         for k, model in enumerate(self.running_models):
             try:
-                us[k] = model.quasi_static(xs[k])
+                us[k, :model.nu] = model.quasi_static(xs[k])
             except NotImplementedError as exc:
                 raise ValueError(f"running_models[{k}]: {exc}") from None
-        return us
+        return self.per_node(us)
 
     def initial_xs(self, us) -> np.ndarray:
         """The default states of an initial guess, as ``default_xs`` says."""
@@ -150,16 +192,28 @@ class ShootingProblem:
         applied = np.empty_like(us)
         with np.errstate(all="ignore"):
             for model, a, b, stack in self.runs:  # the forward pass without feedback
-                if not model.rollout(stack, xs[a:b], us[a:b], no_k[a:b], no_K[a:b], 0.0,
-                                     xs[a:b + 1], applied[a:b]):
+                m = model.nu
+                if not model.rollout(stack, xs[a:b], us[a:b, :m], no_k[a:b, :m],
+                                     no_K[a:b, :m], 0.0, xs[a:b + 1], applied[a:b, :m]):
                     break
             self.calc_terminal(xs[-1])
         return xs
 
-    def calc(self, xs: np.ndarray, us: np.ndarray) -> float:
-        """Evaluate every node at (xs, us): next states and costs. Returns the total cost."""
+    def _point(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        """(xs, us) as the arrays the runs read: the solvers' own pass through untouched,
+        anything else (lists, Crocoddyl-style controls) is checked and converted."""
+        if not (type(xs) is np.ndarray and xs.shape == (self.N + 1, self.nx)):
+            xs = self.check_xs(xs)
+        if not (type(us) is np.ndarray and us.shape == (self.N, self.nu)):
+            us = self.check_us(us)
+        return xs, us
+
+    def calc(self, xs, us) -> float:
+        """Evaluate every node at (xs, us): next states and costs. Returns the total cost.
+        ``us`` may be a list of each node's controls (see :meth:`check_us`)."""
+        xs, us = self._point(xs, us)
         for model, start, stop, stack in self.runs:
-            model.calc_batch(stack, xs[start:stop], us[start:stop])
+            model.calc_batch(stack, xs[start:stop], us[start:stop, :model.nu])
         self.calc_terminal(xs[-1])
         return float(self.costs.sum())
 
@@ -170,10 +224,11 @@ class ShootingProblem:
     def calc_diff(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
         """Derivatives of every node at (xs, us), after :meth:`calc` unless ``recalc=False``
         promises that the last call of :meth:`calc` or :meth:`rollout` was at this point."""
+        xs, us = self._point(xs, us)
         if recalc:
             self.calc(xs, us)
         for model, start, stop, stack in self.runs:
-            model.calc_diff_batch(stack, xs[start:stop], us[start:stop])
+            model.calc_diff_batch(stack, xs[start:stop], us[start:stop, :model.nu])
         self.terminal_model.calc_diff_batch(self.terminal_stack, xs[-1:], None)
 
     def gaps(self, xs: np.ndarray) -> np.ndarray:
@@ -214,8 +269,6 @@ def _check_models(running_models, terminal_model) -> tuple[list[ActionModel], Ac
             raise ValueError(f"{name}: state of size (nx={model.state.nx}, "
                              f"ndx={model.state.ndx}), expected that of running_models[0] "
                              f"(nx={first.state.nx}, ndx={first.state.ndx})")
-        if model is not terminal_model and model.nu != first.nu:
-            raise ValueError(f"{name}: nu={model.nu}, expected nu={first.nu} as on every node")
     return running, terminal_model
 
 

@@ -170,13 +170,24 @@ def _write(f, row: int, result) -> None:
         f["status"][row] = result.status.encode()[:STATUS_BYTES]
     else:
         for name in ("xs", "us", "k", "K"):
-            f[name][row] = getattr(result, name)
+            f[name][row] = _padded(getattr(result, name), f[name].shape[1:])
         f["cost"][row], f["iterations"][row] = result.cost, result.iterations
         f["converged"][row] = result.converged
         f["status"][row] = result.status.encode()[:STATUS_BYTES]
     f.flush()
     f["done"][row] = True  # last: a row is valid once done says so
     f.flush()
+
+
+def _padded(value, shape: tuple) -> np.ndarray:
+    """A result's array, or its list of each node's arrays (nodes with different control
+    sizes), as one zero-padded array of ``shape``."""
+    if not isinstance(value, list):
+        return value
+    out = np.zeros(shape)
+    for k, row in enumerate(value):
+        out[(k,) + tuple(slice(0, n) for n in np.shape(row))] = row
+    return out
 
 
 def load(path) -> dict:

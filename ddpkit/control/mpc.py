@@ -113,6 +113,9 @@ class MPC:
                  solver_options: dict | None = None) -> None:
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
+        if not problem.uniform_nu:
+            raise ValueError("problem: the MPC shifts controls from node to node, so every "
+                             f"node needs the same nu; got nus {sorted(set(problem.nus))}")
         if isinstance(solver, SolverDDPFamily):
             if solver.problem is not problem:
                 raise ValueError("solver: the solver instance is bound to another problem")

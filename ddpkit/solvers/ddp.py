@@ -157,7 +157,13 @@ class SolverDDPFamily:
                 return problem.terminal_model.second_order_terms(problem.terminal_data,
                                                                  xs[t], None, None)
             model, data = problem.running_models[t], problem.running_datas[t]
-            return model.second_order_terms(data, xs[t], us[t], lam)
+            m = model.nu
+            Hxx, Hux, Huu = model.second_order_terms(data, xs[t], us[t, :m], lam)
+            if m == problem.nu:
+                return Hxx, Hux, Huu
+            Hux_p, Huu_p = np.zeros((problem.nu, problem.ndx)), np.zeros((problem.nu,) * 2)
+            Hux_p[:m], Huu_p[:m, :m] = Hux, Huu  # none on the padding
+            return Hxx, Hux_p, Huu_p
 
         return terms
 
@@ -439,7 +445,8 @@ class SolverDDPFamily:
             print(status)
         if ok:  # else the last backward pass failed: keep the last policy computed
             good_k, good_K = bp.k.copy(), bp.K.copy()
-        return SolverResult(xs=xs.copy(), us=us.copy(), k=good_k, K=good_K,
+        return SolverResult(xs=xs.copy(), us=problem.per_node(us),
+                            k=problem.per_node(good_k), K=problem.per_node(good_K),
                             cost=cost, iterations=iterations, converged=converged,
                             status=status, history=history,
                             solve_time=time.perf_counter() - start,

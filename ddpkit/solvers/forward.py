@@ -34,10 +34,11 @@ def _rollout(problem, xs, us, k, K, alpha, xs_out, us_out, gaps, clamp) -> float
         xs_out[0] = problem.state.integrate(xs[0], alpha * gaps[0])
     closing = gaps is not None and alpha != 1.0
     for model, a, b, stack in problem.runs:
+        m = model.nu  # the node's own controls; the padding of the rest stays zero
         ok = model.rollout(
-            stack, xs[a:b], us[a:b], k[a:b], K[a:b], alpha, xs_out[a:b + 1], us_out[a:b],
-            gaps[a + 1:b + 1] if closing else None,
-            (problem.u_lb[a:b], problem.u_ub[a:b]) if clamp else None)
+            stack, xs[a:b], us[a:b, :m], k[a:b, :m], K[a:b, :m], alpha, xs_out[a:b + 1],
+            us_out[a:b, :m], gaps[a + 1:b + 1] if closing else None,
+            (problem.u_lb[a:b, :m], problem.u_ub[a:b, :m]) if clamp else None)
         if not ok:
             return np.inf
     problem.calc_terminal(xs_out[-1])

@@ -75,6 +75,8 @@ class SolverResult:
     ``cost`` its cost, ``iterations`` the number of iterations (a backward pass and a line
     search, accepted or not; the final backward pass does not count), ``converged`` and
     ``status`` why it stopped, ``history`` the per-iteration record, ``solve_time`` seconds.
+    When the nodes have different control sizes (an impulse node has none), ``us``, ``k``
+    and ``K`` are lists of each node's arrays (Crocoddyl's convention).
     """
 
     xs: np.ndarray
@@ -98,7 +100,7 @@ class SolverResult:
         data = {name: getattr(self, name) for name in self._SCALARS}
         data.update(cost=float(self.cost), gaps=float(self.gaps),
                     converged=bool(self.converged), iterations=int(self.iterations))
-        data.update({name: np.asarray(getattr(self, name)).tolist() for name in self._ARRAYS})
+        data.update({name: _to_lists(getattr(self, name)) for name in self._ARRAYS})
         data["history"] = {name: np.asarray(column).tolist()
                            for name, column in self.history.as_arrays().items()}
         return data
@@ -125,9 +127,27 @@ class SolverResult:
             raise ValueError(f"path: {path} is not a saved SolverResult (no {missing})")
         history = History(**{name: list(data["history"].get(name, []))
                              for name, _, _ in COLUMNS})
-        return cls(**{name: np.array(data[name], dtype=float) for name in cls._ARRAYS},
+        return cls(**{name: _from_lists(data[name]) for name in cls._ARRAYS},
                    **{name: data[name] for name in cls._SCALARS}, history=history)
 
     def __repr__(self) -> str:
         return (f"SolverResult(cost={self.cost:.10g}, iterations={self.iterations}, "
                 f"converged={self.converged}, status={self.status!r})")
+
+
+def _to_lists(a) -> list:
+    """An array, or a list of each node's arrays, as nested lists."""
+    if isinstance(a, list):
+        return [np.asarray(row).tolist() for row in a]
+    return np.asarray(a).tolist()
+
+
+def _from_lists(values):
+    """:func:`_to_lists` undone: one array, or a list of arrays where the rows differ in
+    size (an empty feedback row keeps the width of the others)."""
+    try:
+        return np.array(values, dtype=float)
+    except ValueError:  # ragged: nodes with different control sizes
+        rows = [np.array(row, dtype=float) for row in values]
+        width = next((r.shape[1:] for r in rows if r.ndim > 1), None)
+        return [r.reshape((0,) + width) if width and r.size == 0 else r for r in rows]
