@@ -61,7 +61,14 @@ from typing import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 
 INSTALL_LINE = "pip install crocoddyl==3.2.1 pin==4.0.0"
-PROBLEMS = ("panda", "quadrotor", "cartpole")
+PROBLEMS = ("panda", "quadrotor", "cartpole", "anymal_walking", "anymal_trotting", "talos_walking")
+#: Gait problems: ddpkit's builder and its keywords (Crocoddyl's side: crocoddyl_problems.GAITS).
+GAITS = {
+    "anymal_walking": ("quadruped_gait", dict(robot="anymal", gait="walking")),
+    "anymal_trotting": ("quadruped_gait", dict(robot="anymal", gait="trotting",
+                                               step_length=0.15, step_height=0.1)),
+    "talos_walking": ("biped_gait", dict(robot="talos_legs", gait="walking")),
+}
 #: (ddpkit key, ddpkit name, Crocoddyl key): ILQR and Crocoddyl's DDP are both Gauss-Newton.
 SOLVER_PAIRS = (("fddp", "FDDP", "fddp"), ("ilqr", "ILQR", "ddp"),
                 ("boxfddp", "BoxFDDP", "boxfddp"))
@@ -363,6 +370,14 @@ def _build_cases(names, pairs, croc, maxiter) -> list:
                         ("Croc URDF+Py act", lambda: cp.cartpole(N=p.N, model="urdf",
                                                                  actuation="python")),
                         ("Croc Python model", lambda: cp.cartpole(N=p.N, model="python"))]
+            elif name in GAITS:
+                if key != "fddp":
+                    continue  # the gaits are FDDP problems (Crocoddyl's examples)
+                builder, keywords = GAITS[name]
+                p = getattr(problems, builder)(**keywords)
+                us = p.initial_us()
+                guess = "us = quasi-static"
+                croc_builders = [("Crocoddyl", lambda name=name: cp.gait(name))]
             else:
                 raise ValueError(name)
             if box:
@@ -379,9 +394,11 @@ def _build_cases(names, pairs, croc, maxiter) -> list:
                 for label, build in croc_builders:
                     try:
                         cprob, _, cus = build()
-                        nu_c = len(cus[0])
-                        # the all-C++ cart-pole has nu = 2: its pole torque starts at 0
-                        cus = [np.r_[u, np.zeros(nu_c - len(u))] for u in us]
+                        if name in GAITS:  # each node's own controls, none at an impulse
+                            cus = p.per_node(us)
+                        else:  # the all-C++ cart-pole has nu = 2: its pole torque starts at 0
+                            nu_c = len(cus[0])
+                            cus = [np.r_[u, np.zeros(nu_c - len(u))] for u in us]
                         croc_sides.append(_croc_side(label, croc, cprob, croc_key, list(xs), cus,
                                                      key == "ilqr", maxiter))
                     except Exception as exc:  # pragma: no cover - depends on the peer
@@ -502,6 +519,10 @@ def _targets(cases, slope=math.nan) -> list:
         _per_iteration_ratio(cases, "cartpole", "FDDP", "Croc C++ URDF"), 1.0)
     add("cart-pole FDDP time/iteration, ddpkit/Crocoddyl Python model (>= 5x faster)",
         _per_iteration_ratio(cases, "cartpole", "FDDP", "Croc Python model"), 0.2)
+    add("ANYmal walking FDDP time/iteration, ddpkit/Crocoddyl",
+        _per_iteration_ratio(cases, "anymal_walking", "FDDP"), 1.5)
+    add("Talos walking FDDP time/iteration, ddpkit/Crocoddyl",
+        _per_iteration_ratio(cases, "talos_walking", "FDDP"), 1.5)
     if np.isfinite(slope):
         out.append(("Panda time/iteration against N, log-log slope (|slope - 1| <= 0.1)", slope,
                     None, abs(slope - 1.0) <= 0.1))

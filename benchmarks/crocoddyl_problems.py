@@ -33,6 +33,7 @@ __all__ = [
     "CARTPOLE_URDF",
     "cartpole",
     "cartpole_dynamics",
+    "gait",
     "panda_reaching",
     "quadrotor",
     "solve",
@@ -518,6 +519,39 @@ _SOLVERS = {
     "boxddp": "SolverBoxDDP",
     "boxfddp": "SolverBoxFDDP",
 }
+
+
+#: Crocoddyl's gait examples: robot, feet frames, builder class, method, its arguments.
+GAITS = {
+    "anymal_walking": ("anymal", ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"), "quadruped",
+                       "createWalkingProblem", (0.25, 0.15, 1e-2, 25, 2)),
+    "anymal_trotting": ("anymal", ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"), "quadruped",
+                        "createTrottingProblem", (0.15, 0.1, 1e-2, 25, 2)),
+    "talos_walking": ("talos_legs", ("right_sole_link", "left_sole_link"), "biped",
+                      "createWalkingProblem", (0.6, 0.1, 0.03, 20, 10)),
+}
+
+
+def gait(name: str):
+    """Crocoddyl's own gait problem ``name`` (a key of :data:`GAITS`) from
+    ``crocoddyl.utils``, with its examples' guess: xs = [x0]*(N+1), us = quasi-static."""
+    croc = _crocoddyl()
+    erd = _example_robot_data()
+    robot, feet, kind, method, args = GAITS[name]
+    model = erd.load(robot).model
+    if kind == "quadruped":
+        from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem as Builder
+        reference = "standing"
+    else:
+        from crocoddyl.utils.biped import SimpleBipedGaitProblem as Builder
+        reference = "half_sitting"
+    builder = Builder(model, *feet)
+    x0 = np.concatenate([model.referenceConfigurations[reference], np.zeros(model.nv)])
+    problem = getattr(builder, method)(x0, *args)
+    del croc
+    xs = [x0.copy() for _ in range(problem.T + 1)]
+    us = list(problem.quasiStatic(xs[:-1]))
+    return problem, xs, us
 
 
 def solve(
