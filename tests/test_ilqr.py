@@ -127,10 +127,25 @@ def test_history_and_verbose_output(capsys):
 
 
 def test_cost_change_stop_is_configurable():
+    # tol_grad = 0 cannot be met: the run ends as a stall once neither the cost nor the
+    # KKT residual moves (at rounding level), not at maxiter; tol_cost = 0 disables that.
     problem = dk.problems.cartpole_swingup(weights="seed")
-    loose = dk.ILQR(problem, tol_grad=0.0, tol_cost=1e-4).solve(maxiter=200)
-    assert not loose.converged and "stalled" in loose.status and "tol_cost" in loose.status
-    assert loose.iterations < 15
+    stall = dk.ILQR(problem, tol_grad=0.0, tol_cost=1e-4).solve(maxiter=200)
+    assert not stall.converged and "stalled" in stall.status and "tol_cost" in stall.status
+    assert stall.iterations < 100 and stall.history.kkt[-1] < 1e-12
+    never = dk.ILQR(problem, tol_grad=0.0, tol_cost=0.0).solve(maxiter=100)
+    assert never.status == "maximum number of iterations reached"
+
+
+def test_small_qu_is_not_convergence_while_the_kkt_residual_is_large():
+    # Panda: at Crocoddyl's stop (|d1 + d2/2| < 1e-9, after 13 iterations) ||Qu|| is 3e-7
+    # but the Lagrangian's gradient 3.6e-4; converging means both below tol_grad.
+    problem = dk.problems.panda_reaching()
+    result = dk.FDDP(problem).solve(maxiter=100)
+    h = result.history
+    assert result.converged and max(h.qu_inf[-1], h.kkt[-1]) <= 1e-6
+    early = next(i for i, q in enumerate(h.qu_inf) if q <= 1e-6 and h.stop[i] <= 1e-9)
+    assert h.kkt[early] > 1e-5 and early < len(h) - 1
 
 
 class DoubleWell(dk.ActionModel):

@@ -173,3 +173,17 @@ def test_box_qp_matches_numpy(n):
 
 def test_warm_up_runs():
     kernels.warm_up()
+
+
+@pytest.mark.parametrize("N, ndx, nu", [(1, 2, 1), (7, 6, 3), (20, 12, 12)])
+def test_lagrangian_gradient_matches_numpy(N, ndx, nu):
+    rng = np.random.default_rng(N)
+    Fx, Fu = rng.normal(size=(N, ndx, ndx)), rng.normal(size=(N, ndx, nu))
+    Lx, Lu = rng.normal(size=(N + 1, ndx)), rng.normal(size=(N, nu))
+    lam, expected = Lx[N], np.empty((N, nu))
+    for t in range(N - 1, -1, -1):  # the adjoint recursion, written plainly
+        expected[t] = Lu[t] + Fu[t].T @ lam
+        lam = Lx[t] + Fx[t].T @ lam
+    out = np.empty((N, nu))
+    kernels.lagrangian_gradient(Fx, Fu, Lx, Lu, out)
+    np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12)

@@ -211,8 +211,9 @@ def _node(x, u, running, f, dt, semi_implicit, M, m, l, g, Q, R, x_ref):
 def _calc(xs, us, running, xnext, cost, dt, semi_implicit, M, m, l, g, Q, R, x_ref):
     for i in range(xs.shape[0]):
         u = us[i, 0] if running else 0.0
-        cost[i] = _node(xs[i], u, running, xnext[i] if running else xs[i], dt, semi_implicit,
-                        M, m, l, g, Q, R, x_ref)
+        # xnext[i] is written only when running (a terminal stack has one row of it)
+        cost[i] = _node(xs[i], u, running, xnext[i], dt, semi_implicit, M, m, l, g, Q, R,
+                        x_ref)
 
 
 @njit(cache=True, error_model="numpy")

@@ -42,14 +42,20 @@ class SolverDDPFamily:
 
     Keyword options:
 
-    - ``tol_grad`` (1e-6) and ``tol_stop`` (1e-9): converged when both ||Qu||_inf (for
-      box solvers the projected gradient ||u - clip(u - Qu)||_inf) <= tol_grad and
-      ``stop`` <= tol_stop * max(1, |cost|), with the gaps closed. ``stop`` = |d1 + d2/2|
-      is the expected change of a full step (Crocoddyl's th_stop measure): it keeps
-      badly scaled problems (tiny weights, hence tiny gradients) from stopping early.
+    - ``tol_grad`` (1e-6) and ``tol_stop`` (1e-9): converged when ||Qu||_inf and the KKT
+      residual ``kkt`` (:meth:`kkt_norm`: the Lagrangian's control gradient; for box
+      solvers both projected, ||u - clip(u - g)||_inf) are <= tol_grad and ``stop`` <=
+      tol_stop * max(1, |cost|), with the gaps closed. ``stop`` = |d1 + d2/2| is the
+      expected change of a full step (Crocoddyl's th_stop measure): it keeps badly scaled
+      problems (tiny weights, hence tiny gradients) from stopping early. Qu alone is not
+      enough: it is the gradient through the feedback gains, and on an unstable system
+      (the Panda's arm, a double pendulum) ||Qu|| = 1e-7 can sit beside a KKT residual
+      of 1e-4 to 1 at an iterate that more iterations still improve.
     - ``tol_cost`` (1e-12): stop, NOT converged, when an accepted step changes the cost by
-      less than ``tol_cost * max(1, |cost|)`` while the first-order test above fails (a
-      stall: the status says so); 0 disables this test.
+      less than ``tol_cost * max(1, |cost|)`` and the KKT residual by less than a factor
+      0.9 while the first-order test above fails (a stall: the status says so); 0
+      disables this test. Near a Gauss-Newton solution the cost changes by the square of
+      the gradient: the cost alone would stop runs whose KKT residual still falls.
     - ``tol_gap`` (1e-9): the largest gap entry that counts as a closed gap.
     - ``regularisation`` ("state"): Tassa's V'xx + mu I, or "control" for Quu + mu I.
     - ``mu0`` (``mu_min``), ``mu_min`` (1e-9), ``mu_max`` (1e10), ``Delta0`` (2): the
@@ -115,6 +121,7 @@ class SolverDDPFamily:
         self.backward = BackwardPass(problem.N, problem.ndx, problem.nu, regularisation)
         self._xs_try = np.zeros((problem.N + 1, problem.nx))
         self._us_try = np.zeros((problem.N, problem.nu))
+        self._grad_L = np.zeros((problem.N, problem.nu))
         self._d1 = self._d2 = 0.0
         self._k, self._K = _read_only(self.backward.k), _read_only(self.backward.K)
         #: The regularisation and its schedule's factor (Tassa 2012), see increase_mu.
@@ -220,13 +227,26 @@ class SolverDDPFamily:
 
     def gradient_norm(self, us) -> float:
         """||Qu||_inf of the last backward pass; with a box, the projected gradient
-        ||u - clip(u - Qu, u_lb, u_ub)||_inf at controls ``us``, zero at a KKT point."""
-        Qu = self.backward.Qu
-        if Qu.size == 0:
+        ||u - clip(u - Qu, u_lb, u_ub)||_inf at controls ``us``."""
+        return self._projected_norm(self.backward.Qu, us)
+
+    def kkt_norm(self, us) -> float:
+        """The KKT residual's control part at the linearised point, independent of the
+        backward pass: ||Lu_t + Fu_t' lam_{t+1}||_inf with the dynamics' multipliers
+        lam_N = Lx_N, lam_t = Lx_t + Fx_t' lam_{t+1} (projected onto the box for box
+        solvers, at controls ``us``); with the gaps (:attr:`gap_norm`), the whole KKT
+        residual of the discretised problem."""
+        self._require("linearize")
+        p = self.problem
+        kernels.lagrangian_gradient(p.Fx, p.Fu, p.Lx, p.Lu, self._grad_L)
+        return self._projected_norm(self._grad_L, us)
+
+    def _projected_norm(self, g: np.ndarray, us) -> float:
+        if g.size == 0:
             return 0.0
         if self.box:
-            Qu = us - np.clip(us - Qu, self.problem.u_lb, self.problem.u_ub)
-        return float(np.abs(Qu).max())
+            g = us - np.clip(us - g, self.problem.u_lb, self.problem.u_ub)
+        return float(np.abs(g).max())
 
     # -- the steps ----------------------------------------------------------------------
 
@@ -393,6 +413,7 @@ class SolverDDPFamily:
         self.reset_mu()
         history = History()
         status, converged, stalled, fresh, iterations = "", False, False, True, 0
+        kkt_before = np.inf  # the KKT residual where the last accepted step started
         if verbose:
             print(History.header())
         if callback is not None:
@@ -403,17 +424,18 @@ class SolverDDPFamily:
             ok = self.compute_direction()
             if ok:
                 good_k[:], good_K[:] = bp.k, bp.K
-            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=self.mu,
-                       gaps=self._gap_norm, active=0)
+            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, kkt=np.inf, alpha=0.0,
+                       mu=self.mu, gaps=self._gap_norm, active=0)
             if not ok:
                 status = (f"regularisation mu exceeded mu_max = {self.mu_max:g}" if self._finite
                           else "non-finite derivatives at the iterate")
             else:
                 row.update(stop=abs(self.expected_change(1.0)), qu_inf=self.gradient_norm(us),
-                           active=bp.active)
+                           kkt=self.kkt_norm(us), active=bp.active)
                 out_of_time = (time_limit is not None
                                and time.perf_counter() - start > time_limit)
-                status, converged = self._stop_test(row, stalled, it == maxiter, out_of_time)
+                stuck = stalled and row["kkt"] > 0.9 * kkt_before
+                status, converged = self._stop_test(row, stuck, it == maxiter, out_of_time)
             if not status:
                 alpha, new_cost = self.line_search(cost)
                 row["alpha"] = alpha
@@ -427,6 +449,7 @@ class SolverDDPFamily:
                 xs, self._xs_try = self._xs_try, xs
                 us, self._us_try = self._us_try, us
                 stalled = abs(cost - new_cost) < self.tol_cost * max(1.0, abs(cost))
+                kkt_before = row["kkt"]
                 cost, fresh = new_cost, True
                 if alpha <= self.alpha_small:  # a poor model: regularise more
                     self.increase_mu()
@@ -475,13 +498,14 @@ class SolverDDPFamily:
                    out_of_time: bool = False) -> tuple[str, bool]:
         """(status, converged) of an iteration's ``row``; the status is empty to go on."""
         closed = row["gaps"] <= self.tol_gap
-        if (closed and row["qu_inf"] <= self.tol_grad
+        if (closed and max(row["qu_inf"], row["kkt"]) <= self.tol_grad
                 and row["stop"] <= self.tol_stop * max(1.0, abs(row["cost"]))):
-            return (f"converged: ||Qu||_inf = {row['qu_inf']:.2e} <= tol_grad, "
-                    f"stop = {row['stop']:.2e}"), True
+            return (f"converged: ||Qu||_inf = {row['qu_inf']:.2e}, KKT {row['kkt']:.2e} "
+                    f"<= tol_grad, stop = {row['stop']:.2e}"), True
         if closed and stalled:
-            return ("stalled, not converged: relative cost change below tol_cost, "
-                    f"||Qu||_inf = {row['qu_inf']:.2e}"), False
+            return ("stalled, not converged: relative cost change below tol_cost and "
+                    "the KKT residual no longer falling, "
+                    f"||Qu||_inf = {row['qu_inf']:.2e}, KKT {row['kkt']:.2e}"), False
         if last:
             return "maximum number of iterations reached", False
         if out_of_time:

@@ -13,6 +13,7 @@ COLUMNS = (
     ("cost", "cost", "{:>16.10e}"),
     ("stop", "stop", "{:>9.2e}"),
     ("qu_inf", "|Qu|inf", "{:>9.2e}"),
+    ("kkt", "KKT", "{:>9.2e}"),
     ("alpha", "alpha", "{:>9.3g}"),
     ("mu", "mu", "{:>9.2e}"),
     ("gaps", "|gaps|", "{:>9.2e}"),
@@ -25,13 +26,15 @@ class History:
     """One row per backward pass, the last one at the returned iterate.
 
     Row i holds the iterate's ``cost``, its ``stop`` (|d1 + d2/2|, the expected change of
-    a full step) and ``qu_inf`` (max |Qu|), the ``mu`` of its backward pass, the largest
-    ``gaps`` entry, the number of ``active`` bounds, and the step ``alpha`` accepted from
-    it (0 when the line search failed, and on the last row)."""
+    a full step), ``qu_inf`` (max |Qu|) and ``kkt`` (the KKT residual's control part, max
+    |Lu + Fu' lam|, see ``SolverDDPFamily.kkt_norm``), the ``mu`` of its backward pass, the
+    largest ``gaps`` entry, the number of ``active`` bounds, and the step ``alpha``
+    accepted from it (0 when the line search failed, and on the last row)."""
 
     cost: list = field(default_factory=list)
     stop: list = field(default_factory=list)
     qu_inf: list = field(default_factory=list)
+    kkt: list = field(default_factory=list)
     alpha: list = field(default_factory=list)
     mu: list = field(default_factory=list)
     gaps: list = field(default_factory=list)
