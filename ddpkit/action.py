@@ -139,7 +139,7 @@ class ActionModel(ControlledModel, OnePath):
         Without an exact cost Hessian, both parts come from one sweep of central differences
         of the analytic gradient of ``l + lam' (f ⊖ f(x, u))``.
         """
-        if self.exact_cost_hessian:
+        if self._exact_costs():
             if u is None:
                 return np.zeros_like(data.Lxx), None, None
             return self.dynamics_hessian(data, x, u, lam)
@@ -147,6 +147,10 @@ class ActionModel(ControlledModel, OnePath):
         if u is None:
             return Hxx - data.Lxx, None, None
         return Hxx - data.Lxx, Hux - data.Lxu.T, Huu - data.Luu
+
+    def _exact_costs(self) -> bool:
+        """Whether calc_diff's cost Hessian is exact (:attr:`exact_cost_hessian`)."""
+        return self.exact_cost_hessian
 
     def _hessian_by_differences(self, data, x, u, lam, with_cost: bool):
         """Hessian at zero of (dx, du) -> [l(x ⊕ dx, u + du) if with_cost] +

@@ -577,3 +577,36 @@ def bad_inputs():
 def test_bad_input_raises_value_error_naming_the_argument(argument, build):
     with pytest.raises(ValueError, match=f"^{argument}: "):
         build()
+
+
+def test_exact_hessian_adds_the_residual_curvature():
+    from ddpkit.problems.double_pendulum import double_pendulum
+
+    x, u = np.array([0.3, -0.7, 0.2, 0.1]), np.array([0.4])
+    exact = double_pendulum(N=2).running_models[0]
+    gauss_newton = double_pendulum(N=2, exact_hessian=False).running_models[0]
+    check = dk.check_derivatives(exact, x, u)
+    assert check.ok, check
+    d_exact, d_gn = exact.create_data(), gauss_newton.create_data()
+    for model, data in ((exact, d_exact), (gauss_newton, d_gn)):
+        model.calc(data, x, u)
+        model.calc_diff(data, x, u)
+    assert np.abs(d_exact.Lxx - d_gn.Lxx).max() > 1e-7  # the curvature Gauss-Newton drops
+    np.testing.assert_array_equal(d_exact.Lx, d_gn.Lx)
+    assert exact._exact_costs() and not gauss_newton._exact_costs()
+
+
+def test_exact_hessian_needs_every_residual_to_write_it():
+    state = dk.StateMultibody(pin.buildSampleModelManipulator())
+    costs = dk.CostSum(state, state.nv, exact_hessian=True)
+    costs.add("u", dk.ResidualControl(state, state.nv))  # affine: no curvature
+    frame = state.pin_model.nframes - 1
+    with pytest.raises(ValueError, match="residual: ResidualFrameTranslation writes no "
+                                         "calc_hessian_batch"):
+        costs.add("hand", dk.ResidualFrameTranslation(state, frame, np.zeros(3)))
+    humanoid = dk.StateMultibody(pin.buildSampleModelHumanoid())  # a free flyer
+    loose = dk.CostSum(humanoid, humanoid.nv)
+    loose.add("q", dk.ResidualState(humanoid))  # a Lie group's difference: not written
+    with pytest.raises(ValueError, match="ResidualState writes no"):
+        loose.exact_hessian = True
+    assert not loose.exact_hessian

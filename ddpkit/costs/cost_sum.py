@@ -99,8 +99,10 @@ class CostSum(OnePath):
 
     Derivatives are Gauss-Newton, with Z = [Rx, Ru] and W = diag(w) repeated over each
     term's rows: [Lx; Lu] = Zᵀ W Ar and [[Lxx, Lxu], [Lux, Luu]] = Zᵀ W Arr Z (the
-    residuals' second derivatives are dropped). On a terminal node (u None) Lu, Lxu and
-    Luu are zero. ``version`` counts the changes of the active terms; a stack laid out at
+    residuals' second derivatives are dropped). With ``exact_hessian=True`` the Hessian is
+    exact: each term adds its residual's curvature Σ_i w Ar_i ∇²r_i
+    (:meth:`Residual.calc_hessian_batch`, which every term's residual must then write).
+    On a terminal node (u None) Lu, Lxu and Luu are zero. ``version`` counts the changes of the active terms; a stack laid out at
     another version is laid out anew when next used.
     """
 
@@ -108,12 +110,26 @@ class CostSum(OnePath):
     #: The phases a subclass wrote per node: they run whole as the node's reader.
     _node_forms: dict = {}
 
-    def __init__(self, state: State, nu: int) -> None:
+    def __init__(self, state: State, nu: int, exact_hessian: bool = False) -> None:
         self.state = as_instance(state, State, "state", "a ddpkit State")
         self.nu = as_count(nu, "nu", 0)
         self._terms: dict[str, CostTerm] = {}
         self.version = 0
         self._summary = (-1, frozenset(), False)
+        self.exact_hessian = exact_hessian
+
+    @property
+    def exact_hessian(self) -> bool:
+        """Whether calc_diff adds the residuals' curvature (the exact Hessian) to the
+        Gauss-Newton one; setting True checks that every term's residual writes it."""
+        return self._exact
+
+    @exact_hessian.setter
+    def exact_hessian(self, value: bool) -> None:
+        if value:
+            for term in self._terms.values():
+                _require_hessian(term.residual)
+        self._exact = bool(value)
 
     @property
     def terms(self) -> MappingProxyType:
@@ -154,6 +170,8 @@ class CostSum(OnePath):
                              f"{(self.state.nx, self.state.ndx)}")
         if residual.nu != self.nu:
             raise ValueError(f"residual: has nu = {residual.nu}, the cost sum nu = {self.nu}")
+        if self._exact:
+            _require_hessian(residual)
         if not residual.needs <= KINEMATICS:
             raise ValueError(f"residual: needs {sorted(residual.needs - KINEMATICS)}, not "
                              f"among the kinematics a node provides {sorted(KINEMATICS)}")
@@ -315,6 +333,9 @@ class CostSum(OnePath):
             ZT = Z.transpose(0, 2, 1)
             np.matmul(ZT, np.matmul(w[:, None] * stack.Arr, Z), out=H)
             np.matmul(ZT, (w * Ar)[:, :, None], out=g[:, :, None])
+        if self._exact:
+            for j, (term, rstack, astack) in enumerate(stack.plan):
+                term.residual.calc_hessian_batch(rstack, xs, us, weights[j] * astack.Ar, H)
         if us is None:
             stack.Lu[:], stack.Lxu[:], stack.Luu[:] = 0.0, 0.0, 0.0
 
@@ -337,6 +358,12 @@ class CostSum(OnePath):
                 forms.pop(node, None)
                 setattr(cls, node, _node_form(cls.__dict__[batch]))
         cls._node_forms = forms
+
+
+def _require_hessian(residual: Residual) -> None:
+    if not residual.has_hessian:
+        raise ValueError(f"residual: {type(residual).__name__} writes no calc_hessian_batch, "
+                         "which a cost sum with exact_hessian=True needs")
 
 
 def _loop_unless_read(node):

@@ -87,6 +87,8 @@ class Residual(OnePath):
     reads_in_loop = (False, False)
     #: True when some phase is written per node, reading ``rdata.pinocchio`` itself.
     reads_pinocchio = False
+    #: True when the class writes :meth:`calc_hessian_batch` (set when it is defined).
+    has_hessian = False
 
     def __init__(self, state: State, nr: int, nu: int) -> None:
         self.state = as_instance(state, State, "state", "a ddpkit State")
@@ -132,8 +134,19 @@ class Residual(OnePath):
         """``stack.Rx`` and ``stack.Ru`` (after :meth:`calc_batch` at the same points)."""
         raise unwritten(self, "calc_diff", "calc_diff_batch")
 
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """Add the residual's curvature contracted with ``w`` (n, nr), Σ_i w_i ∇²r_i in the
+        tangent space of (x, u), to ``H`` (n, ndx + nu, ndx + nu) — only its x block when
+        ``us`` is None — after :meth:`calc_diff_batch` at the same points. Optional: a
+        residual that writes it (``has_hessian``) lets a cost sum with ``exact_hessian``
+        give the exact cost Hessian instead of Gauss-Newton's."""
+        raise NotImplementedError(f"{type(self).__name__} gives no residual Hessian")
+
     @classmethod
     def defined(cls, written: frozenset) -> None:
+        if "calc_hessian_batch" in cls.__dict__ and "has_hessian" not in cls.__dict__:
+            cls.has_hessian = True
         reads = list(cls.reads_in_loop)
         for k, (node, batch) in enumerate(cls.PAIRS):
             reader = "read_" + node
@@ -188,6 +201,18 @@ class ResidualState(Residual):
     def constant_jacobians(self) -> bool:
         return self._euclidean
 
+    @property
+    def has_hessian(self) -> bool:
+        """On a Euclidean state x - x_ref is affine (no curvature); a Lie group's
+        difference curves, and its Hessian is not written."""
+        return self._euclidean
+
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """x - x_ref on a Euclidean state: no curvature."""
+        if not self._euclidean:
+            super().calc_hessian_batch(stack, xs, us, w, H)
+
     x_ref = checked_property("x_ref", lambda self, value: self.state.check(value, "x_ref"),
                              "The reference state (a point of the manifold).")
 
@@ -239,3 +264,7 @@ class ResidualControl(Residual):
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         require_u(self, us)
+
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """Affine in u: no curvature."""

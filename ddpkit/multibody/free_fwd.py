@@ -54,6 +54,9 @@ class DifferentialActionModel(ControlledModel, OnePath):
     """
 
     PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
+    #: True when calc_diff's cost Hessian is exact (an integrator's exact DDP then
+    #: differentiates only the dynamics twice); False: Gauss-Newton.
+    exact_cost_hessian = False
 
     def __init__(self, state: State, nu: int, u_lb=None, u_ub=None) -> None:
         if isinstance(state, State) and state.ndx % 2:
@@ -339,6 +342,12 @@ class FreeFwdDynamics(DifferentialActionModel):
         np.negative(pdata.dtau_dq, out=dtau_dx[:, :nv])
         np.negative(pdata.dtau_dv, out=dtau_dx[:, nv:])
         np.matmul(Minv, dtau_dx, out=stack.Fx[i])
+
+    @property
+    def exact_cost_hessian(self) -> bool:
+        """True when the cost's Hessian is exact: no costs, or a cost sum with
+        ``exact_hessian`` (exact DDP then differentiates only the dynamics twice)."""
+        return self.costs is None or self.costs.exact_hessian
 
     def quasi_static(self, x: np.ndarray) -> np.ndarray:
         """The controls that hold the robot still at x's configuration

@@ -53,6 +53,10 @@ class IntegratedActionModel(ActionModel):
         self.nv = diff_model.nv
         self.dt = dt
 
+    def _exact_costs(self) -> bool:
+        """The differential model's claim: its cost sum's (dt scales it, exactly)."""
+        return self.differential.exact_cost_hessian
+
     # The bounds live on the differential model, so both always agree.
     u_lb = property(lambda self: self.differential.u_lb,
                     lambda self, value: setattr(self.differential, "u_lb", value))

@@ -54,10 +54,18 @@ class ResidualUpright(Residual):
         stack.Rx[:, 0, 0], stack.Rx[:, 1, 1] = c[:, 0], c[:, 1]
         stack.Rx[:, 2, 0], stack.Rx[:, 3, 1] = s[:, 0], s[:, 1]
 
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """∂²(sin q)/∂q² = -sin q, ∂²(1 - cos q)/∂q² = cos q; the velocities are linear."""
+        c, s = np.cos(xs[:, :2]), np.sin(xs[:, :2])
+        H[:, 0, 0] += w[:, 2] * c[:, 0] - w[:, 0] * s[:, 0]
+        H[:, 1, 1] += w[:, 3] * c[:, 1] - w[:, 1] * s[:, 1]
+
 
 def double_pendulum(x0: Sequence[float] = DOUBLE_PENDULUM_X0, N: int = 100, dt: float = 1e-2,
                     weights: Mapping[str, float] | None = None, actuated: str = "joint1",
-                    integrator: str = "semi-implicit") -> ShootingProblem:
+                    integrator: str = "semi-implicit",
+                    exact_hessian: bool = True) -> ShootingProblem:
     """Swing example-robot-data's ``double_pendulum`` up from ``x0`` to upright at rest in N
     steps of dt, with one joint actuated (the reference double pendulum with the defaults).
 
@@ -79,6 +87,9 @@ def double_pendulum(x0: Sequence[float] = DOUBLE_PENDULUM_X0, N: int = 100, dt: 
         "upright" 1e-3, "terminal_upright" 100).
     actuated: the driven joint, "joint1" or "joint2".
     integrator: "semi-implicit" (Crocoddyl's Euler), "euler" or "rk4".
+    exact_hessian: the cost sums' Hessians exact, with the residual's curvature
+        (:meth:`ResidualUpright.calc_hessian_batch`), as Crocoddyl's example writes its
+        cost's Lxx; False gives Gauss-Newton's.
 
     ``problem.info`` carries ``robot_model``, ``frame`` ("link2"), ``frame_id``, ``target``
     (link2's position upright), ``dt``, the ``weights`` used and ``quasi_static``, the
@@ -96,10 +107,10 @@ def double_pendulum(x0: Sequence[float] = DOUBLE_PENDULUM_X0, N: int = 100, dt: 
 
     upright = ResidualUpright(state, nu)
     activation = ActivationWeightedQuad(DOUBLE_PENDULUM_ACTIVATION)
-    running = CostSum(state, nu)
+    running = CostSum(state, nu, exact_hessian=exact_hessian)
     running.add("control", ResidualControl(state, nu), weights["control"])
     running.add("upright", upright, weights["upright"], activation)
-    terminal = CostSum(state, nu)
+    terminal = CostSum(state, nu, exact_hessian=exact_hessian)
     terminal.add("upright", upright, weights["terminal_upright"], activation)
 
     problem = multibody_problem(state, actuation, running, terminal, x0, N, dt, integrator)
