@@ -351,12 +351,8 @@ def _build_cases(names, pairs, croc, maxiter) -> list:
                 croc_builders = [("Crocoddyl", lambda: cp.panda_reaching(N=p.N, bounded=box))]
             elif name == "quadrotor":
                 p = problems.quadrotor(bounded=box)
-                if key == "ilqr":  # from zero thrust single shooting falls into another minimum
-                    us = np.tile(p.info.quasi_static, (p.N, 1))
-                    guess = "us = hover thrust"
-                else:
-                    us = p.initial_us()
-                    guess = "us = 0" + (" (clipped into the box: 0.1)" if box else "")
+                us = p.initial_us()
+                guess = "us = hover thrust"
                 croc_builders = [("Crocoddyl", lambda: cp.quadrotor(N=p.N, bounded=box))]
             elif name == "cartpole":
                 bound = 10.0 if box else None

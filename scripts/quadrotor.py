@@ -5,9 +5,8 @@
                                 [--html FILE]
 
 The same as ``ddpkit solve quadrotor`` with a tighter default tolerance (1e-8) and 500
-iterations; the box solvers get the bounds 0.1 <= u <= 5. Single shooting (ilqr, ddp)
-from zero thrust falls 5 m first: ``--init-us quasi-static`` (hover thrust) reaches the
-benchmark's optimum with ILQR.
+iterations; the box solvers get the bounds 0.1 <= u <= 5. The default guess is hover
+thrust, from which every solver reaches the benchmark's optimum.
 """
 
 import sys

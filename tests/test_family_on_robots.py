@@ -55,7 +55,9 @@ def test_quadrotor_box_solvers(solver):
     at a cost no higher, within 1 mm, and never leave the box."""
     problem = dk.problems.quadrotor(bounded=True)
     iterates = []
-    result = solver(problem).solve(*benchmark_guess(problem), maxiter=200,
+    xs, _ = benchmark_guess(problem)
+    zero_thrust = np.zeros((problem.N, problem.nu))  # Crocoddyl's figures: clipped to 0.1
+    result = solver(problem).solve(xs, zero_thrust, maxiter=200,
                                    callback=lambda i, xs, us: iterates.append(us.copy()))
     assert result.converged, result.status
     assert result.history.stop[-1] <= 1e-9

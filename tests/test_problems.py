@@ -54,11 +54,10 @@ def fddp_panda(problems):
 
 @pytest.fixture(scope="module")
 def ilqr_quadrotor(problems):
-    # From zero thrust single shooting starts from a 5 m free fall and ends in another
-    # local minimum (cost 0.00725, also Crocoddyl's DDP there: 0.0133), where the last
-    # control snaps the pose into place with a huge pitch torque. Hover thrust avoids it.
-    problem = problems["quadrotor"]
-    return solve(dk.ILQR, problem, init_us=np.tile(problem.info.quasi_static, (problem.N, 1)))
+    # The default guess is hover thrust: from zero thrust single shooting starts from a 5 m
+    # free fall and ends in another local minimum (cost 0.00725, also Crocoddyl's DDP there:
+    # 0.0133), where the last control snaps the pose into place with a huge pitch torque.
+    return solve(dk.ILQR, problems["quadrotor"])
 
 
 @pytest.fixture(scope="module")
@@ -92,8 +91,8 @@ def test_quadrotor_problem_is_benchmark_2(problems):
     assert info.name == "quadrotor" and info.robot.name == "hector"
     assert info.dt == 3e-2 and info.frame == "base_link"
     np.testing.assert_array_equal(problem.x0, problem.state.zero())
-    np.testing.assert_array_equal(problem.initial_us(), np.zeros((33, 4)))
     np.testing.assert_allclose(info.quasi_static, 1.477 * 9.81 / 4, rtol=1e-3)
+    np.testing.assert_array_equal(problem.initial_us(), np.tile(info.quasi_static, (33, 1)))
 
 
 @pytest.mark.parametrize("name", BUILDERS)

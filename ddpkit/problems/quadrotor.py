@@ -66,9 +66,10 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
     ``problem.info`` (a :class:`ProblemInfo`) carries ``robot_model``, ``visual_model``
     (loaded when first read), ``frame`` ("base_link"), ``frame_id``, ``target``, ``dt``, the
     ``weights`` used and ``quasi_static``, the hover thrusts (m g / 4 each). The initial
-    guess, x0 and zero thrust at every node, suits multiple shooting (FDDP); single shooting
-    (ILQR, DDP) rolls zero thrust out into a 5 m fall and ends in another local minimum
-    (cost 0.00725 instead of 0.00521): start it from ``quasi_static`` at every node instead.
+    guess is x0 and the hover thrusts at every node (Crocoddyl's quasiStatic), from which
+    every solver reaches the optimum (0.0052086); zero thrust would suit multiple shooting
+    too, but single shooting (ILQR) rolls it out into a 5 m fall and ends in another local
+    minimum (0.00725).
     """
     weights = merge_weights(QUADROTOR_WEIGHTS, weights)
     target = as_vector(target, 3, "target")
@@ -93,5 +94,6 @@ def quadrotor(target: Sequence[float] = (1.0, 0.0, 1.0), N: int = 33, dt: float 
               else (None, None))
     problem = multibody_problem(state, actuation, running, terminal, x0, N, dt, integrator,
                                 *bounds)
-    return annotate(problem, "quadrotor", robot, frame_id, target, weights, np.zeros(nu),
-                    quasi_static=quasi_static_controls(actuation, x0[:model.nq]))
+    hover = quasi_static_controls(actuation, x0[:model.nq])
+    return annotate(problem, "quadrotor", robot, frame_id, target, weights, hover,
+                    quasi_static=hover)
