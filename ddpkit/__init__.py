@@ -12,10 +12,11 @@ from ddpkit.costs import (Activation, ActivationQuad, ActivationQuadBarrier,
 from ddpkit.control.mpc import MPC
 from ddpkit.control.simulation import simulate_closed_loop
 from ddpkit.multibody import (ActuationFloatingBase, ActuationFull, ActuationModel,
-                              ActuationSelect, ActuationThrusters, DifferentialActionModel,
-                              FreeFwdDynamics, IntegratedActionModel, IntegratedEuler,
-                              IntegratedRK4, IntegratedSemiImplicitEuler, LinearActuation,
-                              Thruster)
+                              ActuationSelect, ActuationThrusters, Contact3D, Contact6D,
+                              ContactFwdDynamics, ContactSet, ContactWorkspace,
+                              DifferentialActionModel, FreeFwdDynamics, ImpulseFwdDynamics,
+                              IntegratedActionModel, IntegratedEuler, IntegratedRK4,
+                              IntegratedSemiImplicitEuler, LinearActuation, Thruster)
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import DDP, FDDP, ILQR, BoxDDP, BoxFDDP, History, SolverResult
 from ddpkit.stack import Row, Stack
@@ -38,8 +39,10 @@ __all__ = [
     "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad",
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",
     "ActuationFloatingBase", "ActuationFull", "ActuationModel", "ActuationSelect",
-    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "CostSum", "DDP",
+    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "Contact3D", "Contact6D",
+    "ContactFwdDynamics", "ContactSet", "ContactWorkspace", "CostSum", "DDP",
     "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "History", "ILQR",
+    "ImpulseFwdDynamics",
     "IntegratedActionModel", "IntegratedEuler", "IntegratedRK4", "IntegratedSemiImplicitEuler",
     "LQModel", "LinearActuation", "MPC", "NumDiff", "Residual", "ResidualCoMPosition",
     "ResidualControl", "ResidualFramePlacement", "ResidualFrameRotation",

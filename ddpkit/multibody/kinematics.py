@@ -14,6 +14,12 @@ per-node user residual runs its whole ``calc`` there). What the workspace holds:
   ``pin.getFrameVelocityDerivatives`` reads; with "com" ``data.Jcom``. On a running node
   ``pin.computeABADerivatives`` (or, with armature, ``pin.computeRNEADerivatives``) already
   fills ``data.J`` and the velocity derivatives.
+
+A contact or impulse node (:mod:`ddpkit.multibody.contact_fwd`,
+:mod:`ddpkit.multibody.impulse`) keeps the same contract: ``pin.constraintDynamics`` /
+``pin.impulseDynamics`` leave ``oMi``, ``liMi``, ``data.J`` and what the velocity
+derivatives read, but not the local ``v``, and their derivatives (for a contact node)
+restore it; :func:`contact_calls` adds the rest.
 """
 
 from __future__ import annotations
@@ -82,3 +88,27 @@ def diff_calls(model: pin.Model, needs: frozenset, frames: bool, running: bool
             placements(model, data)
 
     return terminal_calls
+
+
+def contact_calls(model: pin.Model, needs: frozenset, frames: bool, phase: str,
+                  impulse: bool) -> Callable[[pin.Data, np.ndarray, np.ndarray], None]:
+    """``calls(data, q, v)``: what a running contact (or ``impulse``) node adds to its
+    dynamics' Pinocchio calls before the readers of ``phase`` ("calc" or "calc_diff"):
+    the local joint velocities (``pin.forwardKinematics``, or ``pin.centerOfMass(q, v)``
+    with "com", which also makes them) where the dynamics left them unset, Jcom with
+    "com" in calc_diff, and all frame placements when some term reads them per node."""
+    with_com, fk, com = "com" in needs, pin.forwardKinematics, pin.centerOfMass
+    placements, jacobian_com = pin.updateFramePlacements, pin.jacobianCenterOfMass
+    velocities = phase == "calc" or impulse  # a contact node's derivatives make them
+
+    def calls(data: pin.Data, q: np.ndarray, v: np.ndarray) -> None:
+        if with_com:
+            com(model, data, q, v)
+            if phase == "calc_diff":
+                jacobian_com(model, data, q)
+        elif velocities:
+            fk(model, data, q, v)
+        if frames:
+            placements(model, data)
+
+    return calls

@@ -1,0 +1,372 @@
+"""Contact forward dynamics: the acceleration of a multibody system whose contacts hold
+some frames still, with the contact forces, evaluated on stacks of nodes.
+
+The dynamics (Budhiraja et al. 2018, contact DDP; Crocoddyl's
+DifferentialActionModelContactFwdDynamics) solve the KKT system of Gauss' principle::
+
+    [M + diag(armature)  J^T] [ a]   [tau(x, u) - b(q, v)]
+    [J                   0  ] [-f] = [-a0(q, v)          ]
+
+with J the stacked contact Jacobians and a0 their drift with the Baumgarte terms
+(:mod:`ddpkit.multibody.contacts`): ``pin.constraintDynamics`` (proximal settings of one
+exact iteration, no damping: Crocoddyl's accelerations and forces to 1e-12). The
+derivatives of a and f are ``pin.computeConstraintDynamicsDerivatives`` (Carpentier and
+Mansard 2018, analytical derivatives of rigid body dynamics), chained with the actuation:
+``Fx = da/dx + da/dtau dtau/dx``, ``Fu = da/dtau dtau/du``, and the same for f.
+
+The node loop is FreeFwdDynamics' (:mod:`ddpkit.multibody.free_fwd`): one workspace
+``pinocchio.Data`` per stack; node by node the Pinocchio calls, the contact forces into
+``pin_data.contacts`` (a :class:`~ddpkit.multibody.contacts.ContactWorkspace`) and the
+costs' readers; the costs' batch phase after the loop. The workspace holds one node at a
+time, so calc_diff solves node i's dynamics again before their derivatives.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from ddpkit._checks import as_vector
+from ddpkit.multibody.actuation import ActuationModel
+from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
+from ddpkit.multibody.free_fwd import DifferentialActionModel, _check_costs
+from ddpkit.multibody.kinematics import calc_calls, contact_calls, diff_calls
+from ddpkit.stack import Stack
+from ddpkit.state import StateMultibody
+
+_NO_READERS: list = []
+
+
+def proximal_settings() -> pin.ProximalSettings:
+    """One exact iteration, no proximal damping: the plain KKT solve (Crocoddyl's)."""
+    return pin.ProximalSettings(1e-12, 0.0, 1)
+
+
+def dynamics_model(pin_model: pin.Model, armature: np.ndarray) -> pin.Model:
+    """The Pinocchio model whose algorithms include ``armature``: ``pin_model`` itself, or
+    a copy whose ``armature`` is the model's plus ``armature`` (Pinocchio's CRBA, hence its
+    constrained and impulse dynamics, add ``model.armature`` to M's diagonal; Crocoddyl
+    adds its own armature on top of it)."""
+    if not armature.any():
+        return pin_model
+    model = pin_model.copy()
+    model.armature = pin_model.armature + armature
+    return model
+
+
+def check_armature(value, nv: int) -> np.ndarray:
+    """``value`` (None: zeros) as nv non-negative rotor inertias, read-only."""
+    arm = np.zeros(nv) if value is None else as_vector(value, nv, "armature")
+    if (arm < 0).any():
+        raise ValueError(f"armature: expected non-negative values, got {arm.tolist()}")
+    arm.setflags(write=False)
+    return arm
+
+
+def check_contacts(contacts, state: StateMultibody) -> ContactSet:
+    """``contacts`` if it is a ContactSet on ``state``'s model, else ValueError."""
+    if not isinstance(contacts, ContactSet):
+        raise ValueError(f"contacts: expected a ContactSet, got {type(contacts).__name__}")
+    cstate = contacts.state
+    if cstate is not state and (cstate.nx, cstate.ndx, cstate.pin_model.nframes) != (
+            state.nx, state.ndx, state.pin_model.nframes):
+        raise ValueError(f"contacts: built on a state with nx={cstate.nx}, ndx={cstate.ndx}, "
+                         f"expected nx={state.nx}, ndx={state.ndx}")
+    return contacts
+
+
+class ContactLayout:
+    """A stack's Pinocchio constraints for the active contacts of a ContactSet at one
+    version: ``models`` / ``datas`` (Pinocchio's vectors), and the 6D contacts whose wrench
+    is rotated to world axes, as (frame id, slice)."""
+
+    def __init__(self, contacts: ContactSet, impulse: bool) -> None:
+        self.version = contacts.version
+        self.models = pin.StdVec_RigidConstraintModel()
+        self.datas = pin.StdVec_RigidConstraintData()
+        slices, _ = contacts.layout()
+        self.rotated = []
+        for _, contact in contacts.active():
+            cmodel = contact.constraint_model(impulse)
+            self.models.append(cmodel)
+            self.datas.append(cmodel.createData())
+            if contact.rotated:
+                self.rotated.append((contact.frame_id, slices[contact.frame_id]))
+
+    def check(self, contacts: ContactSet) -> None:
+        """ValueError if ``contacts`` changed since this layout was made."""
+        if contacts.version != self.version:
+            raise ValueError(
+                f"contacts: the ContactSet changed (version {self.version} -> "
+                f"{contacts.version}) after this stack was made; its force layout and the "
+                "slices its costs resolved are stale: make a new stack (or problem)")
+
+
+def rotate_wrenches(model: pin.Model, pdata: pin.Data, rotated: list, f: np.ndarray,
+                    df_dx: np.ndarray | None, df_du: np.ndarray | None) -> None:
+    """The 6D wrenches of ``rotated`` contacts, computed in their frame's axes, in world
+    axes: ``f_w = diag(R, R) f``, ``df_w = diag(R, R) df - [[f_w_lin]x; [f_w_ang]x] Jw dq``
+    with R = oRf and Jw the frame's world angular Jacobian (dR = [Jw dq]x R). Needs the
+    node's oMi (and data.J for the derivatives)."""
+    nv = model.nv
+    for fid, rows in rotated:
+        R = pin.updateFramePlacement(model, pdata, fid).rotation
+        if df_dx is not None:
+            Jw = pin.getFrameJacobian(model, pdata, fid, pin.LOCAL_WORLD_ALIGNED)[3:]
+        for part in (slice(rows.start, rows.start + 3), slice(rows.start + 3, rows.stop)):
+            f[part] = R @ f[part]
+            if df_dx is not None:
+                df_dx[part] = R @ df_dx[part]
+                df_dx[part, :nv] -= pin.skew(f[part]) @ Jw
+                df_du[part] = R @ df_du[part]
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _chain(i, da_dq, da_dv, da_dtau, dtau_du, dtau_dx, with_dtau_dx, Fx, Fu):
+    """Node i's Fx[i] = [da_dq, da_dv] (+ da_dtau dtau_dx) and Fu[i] = da_dtau dtau_du."""
+    nv, nu = da_dq.shape[1], dtau_du.shape[1]
+    for r in range(da_dq.shape[0]):
+        for c in range(nv):
+            Fx[i, r, c] = da_dq[r, c]
+            Fx[i, r, nv + c] = da_dv[r, c]
+        for c in range(nu):
+            s = 0.0
+            for k in range(nv):
+                s += da_dtau[r, k] * dtau_du[k, c]
+            Fu[i, r, c] = s
+        if with_dtau_dx:
+            for c in range(2 * nv):
+                s = 0.0
+                for k in range(nv):
+                    s += da_dtau[r, k] * dtau_dx[k, c]
+                Fx[i, r, c] += s
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _store_derivatives(i, ddq_dq, ddq_dv, ddq_dtau, dl_dq, dl_dv, dl_dtau, dtau_du, dtau_dx,
+                       with_dtau_dx, Fx, Fu, df_dx, df_du):
+    """Node i's acceleration and force derivatives, chained with the actuation."""
+    _chain(i, ddq_dq, ddq_dv, ddq_dtau, dtau_du, dtau_dx, with_dtau_dx, Fx, Fu)
+    _chain(i, dl_dq, dl_dv, dl_dtau, dtau_du, dtau_dx, with_dtau_dx, df_dx, df_du)
+
+
+class ContactFwdDynamics(DifferentialActionModel):
+    """Contact forward dynamics: the acceleration ``a`` and the contact forces ``f`` of
+    the KKT system above, with cost ``l(x, u)``.
+
+    Parameters
+    ----------
+    state: a :class:`~ddpkit.state.StateMultibody` (free-flyer or fixed base).
+    actuation: an :class:`~ddpkit.multibody.actuation.ActuationModel` on the same model
+        (sets nu).
+    contacts: a :class:`~ddpkit.multibody.contacts.ContactSet` (its active contacts).
+    costs: a ``ddpkit.costs.CostSum`` (None: zero cost); its residuals read the forces
+        from ``pin_data.contacts``.
+    armature: nv non-negative rotor inertias added to the diagonal of M (None: zero), on
+        top of the Pinocchio model's own ``armature``, as Crocoddyl's ``armature``.
+    u_lb, u_ub: optional control bounds (default unbounded).
+
+    Besides the base fields, a stack has ``f`` (n, nc), ``df_dx`` (n, nc, ndx) and
+    ``df_du`` (n, nc, nu). On a terminal node (u None) only the kinematics the costs need
+    and the costs are computed; the forces are zero there.
+    """
+
+    def __init__(self, state: StateMultibody, actuation: ActuationModel,
+                 contacts: ContactSet, costs=None, armature=None, u_lb=None,
+                 u_ub=None) -> None:
+        if not isinstance(state, StateMultibody):
+            raise ValueError(f"state: expected a StateMultibody, got {type(state).__name__}")
+        if not isinstance(actuation, ActuationModel):
+            raise ValueError("actuation: expected an ActuationModel, "
+                             f"got {type(actuation).__name__}")
+        if (actuation.state.nx, actuation.nv) != (state.nx, state.nv):
+            raise ValueError(f"actuation: built on a state with nx={actuation.state.nx}, "
+                             f"nv={actuation.nv}, expected nx={state.nx}, nv={state.nv}")
+        super().__init__(state, actuation.nu, u_lb, u_ub)
+        self.pin_model = state.pin_model
+        self.actuation = actuation
+        self.contacts = check_contacts(contacts, state)
+        self.costs = _check_costs(costs, state, actuation.nu)
+        self.armature = armature
+        self._prox = proximal_settings()
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Rotor inertias (nv) added to the diagonal of the mass matrix."""
+        return self._armature
+
+    @armature.setter
+    def armature(self, value) -> None:
+        self._armature = check_armature(value, self.nv)
+        self._dynamics_model = dynamics_model(self.pin_model, self._armature)
+
+    @property
+    def nc(self) -> int:
+        """The size of the stacked contact forces."""
+        return self.contacts.nc
+
+    def create_stack(self, n: int, **views: np.ndarray) -> Stack:
+        """The base fields (the cost derivatives those of the cost sum's stack ``costs``),
+        ``f``, ``df_dx``, ``df_du``, the actuation's stack ``actuation``, and the
+        workspace ``pinocchio`` with its ``contacts`` workspace and the constraints."""
+        nc, ndx, nu = self.contacts.nc, self.state.ndx, self.nu
+        pdata = self.pin_model.createData()
+        layout = ContactLayout(self.contacts, impulse=False)
+        pin.initConstraintDynamics(self._dynamics_model, pdata, layout.models, layout.datas)
+        pdata.contacts = ContactWorkspace(self.contacts, nu)  # before the costs' stacks
+        if self.costs is not None:
+            cstack = self.costs.create_stack(n, pdata)
+            views = dict(dict(cost=cstack.cost, Lx=cstack.Lx, Lu=cstack.Lu, Lxx=cstack.Lxx,
+                              Lxu=cstack.Lxu, Luu=cstack.Luu), **views)
+        stack = super().create_stack(n, **views)
+        if self.costs is not None:
+            stack.add("costs", cstack)
+        stack.pinocchio, stack.contact_layout = pdata, layout
+        stack.add("f", (nc,))
+        stack.add("df_dx", (nc, ndx))
+        stack.add("df_du", (nc, nu))
+        stack.add("actuation", self.actuation.create_stack(n))
+        return stack
+
+    def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
+        """(calls, readers) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls after
+        its dynamics (on a terminal node all of them; see
+        :mod:`ddpkit.multibody.kinematics`), then the costs' ``readers``."""
+        costs = self.costs if with_cost else None
+        if costs is None:
+            return None, _NO_READERS
+        needs, frames = costs.needs, costs.frames_in_loop
+        readers = costs.readers(stack.costs, phase)
+        loops = stack.__dict__.setdefault("loops", {})
+        key = (phase, running, needs, frames)
+        calls = loops.get(key)
+        if calls is None:
+            if running:
+                calls = contact_calls(self.pin_model, needs, frames, phase, impulse=False)
+            else:
+                make = calc_calls if phase == "calc" else diff_calls
+                calls = make(self.pin_model, needs, frames, False)
+            calls = loops[key] = calls
+        return calls, readers
+
+    def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None, method: str,
+               with_cost: bool = True) -> None:
+        """The costs' batch phase (``method`` "calc_batch" or "calc_diff_batch")."""
+        if with_cost and self.costs is not None:
+            getattr(self.costs, method)(stack.costs, xs, us, read=False)
+        elif method == "calc_batch":
+            stack.cost[:] = 0.0
+
+    def _terminal(self, stack: Stack, xs: np.ndarray, phase: str, with_cost: bool) -> None:
+        """A terminal pass: no dynamics and no forces (zero), the kinematics the costs need
+        node by node, then the costs' batch phase."""
+        pdata = stack.pinocchio
+        workspace = pdata.contacts
+        workspace.zero()
+        stack.f[:] = 0.0
+        if phase == "calc_diff":
+            stack.df_dx[:], stack.df_du[:] = 0.0, 0.0
+        calls, readers = self._loop(stack, phase, False, with_cost)
+        if readers or (calls is not None and self.costs.needs):
+            nq = self.state.nq
+            for i, x in enumerate(xs):
+                if calls is not None:
+                    calls(pdata, x[:nq], x[nq:])
+                for fn, rows in readers:
+                    fn(rows[i], i, xs, None, pdata)
+        self._costs(stack, xs, None, phase + "_batch", with_cost)
+
+    def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+                   with_cost: bool = True) -> None:
+        """Node by node: ``pin.constraintDynamics`` (a into ``xout``, f into ``f`` and the
+        contacts workspace), the costs' kinematics and readers; then the costs' batch
+        phase."""
+        layout = stack.contact_layout
+        layout.check(self.contacts)
+        if us is None:
+            return self._terminal(stack, xs, "calc", with_cost)
+        nq, pdata = self.state.nq, stack.pinocchio
+        calls, readers = self._loop(stack, "calc", True, with_cost)
+        self.actuation.calc_batch(stack.actuation, xs, us)
+        model, cmodels, cdatas, prox = (self._dynamics_model, layout.models, layout.datas,
+                                        self._prox)
+        dynamics, taus, accelerations, forces = (pin.constraintDynamics, stack.actuation.tau,
+                                                 stack.xout, stack.f)
+        workspace, rotated = pdata.contacts, layout.rotated
+        wf = workspace.f
+        for i, x in enumerate(xs):
+            q, v = x[:nq], x[nq:]
+            accelerations[i] = dynamics(model, pdata, q, v, taus[i], cmodels, cdatas, prox)
+            forces[i] = pdata.lambda_c
+            if rotated:
+                rotate_wrenches(self.pin_model, pdata, rotated, forces[i], None, None)
+            if readers:
+                wf[:] = forces[i]
+                calls(pdata, q, v)
+                for fn, rows in readers:
+                    fn(rows[i], i, xs, us, pdata)
+        self._costs(stack, xs, us, "calc_batch", with_cost)
+
+    def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
+                        with_cost: bool = True) -> None:
+        """Node by node: ``pin.constraintDynamics`` again (the workspace holds one node),
+        ``pin.computeConstraintDynamicsDerivatives`` chained with the actuation into
+        ``Fx``, ``Fu``, ``df_dx``, ``df_du`` (and the contacts workspace), the costs'
+        kinematics and readers; then the costs' batch phase."""
+        layout = stack.contact_layout
+        layout.check(self.contacts)
+        if us is None:
+            return self._terminal(stack, xs, "calc_diff", with_cost)
+        nq, pdata = self.state.nq, stack.pinocchio
+        calls, readers = self._loop(stack, "calc_diff", True, with_cost)
+        actuation, astack = self.actuation, stack.actuation
+        actuation.calc_diff_batch(astack, xs, us)
+        model, cmodels, cdatas, prox = (self._dynamics_model, layout.models, layout.datas,
+                                        self._prox)
+        dynamics, derivatives = pin.constraintDynamics, pin.computeConstraintDynamicsDerivatives
+        taus, dtau_du, dtau_dx, with_dtau_dx = (astack.tau, astack.dtau_du, astack.dtau_dx,
+                                                actuation.depends_on_x)
+        Fx, Fu, forces, df_dx, df_du = stack.Fx, stack.Fu, stack.f, stack.df_dx, stack.df_du
+        workspace, rotated = pdata.contacts, layout.rotated
+        for i, x in enumerate(xs):
+            q, v = x[:nq], x[nq:]
+            dynamics(model, pdata, q, v, taus[i], cmodels, cdatas, prox)
+            derivatives(model, pdata, cmodels, cdatas, prox)
+            _store_derivatives(i, pdata.ddq_dq, pdata.ddq_dv, pdata.ddq_dtau,
+                               pdata.dlambda_dq, pdata.dlambda_dv, pdata.dlambda_dtau,
+                               dtau_du[i], dtau_dx[i], with_dtau_dx, Fx, Fu, df_dx, df_du)
+            forces[i] = pdata.lambda_c
+            if rotated:
+                rotate_wrenches(self.pin_model, pdata, rotated, forces[i], df_dx[i], df_du[i])
+            if readers:
+                workspace.f[:], workspace.df_dx[:], workspace.df_du[:] = (
+                    forces[i], df_dx[i], df_du[i])
+                calls(pdata, q, v)
+                for fn, rows in readers:
+                    fn(rows[i], i, xs, us, pdata)
+        self._costs(stack, xs, us, "calc_diff_batch", with_cost)
+
+    def quasi_static(self, x: np.ndarray) -> np.ndarray:
+        """The controls that hold the robot still at x's configuration on its active
+        contacts, as Crocoddyl's quasiStatic: u of the minimum-norm solution (u, f) of
+        ``dtau_du u + J^T f = g(q) - tau(x, 0)`` at x = [q, 0] (gravity balanced by the
+        actuation and the contact forces, J the contacts' Jacobians in their reference
+        frames; Crocoddyl's pseudo-inverse, singular values below 1e-12 max(shape) s_max
+        dropped)."""
+        state = self.state
+        q = state.check(x, "x")[:state.nq]
+        model, nv, nu = self.pin_model, self.nv, self.nu
+        data = model.createData()
+        g = pin.computeGeneralizedGravity(model, data, q)
+        x_still = np.concatenate([q, np.zeros(nv)])[None]
+        astack, zero = self.actuation.create_stack(1), np.zeros((1, nu))
+        self.actuation.calc_batch(astack, x_still, zero)
+        self.actuation.calc_diff_batch(astack, x_still, zero)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        jacobians = [pin.getFrameJacobian(model, data, c.frame_id, c.reference_frame)[:c.nc]
+                     for _, c in self.contacts.active()]
+        A = np.hstack([astack.dtau_du[0]] + [J.T for J in jacobians])
+        rcond = 1e-12 * max(A.shape)
+        return (np.linalg.pinv(A, rcond=rcond) @ (g - astack.tau[0]))[:nu]
