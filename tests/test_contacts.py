@@ -336,3 +336,262 @@ def test_impulse_armature_matches_crocoddyl_and_finite_differences(rng):
     nv = node.state.nv
     assert_close(data.Fx[:, :nv], cdata.Fx[:, :nv], 1e-8, "Fx (q columns)")
     dk.check_derivatives(model, x, u, hessians=False)
+
+
+# -- the node loop: kinematics contract and the contacts workspace, node by node -------------
+
+class Probe(dk.Residual):
+    """A per-node user residual, r = 0, that records what its node's workspace holds when
+    its calc and calc_diff run: kinematics and ``pin_data.contacts``."""
+
+    def __init__(self, state, nu):
+        super().__init__(state, 1, nu)
+        self.needs = dk.multibody.NEEDS
+        model = state.pin_model
+        self.frames = sorted({model.nframes - 1, model.nframes // 2})
+
+    def _snap(self, d, diff):
+        model = self.state.pin_model
+        snap = {"oMi": np.array([M.homogeneous for M in d.oMi[1:]]),
+                "v": np.array([m.vector for m in d.v[1:]]),
+                "oMf": np.array([M.homogeneous for M in d.oMf]),
+                "com": d.com[0].copy(), "vcom": d.vcom[0].copy(), "f": d.contacts.f.copy()}
+        if d.contacts.impulse:
+            snap["dv"] = d.contacts.dv.copy()
+        if diff:
+            snap.update(J=d.J.copy(), Jcom=d.Jcom.copy(), df_dx=d.contacts.df_dx.copy(),
+                        df_du=d.contacts.df_du.copy(), vd=np.array([
+                            np.hstack(pin.getFrameVelocityDerivatives(model, d, f, rf))
+                            for f in self.frames for rf in (LOCAL, pin.WORLD, LWA)]))
+            if d.contacts.impulse:
+                snap["ddv_dx"] = d.contacts.ddv_dx.copy()
+        return snap
+
+    def calc(self, rdata, x, u):
+        rdata.at_calc = self._snap(rdata.pinocchio, False)
+
+    def calc_diff(self, rdata, x, u):
+        rdata.at_diff = self._snap(rdata.pinocchio, True)
+
+
+def reference_kinematics(probe: Probe, x):
+    """What the contract promises, by the calls it names, on fresh data."""
+    model, nq = probe.state.pin_model, probe.state.nq
+    q, v = x[:nq], x[nq:]
+    d, fkd = model.createData(), model.createData()
+    pin.forwardKinematics(model, d, q, v)
+    pin.updateFramePlacements(model, d)
+    pin.centerOfMass(model, d, q, v)
+    pin.computeJointJacobians(model, d, q)
+    pin.jacobianCenterOfMass(model, d, q)
+    pin.computeForwardKinematicsDerivatives(model, fkd, q, v, np.zeros(model.nv))
+    return {"oMi": np.array([M.homogeneous for M in d.oMi[1:]]),
+            "v": np.array([m.vector for m in d.v[1:]]),
+            "oMf": np.array([M.homogeneous for M in d.oMf]), "com": d.com[0],
+            "vcom": d.vcom[0], "J": d.J, "Jcom": d.Jcom, "vd": np.array([
+                np.hstack(pin.getFrameVelocityDerivatives(model, fkd, f, rf))
+                for f in probe.frames for rf in (LOCAL, pin.WORLD, LWA)])}
+
+
+@pytest.mark.parametrize("kind", ["running", "terminal", "impulse"])
+def test_node_loop_contract(kind, rng):
+    """On a stack of three nodes, each node's readers see that node's kinematics (the
+    contract of ddpkit.multibody.kinematics) and its forces, their derivatives (and for an
+    impulse its velocity jump) in pin_data.contacts: those the stack stores for it; a
+    terminal contact node has zero forces."""
+    node = Node("solo12", impulse=(kind == "impulse"))
+    nu = node.nu
+    costs = dk.CostSum(node.state, nu)
+    costs.add("probe", Probe(node.state, nu), 0.0)
+    if kind == "impulse":
+        model = dk.ImpulseFwdDynamics(node.state, node.contacts, costs)
+    else:
+        model = dk.ContactFwdDynamics(node.state, node.actuation, node.contacts, costs)
+    n = 3
+    xs = np.array([random_point(node, rng)[0] for _ in range(n)])
+    us = None if kind == "terminal" else rng.standard_normal((n, nu))
+    stack = model.create_stack(n)
+    model.calc_batch(stack, xs, us)
+    model.calc_diff_batch(stack, xs, us)
+    rows = stack.costs.terms.by_name["probe"].residual.nodes
+    nq = node.state.nq
+    for i in range(n):
+        ref = reference_kinematics(costs.terms["probe"].residual, xs[i])
+        ref.update(f=stack.f[i], df_dx=stack.df_dx[i])
+        if kind != "impulse":
+            ref["df_du"] = stack.df_du[i]
+        else:
+            ref.update(dv=stack.xnext[i, nq:] - xs[i, nq:], df_du=np.zeros((node.contacts.nc, 0)),
+                       ddv_dx=stack.Fx[i, node.state.nv:] - np.eye(2 * node.state.nv)[
+                           node.state.nv:])
+        for phase, snap in (("calc", rows[i].at_calc), ("calc_diff", rows[i].at_diff)):
+            for key, value in snap.items():
+                np.testing.assert_allclose(value, ref[key], atol=1e-9,
+                                           err_msg=f"node {i} {phase} {key}")
+        if kind == "terminal":
+            assert not stack.f[i].any() and not stack.df_dx[i].any()
+        else:
+            assert np.abs(stack.f[i]).max() > 1e-3
+
+
+def test_stack_equals_its_nodes(rng):
+    """A stack of nodes gives each node what a lone node at its point gives."""
+    node = Node("anymal")
+    dam = node.dynamics()
+    n = 4
+    xs = np.array([random_point(node, rng)[0] for _ in range(n)])
+    us = rng.standard_normal((n, node.nu))
+    stack = dam.create_stack(n)
+    dam.calc_batch(stack, xs, us)
+    dam.calc_diff_batch(stack, xs, us)
+    lone = dam.create_data()
+    for i in range(n):
+        dam.calc(lone, xs[i], us[i])
+        dam.calc_diff(lone, xs[i], us[i])
+        for name in ("xout", "f", "cost", "Fx", "Fu", "df_dx", "df_du", "Lx", "Lu", "Lxx"):
+            np.testing.assert_array_equal(getattr(stack.row(i), name), getattr(lone, name),
+                                          err_msg=name)
+
+
+def test_inactive_contact_is_left_out(rng):
+    """An inactive contact is not enforced and has no rows in f."""
+    node = Node("anymal")
+    full = dk.ContactSet(node.state)
+    fewer = dk.ContactSet(node.state)
+    for k, frame in enumerate(node.frames):
+        full.add(frame, dk.Contact3D(node.state, frame, gains=GAINS), active=(k != 1))
+        if k != 1:
+            fewer.add(frame, dk.Contact3D(node.state, frame, gains=GAINS))
+    assert full.nc == 9 and full.names == ("LF_FOOT", "LH_FOOT", "RH_FOOT")
+    assert full.inactive == ("RF_FOOT",) and len(full.contacts) == 4
+    fid = node.state.pin_model.getFrameId("LH_FOOT")
+    assert full.slice("LH_FOOT") == full.slice(fid) == slice(3, 6)
+    assert full.frames == fewer.frames
+    x, u = random_point(node, rng)
+    datas = []
+    for contacts in (full, fewer):
+        dam = dk.ContactFwdDynamics(node.state, node.actuation, contacts)
+        data = dam.create_data()
+        dam.calc(data, x, u)
+        dam.calc_diff(data, x, u)
+        datas.append(data)
+        workspace = data.pinocchio.contacts
+        assert workspace.slice("LH_FOOT") == workspace.slice(fid) == slice(3, 6)
+        assert workspace.sizes[fid] == 3 and workspace.names[fid] == "LH_FOOT"
+    for name in ("xout", "f", "Fx", "Fu", "df_dx"):
+        np.testing.assert_allclose(getattr(datas[0], name), getattr(datas[1], name),
+                                   atol=1e-12)
+
+
+# -- quasi-static controls ----------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["anymal", "talos_legs", "panda"])
+def test_quasi_static_holds_the_robot_still(name):
+    """u = quasi_static(x) gives zero acceleration at zero velocity, and equals
+    Crocoddyl's quasiStatic (the minimum-norm actuation and forces balancing gravity)."""
+    node = Node(name)
+    model = node.state.pin_model
+    configurations = model.referenceConfigurations
+    q = next((configurations[k] for k in ("standing", "half_sitting") if k in configurations),
+             pin.neutral(model))
+    x = np.concatenate([q, np.zeros(model.nv)])
+    dam = node.dynamics()
+    u = dam.quasi_static(x)
+    data = dam.create_data()
+    dam.calc(data, x, u)
+    np.testing.assert_allclose(data.xout, 0.0, atol=1e-9)
+    assert np.allclose(dk.IntegratedSemiImplicitEuler(dam, 0.01).quasi_static(x), u)
+    croc = pytest.importorskip("crocoddyl")
+    cdam = node.crocoddyl_dynamics(croc)
+    np.testing.assert_allclose(u, cdam.quasiStatic(cdam.createData(), x), atol=1e-9)
+    impulse = Node(name, impulse=True).impulse_model()
+    assert impulse.quasi_static(x).shape == (0,)
+
+
+# -- integrated nodes in a problem ----------------------------------------------------------
+
+def test_problem_of_contact_nodes_rolls_out_and_solves():
+    """ANYmal standing on its four feet: the quasi-static controls keep it still through
+    the generic Euler rollout, and FDDP from there keeps a low cost."""
+    node = Node("anymal")
+    x0 = np.concatenate([node.state.pin_model.referenceConfigurations["standing"],
+                         np.zeros(node.state.nv)])
+    node.x_ref, node.p_ref = x0.copy(), None
+    costs = dk.CostSum(node.state, node.nu)
+    costs.add("state", dk.ResidualState(node.state, x0, node.nu), 1.0)
+    costs.add("control", dk.ResidualControl(node.state, node.nu), 1e-4)
+    dam = dk.ContactFwdDynamics(node.state, node.actuation, node.contacts, costs)
+    terminal_costs = dk.CostSum(node.state, node.nu)
+    terminal_costs.add("state", dk.ResidualState(node.state, x0, node.nu), 10.0)
+    terminal = dk.ContactFwdDynamics(node.state, node.actuation, node.contacts,
+                                     terminal_costs)
+    N, dt = 10, 1e-2
+    problem = dk.ShootingProblem(x0, [dk.IntegratedSemiImplicitEuler(dam, dt)] * N,
+                                 dk.IntegratedSemiImplicitEuler(terminal, dt))
+    us = problem.quasi_static()
+    xs = problem.rollout(us)
+    np.testing.assert_allclose(xs, np.tile(x0, (N + 1, 1)), atol=1e-9)
+    problem.calc_diff(xs, us)
+    assert np.isfinite(problem.Fx).all() and np.isfinite(problem.Lxx).all()
+    result = dk.FDDP(problem).solve(xs, us, maxiter=5)
+    assert np.isfinite(result.cost) and result.cost <= problem.calc(xs, us) + 1e-9
+
+
+# -- bad input ------------------------------------------------------------------------------
+
+def test_bad_input_is_refused_by_name():
+    node = Node("anymal")
+    state = node.state
+    cases = [
+        (lambda: dk.Contact3D(state, "no_such_frame"), "frame"),
+        (lambda: dk.Contact3D(state, 10 ** 6), "frame"),
+        (lambda: dk.Contact3D(state, 2.5), "frame"),
+        (lambda: dk.Contact3D(state, "LF_FOOT", gains=(1.0,)), "gains"),
+        (lambda: dk.Contact3D(state, "LF_FOOT", gains=(np.nan, 1.0)), "gains"),
+        (lambda: dk.Contact3D(state, "LF_FOOT", gains="ab"), "gains"),
+        (lambda: dk.Contact3D(state, "LF_FOOT", reference_frame=pin.WORLD), "reference_frame"),
+        (lambda: dk.Contact3D(state, "LF_FOOT", ref=np.zeros(2)), "ref"),
+        (lambda: dk.Contact6D(state, "LF_FOOT", ref=np.eye(4)), "ref"),
+        (lambda: dk.Contact3D(dk.StateVector(4), "LF_FOOT"), "state"),
+        (lambda: node.contacts.add("LF_FOOT_contact", dk.Contact3D(state, "LF_FOOT")), "name"),
+        (lambda: node.contacts.add("again", dk.Contact3D(state, "LF_FOOT")), "contact"),
+        (lambda: node.contacts.add("x", "not a contact"), "contact"),
+        (lambda: node.contacts.slice("base"), "frame"),
+        (lambda: node.contacts.set_active("nope", False), "name"),
+        (lambda: dk.ContactFwdDynamics(state, node.actuation, "contacts"), "contacts"),
+        (lambda: dk.ContactFwdDynamics(state, node.actuation, node.contacts,
+                                       dk.CostSum(state, 3)), "costs"),
+        (lambda: dk.ContactFwdDynamics(state, node.actuation, node.contacts,
+                                       armature=-np.ones(state.nv)), "armature"),
+        (lambda: dk.ContactFwdDynamics(state, node.actuation, node.contacts,
+                                       armature=np.ones(3)), "armature"),
+        (lambda: dk.ContactFwdDynamics(dk.StateVector(4), node.actuation, node.contacts),
+         "state"),
+        (lambda: dk.ImpulseFwdDynamics(state, node.contacts, node.costs()), "costs"),
+        (lambda: dk.ImpulseFwdDynamics(state, node.contacts, r_coeff=-1.0), "r_coeff"),
+        (lambda: node.dynamics().create_data().pinocchio.contacts.slice("base"), "frame"),
+    ]
+    for make, name in cases:
+        with pytest.raises(ValueError, match=rf"^{name}:"):
+            make()
+
+
+def test_changed_contact_set_refuses_stale_stacks(rng):
+    """A stack keeps its force layout: after the set changes it raises instead of
+    computing with stale slices."""
+    node = Node("anymal")
+    dam = node.dynamics()
+    impulse = Node("anymal", impulse=True)
+    impulse.contacts = node.contacts
+    imodel = impulse.impulse_model()
+    data, idata = dam.create_data(), imodel.create_data()
+    x, u = random_point(node, rng)
+    dam.calc(data, x, u)
+    node.contacts.set_active("RF_FOOT_contact", False)
+    for call in (lambda: dam.calc(data, x, u), lambda: dam.calc_diff(data, x, u),
+                 lambda: dam.calc(data, x), lambda: imodel.calc(idata, x, np.zeros(0))):
+        with pytest.raises(ValueError, match="^contacts: the ContactSet changed"):
+            call()
+    fresh = dam.create_data()
+    dam.calc(fresh, x, u)
+    assert fresh.f.shape == (9,)

@@ -82,7 +82,8 @@ def diff_calls(model: pin.Model, needs: frozenset, frames: bool, running: bool
             pin.computeJointJacobians(model, data, q)
         else:
             pin.forwardKinematics(model, data, q, v)
-        if with_com:
+        if with_com:  # vcom too: a stack of terminal nodes last computed another node's
+            pin.centerOfMass(model, data, q, v)
             jacobian_com(model, data, q)
         if frames:
             placements(model, data)
