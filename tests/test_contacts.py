@@ -5,13 +5,14 @@ ActionModelImpulseFwdDynamics (Budhiraja et al. 2018)."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import ddpkit as dk
-from conftest import robot_model
-from ddpkit.multibody.contacts import REFERENCE_FRAMES
+from ddpkit.problems._common import _kinematic_model
 
 LWA, LOCAL = pin.LOCAL_WORLD_ALIGNED, pin.LOCAL
 #: The contact frames, contact size and reference frame of each robot's test node.
@@ -22,9 +23,31 @@ ROBOTS = {
     "panda": (("panda_hand",), 3, LWA),  # a fixed base
 }
 GAINS = (0.0, 50.0)  # Crocoddyl's gaits
+FORCE_WEIGHT = 1e-3
 
 
 # -- builders ---------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def robot_model(name: str) -> pin.Model:
+    """The robot's kinematic model as example-robot-data builds it, without its meshes."""
+    return _kinematic_model(name)
+
+
+class ForceResidual(dk.Residual):
+    """A user residual written per node, r = f (all of the node's stacked forces), read
+    from pin_data.contacts: Rx = df_dx, Ru = df_du."""
+
+    def __init__(self, state, nc, nu):
+        super().__init__(state, nc, nu)
+
+    def calc(self, rdata, x, u):
+        rdata.r[:] = rdata.pinocchio.contacts.f
+
+    def calc_diff(self, rdata, x, u):
+        rdata.Rx[:] = rdata.pinocchio.contacts.df_dx
+        rdata.Ru[:] = rdata.pinocchio.contacts.df_du
+
 
 class Node:
     """One robot's contact node: state, actuation, contacts and cost sums (ddpkit)."""
@@ -51,7 +74,8 @@ class Node:
         self.p_ref = rng.standard_normal(3)
 
     def costs(self, terminal=False):
-        """State and (on running nodes) control regularisation and a frame translation."""
+        """State and (on running nodes) control regularisation, a frame translation and,
+        on running nodes, the forces (impulses) squared."""
         nu, state = self.nu, self.state
         costs = dk.CostSum(state, nu)
         costs.add("state", dk.ResidualState(state, self.x_ref, nu), 0.5)
@@ -59,6 +83,8 @@ class Node:
             costs.add("control", dk.ResidualControl(state, nu), 1e-2)
         costs.add("foot", dk.ResidualFrameTranslation(state, self.frames[0], self.p_ref, nu),
                   3.0)
+        if not terminal:
+            costs.add("force", ForceResidual(state, self.contacts.nc, nu), FORCE_WEIGHT)
         return costs
 
     def dynamics(self, armature=None, terminal=False):
@@ -80,6 +106,13 @@ class Node:
         fid = self.state.pin_model.getFrameId(self.frames[0])
         res = croc.ResidualModelFrameTranslation(cstate, fid, self.p_ref, nu)
         costs.addCost("foot", croc.CostModelResidual(cstate, res), 3.0)
+        if not terminal:
+            for frame in self.frames:
+                fid = self.state.pin_model.getFrameId(frame)
+                res = croc.ResidualModelContactForce(cstate, fid, pin.Force.Zero(),
+                                                     self.kind, nu, True)
+                costs.addCost(frame + "_force", croc.CostModelResidual(cstate, res),
+                              FORCE_WEIGHT)
         return costs
 
     def crocoddyl_dynamics(self, croc, armature=None, terminal=False):
@@ -537,6 +570,62 @@ def test_problem_of_contact_nodes_rolls_out_and_solves():
     assert np.isfinite(result.cost) and result.cost <= problem.calc(xs, us) + 1e-9
 
 
+def generic_forward_pass(problem, *args):
+    """forward_pass with each model's rollout replaced by ActionModel's per-node loop."""
+    from ddpkit.action import ActionModel
+    from ddpkit.solvers.forward import forward_pass
+
+    models = {id(m): m for m in problem.running_models}.values()
+    for model in models:
+        model.rollout = ActionModel.rollout.__get__(model)
+    try:
+        return forward_pass(problem, *args)
+    finally:
+        for model in models:
+            del model.rollout
+
+
+@pytest.mark.parametrize("name, clamp", [("anymal", False), ("anymal", True),
+                                         ("panda", True)])
+def test_forward_pass_matches_the_per_node_loop(name, clamp, rng):
+    """The Euler forward pass on contact nodes (tau = S u compiled, the acceleration from
+    pin.constraintDynamics node by node, the costs after the loop) against ActionModel's
+    per-node loop: feedback, gaps closed at alpha < 1, clamped controls; on a Lie group
+    (ANYmal) and a Euclidean configuration (the Panda)."""
+    from ddpkit.solvers.forward import forward_pass
+
+    node = Node(name)
+    model = dk.IntegratedSemiImplicitEuler(node.dynamics(), 1e-2)
+    model.u_lb, model.u_ub = -5.0 * np.ones(node.nu), 5.0 * np.ones(node.nu)
+    terminal = dk.IntegratedSemiImplicitEuler(node.dynamics(terminal=True), 1e-2)
+    N = 6
+    x0 = random_point(node, rng)[0]
+    problem = dk.ShootingProblem(x0, [model] * N, terminal)
+    us = problem.quasi_static() + rng.standard_normal((N, node.nu))
+    xs = problem.rollout(us)
+    xs = np.array([node.state.integrate(x, 1e-3 * rng.standard_normal(node.state.ndx))
+                   for x in xs])
+    problem.calc(xs, us)
+    gaps = problem.gaps(xs)
+    k = 0.5 * rng.standard_normal((N, node.nu))
+    K = 0.05 * rng.standard_normal((N, node.nu, node.state.ndx))
+    (run_model, _, _, stack), = problem.runs
+    assert run_model.differential.affine_plan(stack.differential) is not None
+    for alpha, g in ((1.0, None), (0.5, gaps)):
+        ref_xs, ref_us = np.zeros_like(xs), np.zeros_like(us)
+        ref = generic_forward_pass(problem, xs, us, k, K, alpha, ref_xs, ref_us, g, clamp)
+        ref_costs, ref_f = problem.costs.copy(), stack.differential.f.copy()
+        xs_out, us_out = np.zeros_like(xs), np.zeros_like(us)
+        cost = forward_pass(problem, xs, us, k, K, alpha, xs_out, us_out, g, clamp)
+        assert cost == pytest.approx(ref, rel=1e-12)
+        np.testing.assert_allclose(xs_out, ref_xs, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(us_out, ref_us, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(problem.costs, ref_costs, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(stack.differential.f, ref_f, rtol=1e-12, atol=1e-10)
+        if clamp:
+            assert (np.abs(us_out) <= 5.0).all()
+
+
 # -- bad input ------------------------------------------------------------------------------
 
 def test_bad_input_is_refused_by_name():
@@ -592,6 +681,7 @@ def test_changed_contact_set_refuses_stale_stacks(rng):
                  lambda: dam.calc(data, x), lambda: imodel.calc(idata, x, np.zeros(0))):
         with pytest.raises(ValueError, match="^contacts: the ContactSet changed"):
             call()
-    fresh = dam.create_data()
+    dam = dk.ContactFwdDynamics(node.state, node.actuation, node.contacts)
+    fresh = dam.create_data()  # a new stack, laid out for the new set
     dam.calc(fresh, x, u)
     assert fresh.f.shape == (9,)

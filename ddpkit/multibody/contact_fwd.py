@@ -151,6 +151,42 @@ def _store_derivatives(i, ddq_dq, ddq_dv, ddq_dtau, dl_dq, dl_dv, dl_dtau, dtau_
     _chain(i, dl_dq, dl_dv, dl_dtau, dtau_du, dtau_dx, with_dtau_dx, df_dx, df_du)
 
 
+class ContactPlan:
+    """The forward pass's view of a stack's nodes (see ``_Euler.rollout``): the actuation
+    is the constant ``tau = S u`` (the dynamics are affine in tau, solved by Pinocchio), so
+    the integrator computes ``u`` and ``tau[i]`` compiled and calls :meth:`dynamics` for
+    node i's acceleration, then the costs' ``readers``; :meth:`finish` runs the costs'
+    batch phase. A stack keeps its plan while its costs' readers stay the same."""
+
+    def __init__(self, model: "ContactFwdDynamics", stack: Stack) -> None:
+        self.model, self.stack = model, stack
+        self.S = np.ascontiguousarray(model.actuation.constant_dtau_du)
+        self.tau, self.acceleration = stack.actuation.tau, stack.xout
+        self.pinocchio = stack.pinocchio
+        self.calls, self.readers = model._loop(stack, "calc", running=True)
+        self.layout = stack.contact_layout
+
+    def dynamics(self, i: int, q: np.ndarray, v: np.ndarray) -> bool:
+        """Node i's acceleration from tau[i] into ``acceleration[i]``, its forces into
+        ``stack.f[i]`` (and the contacts workspace, with the kinematics, for the readers)."""
+        model, pdata, layout = self.model, self.pinocchio, self.layout
+        self.acceleration[i] = pin.constraintDynamics(
+            model._dynamics_model, pdata, q, v, self.tau[i], layout.models, layout.datas,
+            model._prox)
+        forces = self.stack.f[i]
+        forces[:] = pdata.lambda_c
+        if layout.rotated:
+            rotate_wrenches(model.pin_model, pdata, layout.rotated, forces, None, None)
+        if self.readers:
+            pdata.contacts.f[:] = forces
+            self.calls(pdata, q, v)
+        return True
+
+    def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
+        """After the rollout through ``xs`` (n, nx) under ``us`` (n, nu): the costs."""
+        self.model._costs(self.stack, xs, us, "calc_batch")
+
+
 class ContactFwdDynamics(DifferentialActionModel):
     """Contact forward dynamics: the acceleration ``a`` and the contact forces ``f`` of
     the KKT system above, with cost ``l(x, u)``.
@@ -370,3 +406,18 @@ class ContactFwdDynamics(DifferentialActionModel):
         A = np.hstack([astack.dtau_du[0]] + [J.T for J in jacobians])
         rcond = 1e-12 * max(A.shape)
         return (np.linalg.pinv(A, rcond=rcond) @ (g - astack.tau[0]))[:nu]
+
+    def affine_plan(self, stack: Stack) -> ContactPlan | None:
+        """The nodes' form for an integrator's forward pass (:class:`ContactPlan`: tau =
+        S u, the acceleration solved node by node), or None when the actuation is not a
+        constant ``tau = S u``."""
+        stack.contact_layout.check(self.contacts)
+        actuation = self.actuation
+        if not actuation.computes_S_u or actuation.constant_dtau_du is None:
+            return None
+        plan = stack.__dict__.get("plan")  # a view of the stack has its own plan
+        if plan is None or plan.stack is not stack or (
+                self.costs is not None
+                and plan.readers is not self.costs.readers(stack.costs, "calc")):
+            plan = stack.plan = ContactPlan(self, stack)
+        return plan

@@ -160,7 +160,9 @@ class _Euler(IntegratedActionModel):
         its dynamics and kinematics and one compiled call for the control
         ``u = us + alpha k + K (x ⊖ xs)``, the acceleration and the Euler step; on a
         configuration Lie group Pinocchio's difference and integrate do the
-        configuration's part. The costs of all nodes follow at once.
+        configuration's part. A plan with ``dynamics`` (contact dynamics: tau = S u, the
+        acceleration solved by the model) gets the loop of :meth:`_stepwise` instead. The
+        costs of all nodes follow at once.
         """
         state = self.state
         plan = self.differential.affine_plan(stack.differential) if state.pinocchio_ops \
@@ -175,6 +177,13 @@ class _Euler(IntegratedActionModel):
         box = _EMPTY3 if bounds is None else np.stack(bounds)
         flags = np.array([self._dt, self.semi_implicit, bounds is not None, closing, alpha])
         d = np.zeros(state.ndx)
+        if getattr(plan, "dynamics", None) is not None:
+            if not self._stepwise(plan, stack, xs, us, k, K, xs_out, us_out, shift, box,
+                                  flags, d):
+                return False
+            plan.finish(xs_out[:n], us_out)
+            np.multiply(stack.differential.cost, self._dt, out=stack.cost)
+            return True
         node, kinematics, readers, pdata = (_affine_node, plan.kinematics, plan.readers,
                                             plan.pinocchio)
         M, b, S, arm, taus, Ls, A = (plan.M, plan.b, plan.S, plan.armature, plan.tau,
@@ -217,6 +226,51 @@ class _Euler(IntegratedActionModel):
         np.multiply(stack.differential.cost, self._dt, out=stack.cost)
         return True
 
+    def _stepwise(self, plan, stack: Stack, xs, us, k, K, xs_out, us_out, shift, box, flags,
+                  d) -> bool:
+        """The forward pass's loop when the differential model solves each node's
+        acceleration itself (``plan.dynamics(i, q, v)``, from tau = S u into
+        ``plan.acceleration[i]``, with the kinematics its costs' readers need): per node a
+        compiled call for the control and tau, the model's call, a compiled Euler step,
+        the readers; on a Lie group Pinocchio's difference and integrate on q."""
+        state, n, nq, nv = self.state, us.shape[0], self.state.nq, self.nv
+        closing = flags[3] != 0
+        first, dynamics, step = _stepwise_node, plan.dynamics, _stepwise_euler
+        readers, pdata, S, taus, A = (plan.readers, plan.pinocchio, plan.S, plan.tau,
+                                      plan.acceleration)
+        dxs, xnext = stack.dx, stack.xnext
+        if state.configuration_euclidean:
+            qs_out, vs_out = list(xs_out[:n, :nq]), list(xs_out[:n, nq:])
+            for i in range(n):
+                if not first(i, _EMPTY1, _EMPTY1, _EMPTY1, S, taus, xs_out, xs, d, K, us, k,
+                             us_out, box, xnext, flags) or not dynamics(i, qs_out[i],
+                                                                        vs_out[i]):
+                    return False
+                step(i, xs_out, A, dxs, xnext, shift, flags, True)
+                for fn, rows in readers:
+                    fn(rows[i], i, xs_out, us_out, pdata)
+            return bool(np.isfinite(xs_out[n]).all())
+        model, difference, integrate = state.pin_model, pin.difference, pin.integrate
+        aliased = np.shares_memory(xs, xs_out)
+        xs_q, vs_out, dx_q = list(xs[:n, :nq]), list(xs_out[:n, nq:]), list(dxs[:, :nv])
+        shift_q = list(shift[:, :nv]) if closing else None
+        zero = np.zeros(nv)
+        q = xs_out[0, :nq].copy()
+        q_next = _EMPTY1
+        for i in range(n):
+            dq = zero if aliased else difference(model, xs_q[i], q)
+            if not first(i, q, q_next, dq, S, taus, xs_out, xs, d, K, us, k, us_out, box,
+                         xnext, flags) or not dynamics(i, q, vs_out[i]):
+                return False
+            step(i, xs_out, A, dxs, xnext, shift, flags, False)
+            for fn, rows in readers:
+                fn(rows[i], i, xs_out, us_out, pdata)
+            q_next = integrate(model, q, dx_q[i])
+            q = integrate(model, q_next, shift_q[i]) if closing else q_next
+        xnext[n - 1, :nq] = q_next
+        xs_out[n, :nq] = q
+        return bool(np.isfinite(xs_out[n]).all())
+
 
 _EMPTY1, _EMPTY2, _EMPTY3 = np.zeros(0), np.zeros((0, 0)), np.zeros((2, 0, 0))
 
@@ -248,24 +302,18 @@ def _euler_step(i, a, xs_out, A, dxs, xnext, dt, semi_implicit, euclidean, shift
 
 
 @njit(cache=True, error_model="numpy")
-def _affine_node(i, M, b, q, q_prev, dq, S, armature, L, taus, xs_out, xs, d, K, us, k, us_out,
-                 box, A, dxs, xnext, shift, flags):
-    """Node i of the forward pass on control-affine dynamics M a = S u - b (M, b at x_i):
-    the control u_i (the control law, with d = x_i ⊖ xs_i), tau_i = S u_i into taus[i],
-    a_i = (M + diag(armature))^-1 (tau_i - b) into A[i] (its factor into L) and the Euler
-    step (_euler_step). flags = (dt, semi_implicit, clamp, closing, alpha); box = (lower,
-    upper) bounds when clamping. On a configuration Lie group (dq not empty) q is x_i's
-    configuration, stored here into xs_out[i] (Pinocchio's integrate made it), q_prev node
-    i - 1's f(x, u) configuration, stored into xnext[i - 1], and d starts with dq = q ⊖ qs_i.
-    Returns False when x_i is not finite or M + diag(armature) not positive definite."""
-    nv = A.shape[1]
-    dt, semi_implicit, clamp, closing = flags[0], flags[1] != 0, flags[2] != 0, flags[3] != 0
+def _control_node(i, q, dq, S, taus, xs_out, xs, d, K, us, k, us_out, box, flags):
+    """Node i's control u_i (the control law, with d = x_i ⊖ xs_i) and tau_i = S u_i into
+    taus[i]. flags = (dt, semi_implicit, clamp, closing, alpha); box = (lower, upper)
+    bounds when clamping. On a configuration Lie group (dq not empty) q is x_i's
+    configuration, stored here into xs_out[i] (Pinocchio's integrate made it), and d
+    starts with dq = q ⊖ qs_i. Returns False when x_i is not finite."""
+    nv = taus.shape[1]
+    clamp = flags[2] != 0
     euclidean = dq.shape[0] == 0
     if not euclidean:
         for j in range(q.shape[0]):
             xs_out[i, j] = q[j]
-            if i > 0:
-                xnext[i - 1, j] = q_prev[j]
         for j in range(nv):
             d[j] = dq[j]
     nx, ndx = xs.shape[1], d.shape[0]
@@ -278,10 +326,52 @@ def _affine_node(i, M, b, q, q_prev, dq, S, armature, L, taus, xs_out, xs, d, K,
     control_law(us[i], k[i], K[i], d, flags[4], box[0, i] if clamp else d[:0],
                 box[1, i] if clamp else d[:0], clamp, us_out[i])
     linear_torque(S, us_out[i], taus[i])
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _previous_configuration(i, q_prev, xnext):
+    """xnext[i - 1]'s configuration, q_prev (Pinocchio's integrate made it)."""
+    if i > 0:
+        for j in range(q_prev.shape[0]):
+            xnext[i - 1, j] = q_prev[j]
+
+
+@njit(cache=True, error_model="numpy")
+def _affine_node(i, M, b, q, q_prev, dq, S, armature, L, taus, xs_out, xs, d, K, us, k, us_out,
+                 box, A, dxs, xnext, shift, flags):
+    """Node i of the forward pass on control-affine dynamics M a = S u - b (M, b at x_i):
+    on a configuration Lie group node i - 1's f(x, u) configuration q_prev into
+    xnext[i - 1], the control u_i and tau_i (_control_node), a_i = (M + diag(armature))^-1
+    (tau_i - b) into A[i] (its factor into L) and the Euler step (_euler_step). Returns
+    False when x_i is not finite or M + diag(armature) not positive definite."""
+    dt, semi_implicit, closing = flags[0], flags[1] != 0, flags[3] != 0
+    euclidean = dq.shape[0] == 0
+    if not euclidean:
+        _previous_configuration(i, q_prev, xnext)
+    if not _control_node(i, q, dq, S, taus, xs_out, xs, d, K, us, k, us_out, box, flags):
+        return False
     if not affine_acceleration(M, b, taus[i], armature, L, A[i]):
         return False
     _euler_step(i, A[i], xs_out, A, dxs, xnext, dt, semi_implicit, euclidean, shift, closing)
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def _stepwise_node(i, q, q_prev, dq, S, taus, xs_out, xs, d, K, us, k, us_out, box, xnext,
+                   flags):
+    """The first half of node i on dynamics that the model solves itself: on a Lie group
+    node i - 1's configuration into xnext, then u_i and tau_i (_control_node)."""
+    if dq.shape[0] != 0:
+        _previous_configuration(i, q_prev, xnext)
+    return _control_node(i, q, dq, S, taus, xs_out, xs, d, K, us, k, us_out, box, flags)
+
+
+@njit(cache=True, error_model="numpy")
+def _stepwise_euler(i, xs_out, A, dxs, xnext, shift, flags, euclidean):
+    """The second half: the Euler step of node i from its acceleration A[i]."""
+    _euler_step(i, A[i], xs_out, A, dxs, xnext, flags[0], flags[1] != 0, euclidean, shift,
+                flags[3] != 0)
 
 
 @njit(cache=True, error_model="numpy")
