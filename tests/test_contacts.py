@@ -74,8 +74,8 @@ class Node:
         self.p_ref = rng.standard_normal(3)
 
     def costs(self, terminal=False):
-        """State and (on running nodes) control regularisation, a frame translation and,
-        on running nodes, the forces (impulses) squared."""
+        """State and (on running nodes) control regularisation, a frame translation and
+        the forces (impulses) squared, read from pin_data.contacts."""
         nu, state = self.nu, self.state
         costs = dk.CostSum(state, nu)
         costs.add("state", dk.ResidualState(state, self.x_ref, nu), 0.5)
@@ -83,8 +83,7 @@ class Node:
             costs.add("control", dk.ResidualControl(state, nu), 1e-2)
         costs.add("foot", dk.ResidualFrameTranslation(state, self.frames[0], self.p_ref, nu),
                   3.0)
-        if not terminal:
-            costs.add("force", ForceResidual(state, self.contacts.nc, nu), FORCE_WEIGHT)
+        costs.add("force", ForceResidual(state, self.contacts.nc, nu), FORCE_WEIGHT)
         return costs
 
     def dynamics(self, armature=None, terminal=False):
@@ -106,13 +105,12 @@ class Node:
         fid = self.state.pin_model.getFrameId(self.frames[0])
         res = croc.ResidualModelFrameTranslation(cstate, fid, self.p_ref, nu)
         costs.addCost("foot", croc.CostModelResidual(cstate, res), 3.0)
-        if not terminal:
-            for frame in self.frames:
-                fid = self.state.pin_model.getFrameId(frame)
-                res = croc.ResidualModelContactForce(cstate, fid, pin.Force.Zero(),
-                                                     self.kind, nu, True)
-                costs.addCost(frame + "_force", croc.CostModelResidual(cstate, res),
-                              FORCE_WEIGHT)
+        for frame in self.frames:  # on a terminal node both read zero forces
+            fid = self.state.pin_model.getFrameId(frame)
+            res = croc.ResidualModelContactForce(cstate, fid, pin.Force.Zero(), self.kind,
+                                                 nu, True)
+            costs.addCost(frame + "_force", croc.CostModelResidual(cstate, res),
+                          FORCE_WEIGHT)
         return costs
 
     def crocoddyl_dynamics(self, croc, armature=None, terminal=False):
@@ -214,7 +212,32 @@ def test_contact_dynamics_derivatives(name, rng):
     assert_close(data.df_du, D[:, ndx:], 1e-6, "df_du")
 
 
-@pytest.mark.parametrize("name", ["anymal", "talos_legs"])
+@pytest.mark.parametrize("integrator", [dk.IntegratedEuler, dk.IntegratedRK4])
+def test_other_integrators_of_contact_dynamics(integrator, rng):
+    node = Node("solo12")
+    dk.check_derivatives(integrator(node.dynamics(), 1e-2), *random_point(node, rng),
+                         hessians=False)
+
+
+def test_no_contact_is_free_dynamics(rng):
+    """With no active contact the KKT system is M a = tau - b: FreeFwdDynamics' node."""
+    node = Node("solo12")
+    contacts = dk.ContactSet(node.state)
+    contacts.add("foot", dk.Contact3D(node.state, "FL_FOOT"), active=False)
+    armature = np.full(node.state.nv, 0.1)
+    ours = dk.ContactFwdDynamics(node.state, node.actuation, contacts, armature=armature)
+    free = dk.FreeFwdDynamics(node.state, node.actuation, armature=armature)
+    x, u = random_point(node, rng)
+    datas = [ours.create_data(), free.create_data()]
+    for model, data in zip((ours, free), datas):
+        model.calc(data, x, u)
+        model.calc_diff(data, x, u)
+    for name in ("xout", "Fx", "Fu"):
+        assert_close(getattr(datas[0], name), getattr(datas[1], name), 1e-9, name)
+    assert datas[0].f.shape == (0,)
+
+
+@pytest.mark.parametrize("name", ["anymal", "talos_legs", "solo12"])
 def test_impulse_dynamics_derivatives(name, rng):
     node = Node(name, impulse=True)
     model = node.impulse_model()
@@ -338,12 +361,11 @@ def test_impulse_node_matches_crocoddyl(name, reference, rng):
     cmodel.calc(cdata, x, u)
     cmodel.calcDiff(cdata, x, u)
     f, df_dx, _ = crocoddyl_forces(node, cdata.multibody, impulse=True)
-    # Crocoddyl damps J M^-1 J^T by 1e-12, Pinocchio's proximal solve does not: ~1e-11.
     for ours, theirs, what in ((data.xnext, cdata.xnext, "xnext"), (data.f, f, "impulses"),
                                (data.Fx, cdata.Fx, "Fx"), (data.df_dx, df_dx, "df_dx"),
                                (data.cost, cdata.cost, "cost"), (data.Lx, cdata.Lx, "Lx"),
                                (data.Lxx, cdata.Lxx, "Lxx")):
-        assert_close(ours, theirs, 1e-8, what)
+        assert_close(ours, theirs, 1e-9, what)
     workspace = data.pinocchio.contacts
     nq = node.state.nq
     np.testing.assert_allclose(workspace.dv, data.xnext[nq:] - x[nq:], atol=1e-12)
@@ -585,9 +607,10 @@ def generic_forward_pass(problem, *args):
             del model.rollout
 
 
-@pytest.mark.parametrize("name, clamp", [("anymal", False), ("anymal", True),
-                                         ("panda", True)])
-def test_forward_pass_matches_the_per_node_loop(name, clamp, rng):
+@pytest.mark.parametrize("name, clamp, integrator", [
+    ("anymal", False, dk.IntegratedSemiImplicitEuler), ("anymal", True, dk.IntegratedEuler),
+    ("panda", True, dk.IntegratedSemiImplicitEuler)])
+def test_forward_pass_matches_the_per_node_loop(name, clamp, integrator, rng):
     """The Euler forward pass on contact nodes (tau = S u compiled, the acceleration from
     pin.constraintDynamics node by node, the costs after the loop) against ActionModel's
     per-node loop: feedback, gaps closed at alpha < 1, clamped controls; on a Lie group
@@ -595,9 +618,9 @@ def test_forward_pass_matches_the_per_node_loop(name, clamp, rng):
     from ddpkit.solvers.forward import forward_pass
 
     node = Node(name)
-    model = dk.IntegratedSemiImplicitEuler(node.dynamics(), 1e-2)
+    model = integrator(node.dynamics(), 1e-2)
     model.u_lb, model.u_ub = -5.0 * np.ones(node.nu), 5.0 * np.ones(node.nu)
-    terminal = dk.IntegratedSemiImplicitEuler(node.dynamics(terminal=True), 1e-2)
+    terminal = integrator(node.dynamics(terminal=True), 1e-2)
     N = 6
     x0 = random_point(node, rng)[0]
     problem = dk.ShootingProblem(x0, [model] * N, terminal)
@@ -624,6 +647,23 @@ def test_forward_pass_matches_the_per_node_loop(name, clamp, rng):
         np.testing.assert_allclose(stack.differential.f, ref_f, rtol=1e-12, atol=1e-10)
         if clamp:
             assert (np.abs(us_out) <= 5.0).all()
+
+
+def test_models_pickle(rng):
+    """Problems travel pickled (solve_many): contact and impulse models rebuild."""
+    import pickle
+
+    node, impulse = Node("anymal"), Node("anymal", impulse=True)
+    x, u = random_point(node, rng)
+    for model, uu in ((dk.IntegratedSemiImplicitEuler(node.dynamics(np.full(18, 0.1)), 0.01),
+                       u), (impulse.impulse_model(), np.zeros(0))):
+        copy = pickle.loads(pickle.dumps(model))
+        a, b = model.create_data(), copy.create_data()
+        for m, d in ((model, a), (copy, b)):
+            m.calc(d, x, uu)
+            m.calc_diff(d, x, uu)
+        for name in ("xnext", "cost", "Fx", "Fu", "Lx", "Lxx"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
 # -- bad input ------------------------------------------------------------------------------

@@ -38,9 +38,10 @@ from ddpkit.state import StateMultibody
 _NO_READERS: list = []
 
 
-def proximal_settings() -> pin.ProximalSettings:
-    """One exact iteration, no proximal damping: the plain KKT solve (Crocoddyl's)."""
-    return pin.ProximalSettings(1e-12, 0.0, 1)
+def proximal_settings(damping: float = 0.0) -> pin.ProximalSettings:
+    """One proximal iteration from zero forces: the KKT solve with ``J M^-1 J^T`` damped
+    by ``damping`` (Crocoddyl's JMinvJt_damping; 0 for its contact dynamics)."""
+    return pin.ProximalSettings(1e-12, damping, 1)
 
 
 def dynamics_model(pin_model: pin.Model, armature: np.ndarray) -> pin.Model:
@@ -241,6 +242,16 @@ class ContactFwdDynamics(DifferentialActionModel):
     def nc(self) -> int:
         """The size of the stacked contact forces."""
         return self.contacts.nc
+
+    def __getstate__(self) -> dict:
+        """Pickled without Pinocchio's proximal settings (not picklable), made anew."""
+        state = self.__dict__.copy()
+        del state["_prox"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._prox = proximal_settings()
 
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The base fields (the cost derivatives those of the cost sum's stack ``costs``),

@@ -154,6 +154,8 @@ class Contact6D(Contact):
 
     @property
     def rotated(self) -> bool:
+        """True in world axes: the constraint is built in the frame's axes, the wrench
+        rotated."""
         return self._reference_frame == pin.LOCAL_WORLD_ALIGNED
 
     def _placement(self) -> pin.SE3:

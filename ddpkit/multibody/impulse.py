@@ -8,7 +8,8 @@ with impacts; Crocoddyl's ActionModelImpulseFwdDynamics)::
     [J                   0  ] [-Λ ] = [-e J v                ]
 
 with Λ the contact impulses and e the restitution coefficient: ``pin.impulseDynamics``
-(one exact proximal iteration). The next state is ``x+ = [q, v+]``; its Jacobian
+(one proximal iteration, J M^-1 J^T damped by 1e-12 as Crocoddyl's impulse model: its
+velocities and impulses to 1e-14). The next state is ``x+ = [q, v+]``; its Jacobian
 ``Fx = [[I, 0], [dv+/dq, dv+/dv]]`` and the impulses' derivatives come from
 ``pin.computeImpulseDynamicsDerivatives`` (Carpentier and Mansard 2018). The cost is
 l(x), not scaled by any time step.
@@ -37,6 +38,8 @@ from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
 
 _NO_READERS: list = []
+#: The damping of J M^-1 J^T, Crocoddyl's JMinvJt_damping for impulses.
+JMINVJT_DAMPING = 1e-12
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -88,7 +91,7 @@ class ImpulseFwdDynamics(ActionModel):
         self.costs = _check_costs(costs, state, 0)
         self.r_coeff = as_number(r_coeff, "r_coeff", strict=False)
         self.armature = armature
-        self._prox = proximal_settings()
+        self._prox = proximal_settings(JMINVJT_DAMPING)
 
     @property
     def armature(self) -> np.ndarray:
@@ -104,6 +107,16 @@ class ImpulseFwdDynamics(ActionModel):
     def nc(self) -> int:
         """The size of the stacked impulses."""
         return self.contacts.nc
+
+    def __getstate__(self) -> dict:
+        """Pickled without Pinocchio's proximal settings (not picklable), made anew."""
+        state = self.__dict__.copy()
+        del state["_prox"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._prox = proximal_settings(JMINVJT_DAMPING)
 
     def quasi_static(self, x: np.ndarray) -> np.ndarray:
         """No controls (nu = 0): an empty vector (Crocoddyl's impulse quasiStatic does
