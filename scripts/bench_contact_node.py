@@ -31,10 +31,9 @@ MU, DT = 0.7, 1e-2
 
 
 def cone_matrix(mu: float = MU) -> np.ndarray:
-    """A four-facet inner pyramid and the unilateral row, as Crocoddyl's FrictionCone(I,
-    mu, 4, False): rows [±1, 0, -mu'], [0, ±1, -mu'] and [0, 0, 1], mu' = mu / sqrt(2)."""
-    m = mu / np.sqrt(2.0)
-    return np.array([[1, 0, -m], [-1, 0, -m], [0, 1, -m], [0, -1, -m], [0, 0, 1.0]])
+    """A four-facet pyramid and the unilateral row, as Crocoddyl's FrictionCone(I, mu, 4,
+    False) (the outer pyramid): rows [±1, 0, -mu], [0, ±1, -mu] and [0, 0, 1]."""
+    return np.array([[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu], [0, 0, 1.0]])
 
 
 class ForceRows(dk.Residual):
@@ -187,6 +186,10 @@ def main() -> None:
     theirs.calc(cd, x, u)
     theirs.calcDiff(cd, x, u)
     assert abs(d.cost - cd.cost) < 1e-6 * max(1.0, abs(cd.cost)), (d.cost, cd.cost)
+    slipping = u + 30.0 * rng.standard_normal(ours.nu)  # some cone rows active
+    ours.calc(d, x, slipping)
+    theirs.calc(cd, x, slipping)
+    assert abs(d.cost - cd.cost) < 1e-6 * max(1.0, abs(cd.cost)), (d.cost, cd.cost)
     rows = []
     for label, a, b in (
             ("one node calc", lambda: ours.calc(d, x, u), lambda: theirs.calc(cd, x, u)),
@@ -234,8 +237,9 @@ def main() -> None:
         s = theirs_solve()
         t_theirs.append((time.perf_counter() - start) / max(s.iter, 1))
     rows.append((f"FDDP per iteration (N={N})", min(t_ours), min(t_theirs)))
+    cone = ours.differential.costs.terms["LF_FOOT_frictionCone"].residual
     print(f"ANYmal, 4 contacts (3D, LOCAL_WORLD_ALIGNED, gains (0, 50)), 8 cost terms; "
-          f"friction cones: {type(ours.differential.costs.terms['LF_FOOT_frictionCone'].residual).__name__}")
+          f"friction cones: {type(cone).__name__}")
     print(f"{'':40} {'ddpkit':>12} {'Crocoddyl':>12} {'ratio':>7}")
     for label, a, b in rows:
         unit, scale = ("ms", 1e3) if a > 1e-3 else ("us", 1e6)
