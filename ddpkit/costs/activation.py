@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ddpkit._checks import as_count, as_vector, as_weights, unwritten
+from ddpkit._checks import as_count, as_number, as_vector, as_weights, unwritten
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 
 
@@ -105,13 +105,17 @@ class ActivationWeightedQuad(ActivationQuad):
 class ActivationQuadBarrier(ActivationQuad):
     """a(r) = ½ ‖max(0, r - ub)‖² + ½ ‖min(0, r - lb)‖² (zero inside [lb, ub]).
 
-    Crocoddyl's ActivationModelQuadraticBarrier with ActivationBounds(lb, ub): bounds may be
-    infinite (no bound on that side), and Arr counts a residual on a bound as active.
+    Crocoddyl's ActivationModelQuadraticBarrier with ActivationBounds(lb, ub, beta): bounds
+    may be infinite (no bound on that side), and Arr counts a residual on a bound as active.
+    ``beta`` in [0, 1] shrinks each finite pair of bounds about its middle m = (lb + ub)/2
+    to m ∓ beta (ub - lb)/2 (a pair with an infinite side is kept); ``lb`` and ``ub`` are
+    the bounds applied. With beta = 1 the given bounds are kept as given (Crocoddyl
+    recomputes them as m ∓ d, equal up to rounding).
     """
 
     diagonal_hessian = True  # claimed again: calc_diff_batch is rewritten
 
-    def __init__(self, lb, ub) -> None:
+    def __init__(self, lb, ub, beta: float = 1.0) -> None:
         n = np.size(lb)
         if n == 0:
             raise ValueError("lb: expected at least one bound")
@@ -123,8 +127,15 @@ class ActivationQuadBarrier(ActivationQuad):
         if (lb == np.inf).any() or (ub == -np.inf).any():
             raise ValueError("lb, ub: a lower bound of +inf or an upper bound of -inf "
                              "leaves no feasible residual")
+        beta = as_number(beta, "beta", strict=False, what="a number in [0, 1]")
+        if beta > 1:
+            raise ValueError(f"beta: expected a number in [0, 1], got {beta!r}")
+        if beta != 1:
+            finite = np.isfinite(lb) & np.isfinite(ub)
+            m, d = 0.5 * (lb[finite] + ub[finite]), 0.5 * (ub[finite] - lb[finite])
+            lb[finite], ub[finite] = m - beta * d, m + beta * d
         super().__init__(n)
-        self.lb, self.ub = lb, ub
+        self.lb, self.ub, self.beta = lb, ub, beta
         self.weights = np.ones(n)
 
     def _excess(self, r: np.ndarray) -> np.ndarray:
@@ -138,12 +149,14 @@ class ActivationQuadBarrier(ActivationQuad):
         stack.Arr[:, diag, diag] = self.weights * active
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(lb={self.lb.tolist()}, ub={self.ub.tolist()})"
+        beta = "" if self.beta == 1 else f", beta={self.beta}"
+        return f"{type(self).__name__}(lb={self.lb.tolist()}, ub={self.ub.tolist()}{beta})"
 
 
 class ActivationWeightedQuadBarrier(ActivationQuadBarrier):
-    """a(r) = ½ Σ w_i (max(0, r_i - ub_i)² + min(0, r_i - lb_i)²), with weights w >= 0."""
+    """a(r) = ½ Σ w_i (max(0, r_i - ub_i)² + min(0, r_i - lb_i)²), with weights w >= 0;
+    ``beta`` as :class:`ActivationQuadBarrier`'s."""
 
-    def __init__(self, lb, ub, weights) -> None:
-        super().__init__(lb, ub)
+    def __init__(self, lb, ub, weights, beta: float = 1.0) -> None:
+        super().__init__(lb, ub, beta)
         self.weights = as_weights(weights, self.nr)
