@@ -5,10 +5,14 @@ from ddpkit.action import ActionBatch, ActionData, ActionModel, NumDiff, check_d
 from ddpkit.analytic import CartPoleModel, LQModel
 from ddpkit.batch import FailedSolve, solve_many
 from ddpkit.costs import (Activation, ActivationQuad, ActivationQuadBarrier,
-                          ActivationWeightedQuad, ActivationWeightedQuadBarrier, CostSum,
-                          Residual, ResidualCoMPosition, ResidualControl,
-                          ResidualFramePlacement, ResidualFrameRotation,
-                          ResidualFrameTranslation, ResidualFrameVelocity, ResidualState)
+                          ActivationWeightedQuad, ActivationWeightedQuadBarrier, CoPSupport,
+                          CostSum, FrictionCone, Residual, ResidualCoMPosition,
+                          ResidualCoMVelocity, ResidualContactCoPPosition,
+                          ResidualContactForce, ResidualContactFrictionCone,
+                          ResidualContactWrenchCone, ResidualControl, ResidualFramePlacement,
+                          ResidualFrameRotation, ResidualFrameTranslation,
+                          ResidualFrameVelocity, ResidualImpulseCoM, ResidualState,
+                          WrenchCone)
 from ddpkit.control.mpc import MPC
 from ddpkit.control.simulation import simulate_closed_loop
 from ddpkit.multibody import (ActuationFloatingBase, ActuationFull, ActuationModel,
@@ -38,12 +42,15 @@ __all__ = [
     "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad",
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",
     "ActuationFloatingBase", "ActuationFull", "ActuationModel", "ActuationSelect",
-    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "CostSum", "DDP",
-    "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "History", "ILQR",
-    "IntegratedActionModel", "IntegratedEuler", "IntegratedRK4", "IntegratedSemiImplicitEuler",
-    "LQModel", "LinearActuation", "MPC", "NumDiff", "Residual", "ResidualCoMPosition",
-    "ResidualControl", "ResidualFramePlacement", "ResidualFrameRotation",
-    "ResidualFrameTranslation", "ResidualFrameVelocity", "ResidualState", "Row",
-    "ShootingProblem", "SolverResult", "Stack", "State", "StateMultibody", "StateVector",
-    "Thruster", "check_derivatives", "costs", "problems", "simulate_closed_loop", "solve_many",
+    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "CoPSupport", "CostSum",
+    "DDP", "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics",
+    "FrictionCone", "History", "ILQR", "IntegratedActionModel", "IntegratedEuler",
+    "IntegratedRK4", "IntegratedSemiImplicitEuler", "LQModel", "LinearActuation", "MPC",
+    "NumDiff", "Residual", "ResidualCoMPosition", "ResidualCoMVelocity",
+    "ResidualContactCoPPosition", "ResidualContactForce", "ResidualContactFrictionCone",
+    "ResidualContactWrenchCone", "ResidualControl", "ResidualFramePlacement",
+    "ResidualFrameRotation", "ResidualFrameTranslation", "ResidualFrameVelocity",
+    "ResidualImpulseCoM", "ResidualState", "Row", "ShootingProblem", "SolverResult", "Stack",
+    "State", "StateMultibody", "StateVector", "Thruster", "WrenchCone", "check_derivatives",
+    "costs", "problems", "simulate_closed_loop", "solve_many",
 ]

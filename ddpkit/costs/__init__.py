@@ -10,6 +10,10 @@ Crocoddyl's without the ``Model`` suffix (``ResidualModelFramePlacement`` ->
 
 from ddpkit.costs.activation import (Activation, ActivationQuad, ActivationQuadBarrier,
                                      ActivationWeightedQuad, ActivationWeightedQuadBarrier)
+from ddpkit.costs.contact import (CoPSupport, FrictionCone, ResidualCoMVelocity,
+                                  ResidualContactCoPPosition, ResidualContactForce,
+                                  ResidualContactFrictionCone, ResidualContactWrenchCone,
+                                  ResidualImpulseCoM, WrenchCone)
 from ddpkit.costs.cost_sum import CostSum, CostTerm
 from ddpkit.costs.frames import (ResidualCoMPosition, ResidualFramePlacement,
                                  ResidualFrameRotation, ResidualFrameTranslation,
@@ -18,8 +22,10 @@ from ddpkit.costs.residual import KINEMATICS, Residual, ResidualControl, Residua
 
 __all__ = [
     "KINEMATICS", "Activation", "ActivationQuad", "ActivationQuadBarrier",
-    "ActivationWeightedQuad", "ActivationWeightedQuadBarrier", "CostSum", "CostTerm",
-    "Residual", "ResidualCoMPosition", "ResidualControl", "ResidualFramePlacement",
+    "ActivationWeightedQuad", "ActivationWeightedQuadBarrier", "CoPSupport", "CostSum",
+    "CostTerm", "FrictionCone", "Residual", "ResidualCoMPosition", "ResidualCoMVelocity",
+    "ResidualContactCoPPosition", "ResidualContactForce", "ResidualContactFrictionCone",
+    "ResidualContactWrenchCone", "ResidualControl", "ResidualFramePlacement",
     "ResidualFrameRotation", "ResidualFrameTranslation", "ResidualFrameVelocity",
-    "ResidualState",
+    "ResidualImpulseCoM", "ResidualState", "WrenchCone",
 ]
