@@ -27,21 +27,28 @@ def random_rotation(rng) -> np.ndarray:
 
 
 class Workspace:
-    """What a contact node's ContactWorkspace holds at node i (the spec's contract), with
-    random values: ``f`` (nc), ``df_dx`` (nc, ndx), ``df_du`` (nc, nu), ``slices``,
-    ``sizes``, ``impulse``, ``dv`` and ``ddv_dx`` (None off an impulse node)."""
+    """What a contact node's ContactWorkspace holds at node i (the spec's contract): ``f``
+    (nc), ``df_dx`` (nc, ndx), ``df_du`` (nc, nu) of the contacts {frame name: size} in
+    that order, ``slices``, ``sizes``, ``impulse``, and ``dv``, ``ddv_dx`` (None off an
+    impulse node)."""
 
-    def __init__(self, model: pin.Model, contacts: dict, ndx: int, nu: int, rng,
+    def __init__(self, model: pin.Model, contacts: dict, f, df_dx, df_du,
                  impulse: bool = False) -> None:
         self.model, self.slices, self.sizes, start = model, {}, {}, 0
         for name, size in contacts.items():
             fid = model.getFrameId(name)
             self.slices[fid], self.sizes[fid] = slice(start, start + size), size
             start += size
-        self.f = rng.standard_normal(start)
-        self.df_dx = rng.standard_normal((start, ndx))
-        self.df_du = rng.standard_normal((start, nu))
+        assert len(f) == start
+        self.f, self.df_dx, self.df_du = f, df_dx, df_du
         self.impulse, self.dv, self.ddv_dx = impulse, None, None
+
+    @classmethod
+    def random(cls, model: pin.Model, contacts: dict, ndx: int, nu: int, rng,
+               impulse: bool = False) -> "Workspace":
+        nc = sum(contacts.values())
+        return cls(model, contacts, rng.standard_normal(nc), rng.standard_normal((nc, ndx)),
+                   rng.standard_normal((nc, nu)), impulse)
 
     def slice(self, frame) -> slice:
         return self.slices[frame if isinstance(frame, int) else self.model.getFrameId(frame)]
@@ -194,7 +201,7 @@ def test_contact_residual_formulas(name, rng):
     state = robot(name)
     model, nu, n = state.pin_model, NU[name], 3
     contacts = {foot: SIZE[name] for foot in FEET[name]}
-    workspaces = [Workspace(model, contacts, state.ndx, nu, rng) for _ in range(n)]
+    workspaces = [Workspace.random(model, contacts, state.ndx, nu, rng) for _ in range(n)]
     xs = np.array([state.rand(rng) for _ in range(n)])
     us = rng.standard_normal((n, nu))
     pin_data = model.createData()
@@ -223,8 +230,8 @@ def test_contact_residuals_in_a_cost_sum(rng):
     state = robot("anymal")
     model, nu = state.pin_model, 12
     pin_data = model.createData()
-    pin_data.contacts = Workspace(model, {foot: 3 for foot in FEET["anymal"]}, state.ndx, nu,
-                                  rng)
+    pin_data.contacts = Workspace.random(model, {foot: 3 for foot in FEET["anymal"]},
+                                         state.ndx, nu, rng)
     costs = dc.CostSum(state, nu)
     cones = {}
     for foot in FEET["anymal"]:
@@ -254,14 +261,14 @@ def test_contact_slice_found_once_and_again_for_a_new_workspace(rng):
     model = state.pin_model
     residual = dc.ResidualContactForce(state, "RH_FOOT", np.zeros(3), 12)
     pin_data = model.createData()
-    first = Workspace(model, {foot: 3 for foot in FEET["anymal"]}, state.ndx, 12, rng)
+    first = Workspace.random(model, dict.fromkeys(FEET["anymal"], 3), state.ndx, 12, rng)
     pin_data.contacts = first
     rdata = residual.create_data(pin_data)  # found at creation
     assert rdata.contact.rows == slice(9, 12)
     residual.calc(rdata, state.rand(rng), np.zeros(12))
     assert np.array_equal(rdata.r, first.f[9:12])
     # The node's contacts replaced (another phase): found again, in the new layout.
-    second = Workspace(model, {"RH_FOOT": 3, "LF_FOOT": 3}, state.ndx, 12, rng)
+    second = Workspace.random(model, {"RH_FOOT": 3, "LF_FOOT": 3}, state.ndx, 12, rng)
     pin_data.contacts = second
     residual.calc(rdata, state.rand(rng), np.zeros(12))
     assert np.array_equal(rdata.r, second.f[0:3])
@@ -284,12 +291,12 @@ def test_contact_residual_errors_on_a_wrong_node(rng):
     with pytest.raises(ValueError, match=r"^pin_data: .*pin_data\.contacts.*free dynamics"):
         residual.calc(rdata, x, u)
     one_foot = model.createData()
-    one_foot.contacts = Workspace(model, {"right_sole_link": 6}, state.ndx, nu, rng)
+    one_foot.contacts = Workspace.random(model, {"right_sole_link": 6}, state.ndx, nu, rng)
     with pytest.raises(ValueError, match=r"^frame: 'left_sole_link' is not among this node's "
                                          r"contacts \['right_sole_link'\]"):
         residual.create_data(one_foot)
     points = model.createData()
-    points.contacts = Workspace(model, {"left_sole_link": 3}, state.ndx, nu, rng)
+    points.contacts = Workspace.random(model, {"left_sole_link": 3}, state.ndx, nu, rng)
     wrench = dc.ResidualContactWrenchCone(state, "left_sole_link",
                                           dc.WrenchCone(np.eye(3), 0.7, [0.2, 0.1]), nu)
     with pytest.raises(ValueError, match="^frame: 'left_sole_link' is a 3D contact, "
@@ -356,7 +363,7 @@ def test_impulse_com_residual(name, rng):
     W1, W2 = rng.standard_normal((nv, nv)), rng.standard_normal((nv, nv))
     q0 = state.rand(rng)[:state.nq]
     contacts = {foot: SIZE[name] for foot in FEET[name]}
-    workspace = Workspace(model, contacts, state.ndx, 0, rng, impulse=True)
+    workspace = Workspace.random(model, contacts, state.ndx, 0, rng, impulse=True)
     pin_data = model.createData()
     pin_data.contacts = workspace
     residual = dc.ResidualImpulseCoM(state)
@@ -377,6 +384,178 @@ def test_impulse_com_residual(name, rng):
                    for e in np.eye(state.ndx) * H]).T
     assert relative_error(rdata.Rx, Rx) < 1e-7
     assert rdata.Ru.shape == (3, 0)
+
+
+# --- against Crocoddyl's contact and impulse nodes ------------------------------------------
+
+def rigid_constraints(model, frames, six: bool):
+    """Pinocchio's constraint models of Crocoddyl's ContactModel3D (LOCAL_WORLD_ALIGNED) or
+    ContactModel6D (LOCAL) on ``frames`` with gains (Kp, Kd) = (0, 50), and their data."""
+    kind, reference = ((pin.ContactType.CONTACT_6D, pin.LOCAL) if six
+                       else (pin.ContactType.CONTACT_3D, pin.LOCAL_WORLD_ALIGNED))
+    cmodels, cdatas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
+    for fid in frames:
+        frame = model.frames[fid]
+        constraint = pin.RigidConstraintModel(kind, model, frame.parentJoint, frame.placement,
+                                              reference)
+        gains = constraint.m_baumgarte_parameters
+        gains.Kp, gains.Kd = 0.0, 50.0
+        constraint.setBaumgarteCorrectorParameters(gains)
+        cmodels.append(constraint)
+        cdatas.append(constraint.createData())
+    return cmodels, cdatas
+
+
+def pinocchio_workspace(model, feet, six, x, u, S, impulse=False) -> Workspace:
+    """The ContactWorkspace of a contact (impulse) node at (x, u) on ``feet``, from
+    Pinocchio's constraint (impulse) dynamics and their derivatives, which the spec's
+    verified facts equate with Crocoddyl's: independent of ddpkit's contact models."""
+    data = model.createData()
+    cmodels, cdatas = rigid_constraints(model, [model.getFrameId(f) for f in feet], six)
+    pin.initConstraintDynamics(model, data, cmodels, cdatas)
+    prox = pin.ProximalSettings(1e-12, 0.0, 1)
+    q, v = x[:model.nq], x[model.nq:]
+    if impulse:
+        vnext = pin.impulseDynamics(model, data, q, v, cmodels, cdatas, 0.0, prox).copy()
+        f = data.impulse_c.copy()
+        pin.computeImpulseDynamicsDerivatives(model, data, cmodels, cdatas, 0.0, prox)
+        df_du = np.zeros((len(f), 0))
+    else:
+        pin.constraintDynamics(model, data, q, v, S @ u, cmodels, cdatas, prox)
+        f = data.lambda_c.copy()
+        pin.computeConstraintDynamicsDerivatives(model, data, cmodels, cdatas, prox)
+        df_du = data.dlambda_dtau @ S
+    df_dx = np.hstack([data.dlambda_dq, data.dlambda_dv])
+    workspace = Workspace(model, {foot: 6 if six else 3 for foot in feet}, f, df_dx, df_du,
+                          impulse)
+    if impulse:
+        workspace.dv = vnext - v
+        workspace.ddv_dx = np.hstack([data.ddq_dq, data.ddq_dv])
+    return workspace
+
+
+def both_costs(croc, state, cstate, feet, six: bool, nu: int, rng):
+    """The same contact cost terms as a ddpkit CostSum and a Crocoddyl CostModelSum: per
+    foot a friction cone (barrier), a force tracking term and, on 6D feet, a wrench cone
+    and a CoP support (barriers)."""
+    model, ours, theirs = state.pin_model, dc.CostSum(state, nu), croc.CostModelSum(cstate, nu)
+    R, box, k = random_rotation(rng) if six else np.eye(3), np.array([0.2, 0.1]), 6 if six else 3
+
+    def add(name, residual, cresidual, weight, cone=None):
+        barrier = None if cone is None else dc.ActivationQuadBarrier(cone.lb, cone.ub)
+        ours.add(name, residual, weight, barrier)
+        activation = (croc.ActivationModelQuad(residual.nr) if cone is None else
+                      croc.ActivationModelQuadraticBarrier(croc.ActivationBounds(cone.lb,
+                                                                                 cone.ub)))
+        theirs.addCost(name, croc.CostModelResidual(cstate, activation, cresidual), weight)
+
+    for foot in feet:
+        fid = model.getFrameId(foot)
+        cone = dc.FrictionCone(R, 0.7, 4, False, 5.0, 800.0)
+        add(foot + "_cone", dc.ResidualContactFrictionCone(state, foot, cone, nu),
+            croc.ResidualModelContactFrictionCone(
+                cstate, fid, croc.FrictionCone(R, 0.7, 4, False, 5.0, 800.0), nu), 10.0, cone)
+        f_ref = 50 * rng.standard_normal(6)
+        add(foot + "_force", dc.ResidualContactForce(state, foot, f_ref[:k], nu),
+            croc.ResidualModelContactForce(cstate, fid, pin.Force(f_ref), k, nu), 1e-3)
+        if six:
+            wrench = dc.WrenchCone(R, 0.7, box, 4, True, 0.0, 800.0)
+            add(foot + "_wrench", dc.ResidualContactWrenchCone(state, foot, wrench, nu),
+                croc.ResidualModelContactWrenchCone(
+                    cstate, fid, croc.WrenchCone(R, 0.7, box, 4, True, 0.0, 800.0), nu), 5.0,
+                wrench)
+            cop = dc.CoPSupport(R, box)
+            add(foot + "_cop", dc.ResidualContactCoPPosition(state, foot, cop, nu),
+                croc.ResidualModelContactCoPPosition(cstate, fid, croc.CoPSupport(R, box), nu),
+                3.0, cop)
+    return ours, theirs
+
+
+def crocoddyl_contacts(croc, cstate, frames, six: bool, nu: int):
+    contacts = croc.ContactModelMultiple(cstate, nu)
+    for fid in frames:
+        contacts.addContact(str(fid), croc.ContactModel6D(
+            cstate, fid, pin.SE3.Identity(), pin.LOCAL, nu, np.array([0.0, 50.0])) if six
+            else croc.ContactModel3D(cstate, fid, np.zeros(3), pin.LOCAL_WORLD_ALIGNED, nu,
+                                     np.array([0.0, 50.0])))
+    return contacts
+
+
+def assert_relative(ours, theirs, tol=1e-9):
+    ours, theirs = np.asarray(ours), np.asarray(theirs)
+    scale = max(np.abs(theirs).max(initial=0.0), 1e-12)
+    assert np.abs(ours - theirs).max(initial=0.0) <= tol * scale, (ours, theirs)
+
+
+@pytest.mark.parametrize("name", ["anymal", "talos_legs"])
+def test_contact_costs_match_crocoddyl_on_pinocchio_forces(name, rng):
+    """Our cost sum on the forces Pinocchio's constraint dynamics give equals the same costs
+    on Crocoddyl's DifferentialActionModelContactFwdDynamics node: cost, Lx, Lu on a
+    running node; the cost on a terminal node (contact residuals zero there)."""
+    croc = pytest.importorskip("crocoddyl", reason="Crocoddyl is an optional peer for tests")
+    state, six, nu = robot(name), SIZE[name] == 6, NU[name]
+    model = state.pin_model
+    frames = [model.getFrameId(foot) for foot in FEET[name]]
+    cstate = croc.StateMultibody(model)
+    costs, ccosts = both_costs(croc, state, cstate, FEET[name], six, nu, rng)
+    node = croc.DifferentialActionModelContactFwdDynamics(
+        cstate, croc.ActuationModelFloatingBase(cstate),
+        crocoddyl_contacts(croc, cstate, frames, six, nu), ccosts, 0.0, True)
+    S = np.vstack([np.zeros((6, nu)), np.eye(nu)])
+    for _ in range(2):
+        x, u = state.rand(rng), 20 * rng.standard_normal(nu)
+        cdata = node.createData()
+        node.calc(cdata, x, u)
+        node.calcDiff(cdata, x, u)
+        pin_data = model.createData()
+        pin_data.contacts = pinocchio_workspace(model, FEET[name], six, x, u, S)
+        data = costs.create_data(pin_data)
+        costs.calc(data, x, u)
+        costs.calc_diff(data, x, u)
+        assert cdata.cost > 1.0  # some cone or force term is active
+        assert_relative(data.cost, cdata.cost)
+        assert_relative(data.Lx, cdata.Lx)
+        assert_relative(data.Lu, cdata.Lu)
+        node.calc(cdata, x)  # terminal: Crocoddyl's contact residuals are zero
+        pin_data.contacts.f[:], pin_data.contacts.df_dx[:] = 0.0, 0.0
+        costs.calc(data, x, None)
+        costs.calc_diff(data, x, None)
+        assert_relative(data.cost, cdata.cost)
+        assert not data.Lx.any()
+
+
+def test_impulse_costs_match_crocoddyl(rng):
+    """ResidualImpulseCoM and a force residual on an impulse node against Crocoddyl's
+    ActionModelImpulseFwdDynamics (its force residual in forward-dynamics mode, whose
+    Jacobians follow the impulses)."""
+    croc = pytest.importorskip("crocoddyl", reason="Crocoddyl is an optional peer for tests")
+    state = robot("anymal")
+    model, feet = state.pin_model, FEET["anymal"][:2]
+    frames = [model.getFrameId(foot) for foot in feet]
+    costs = dc.CostSum(state, 0)
+    costs.add("com", dc.ResidualImpulseCoM(state), 100.0)
+    costs.add("force", dc.ResidualContactForce(state, feet[0], [1.0, -2.0, 3.0], 0), 0.1)
+    cstate = croc.StateMultibody(model)
+    ccosts = croc.CostModelSum(cstate, 0)
+    ccosts.addCost("com", croc.CostModelResidual(cstate, croc.ResidualModelImpulseCoM(cstate)),
+                   100.0)
+    ccosts.addCost("force", croc.CostModelResidual(cstate, croc.ResidualModelContactForce(
+        cstate, frames[0], pin.Force(np.r_[1.0, -2.0, 3.0, 0, 0, 0]), 3, 0, True)), 0.1)
+    impulses = croc.ImpulseModelMultiple(cstate)
+    for foot, fid in zip(feet, frames):
+        impulses.addImpulse(foot, croc.ImpulseModel3D(cstate, fid, pin.LOCAL_WORLD_ALIGNED))
+    node = croc.ActionModelImpulseFwdDynamics(cstate, impulses, ccosts, 0.0, 1e-12, True)
+    x, u = state.rand(rng), np.zeros(0)
+    cdata = node.createData()
+    node.calc(cdata, x, u)
+    node.calcDiff(cdata, x, u)
+    pin_data = model.createData()
+    pin_data.contacts = pinocchio_workspace(model, feet, False, x, u, None, impulse=True)
+    data = costs.create_data(pin_data)
+    costs.calc(data, x, u)
+    costs.calc_diff(data, x, u)
+    assert_relative(data.cost, cdata.cost)
+    assert_relative(data.Lx, cdata.Lx)
 
 
 # --- bad input ------------------------------------------------------------------------------

@@ -25,9 +25,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ddpkit._checks import (as_count, as_instance, as_number, as_rotation, as_vector,
-                            checked_property)
-from ddpkit.costs.frames import _FrameResidual, _MultibodyResidual
+from ddpkit._checks import (as_count, as_frame, as_instance, as_number, as_rotation,
+                            as_vector, checked_property)
+from ddpkit.costs.frames import _MultibodyResidual
 from ddpkit.costs.residual import done_by_readers
 from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
@@ -212,18 +212,23 @@ class _Binding:
         self.workspace, self.rows = None, None
 
 
-class _ContactResidual(_FrameResidual):
-    """A residual of the force (wrench) of the contact on ``frame``: its readers copy the
-    contact's first ``nread`` force components and their derivative rows into ``force``
-    (n, nread), ``dforce_dx`` (n, nread, ndx), ``dforce_du`` (n, nread, nu); ``SIZES`` are
-    the contact sizes it accepts."""
+class _ContactResidual(_MultibodyResidual):
+    """A residual of the force (wrench) of the contact on ``frame`` (a name or id): its
+    readers copy the contact's first ``nread`` force components and their derivative rows
+    into ``force`` (n, nread), ``dforce_dx`` (n, nread, ndx), ``dforce_du`` (n, nread, nu);
+    ``SIZES`` are the contact sizes it accepts."""
 
     SIZES: tuple = (3, 6)
 
     def __init__(self, state: StateMultibody, frame, nr: int, nread: int, nu: int) -> None:
         as_instance(state, StateMultibody, "state", "a ddpkit StateMultibody")
-        super().__init__(state, frame, nr, as_count(nu, "nu", 0))
+        super().__init__(state, nr, as_count(nu, "nu", 0))
+        self.frame_id = as_frame(self.pin_model, frame)
+        self.frame_name = self.pin_model.frames[self.frame_id].name
         self._nread = nread
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(frame={self.frame_name!r}, nu={self.nu})"
 
     def _views(self, stack: Stack) -> dict:
         """The arrays the readers fill, as fields of the stack (shapes or views)."""
@@ -402,7 +407,7 @@ class ResidualCoMVelocity(_MultibodyResidual):
     getCenterOfMassVelocityDerivatives, which reads the subtree centres of mass of
     ``centerOfMass(q, v)``; the node's ``jacobianCenterOfMass`` has replaced them when the
     calc_diff readers run, so the reader recomputes them in a Data of its own (one per
-    stack). Crocoddyl has no such residual; ddpkit's gaits use it to bound the CoM velocity.
+    stack). Crocoddyl has no such residual.
     """
 
     needs = frozenset({"com"})
