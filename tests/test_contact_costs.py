@@ -386,99 +386,77 @@ def test_impulse_com_residual(name, rng):
     assert rdata.Ru.shape == (3, 0)
 
 
-# --- against Crocoddyl's contact and impulse nodes ------------------------------------------
+# --- end to end: on ddpkit's contact and impulse nodes, and against Crocoddyl's ----------
 
-def rigid_constraints(model, frames, six: bool):
-    """Pinocchio's constraint models of Crocoddyl's ContactModel3D (LOCAL_WORLD_ALIGNED) or
-    ContactModel6D (LOCAL) on ``frames`` with gains (Kp, Kd) = (0, 50), and their data."""
-    kind, reference = ((pin.ContactType.CONTACT_6D, pin.LOCAL) if six
-                       else (pin.ContactType.CONTACT_3D, pin.LOCAL_WORLD_ALIGNED))
-    cmodels, cdatas = pin.StdVec_RigidConstraintModel(), pin.StdVec_RigidConstraintData()
-    for fid in frames:
-        frame = model.frames[fid]
-        constraint = pin.RigidConstraintModel(kind, model, frame.parentJoint, frame.placement,
-                                              reference)
-        gains = constraint.m_baumgarte_parameters
-        gains.Kp, gains.Kd = 0.0, 50.0
-        constraint.setBaumgarteCorrectorParameters(gains)
-        cmodels.append(constraint)
-        cdatas.append(constraint.createData())
-    return cmodels, cdatas
+def contact_set(state, feet, six: bool) -> dk.ContactSet:
+    """Crocoddyl's gait contacts on ``feet``: 3D in world axes or 6D in the foot's axes,
+    gains (Kp, Kd) = (0, 50) (unused by an impulse)."""
+    contacts = dk.ContactSet(state)
+    for foot in feet:
+        contacts.add(foot, dk.Contact6D(state, foot, gains=(0.0, 50.0)) if six
+                     else dk.Contact3D(state, foot, gains=(0.0, 50.0)))
+    return contacts
 
 
-def pinocchio_workspace(model, feet, six, x, u, S, impulse=False) -> Workspace:
-    """The ContactWorkspace of a contact (impulse) node at (x, u) on ``feet``, from
-    Pinocchio's constraint (impulse) dynamics and their derivatives, which the spec's
-    verified facts equate with Crocoddyl's: independent of ddpkit's contact models."""
-    data = model.createData()
-    cmodels, cdatas = rigid_constraints(model, [model.getFrameId(f) for f in feet], six)
-    pin.initConstraintDynamics(model, data, cmodels, cdatas)
-    prox = pin.ProximalSettings(1e-12, 0.0, 1)
-    q, v = x[:model.nq], x[model.nq:]
-    if impulse:
-        vnext = pin.impulseDynamics(model, data, q, v, cmodels, cdatas, 0.0, prox).copy()
-        f = data.impulse_c.copy()
-        pin.computeImpulseDynamicsDerivatives(model, data, cmodels, cdatas, 0.0, prox)
-        df_du = np.zeros((len(f), 0))
-    else:
-        pin.constraintDynamics(model, data, q, v, S @ u, cmodels, cdatas, prox)
-        f = data.lambda_c.copy()
-        pin.computeConstraintDynamicsDerivatives(model, data, cmodels, cdatas, prox)
-        df_du = data.dlambda_dtau @ S
-    df_dx = np.hstack([data.dlambda_dq, data.dlambda_dv])
-    workspace = Workspace(model, {foot: 6 if six else 3 for foot in feet}, f, df_dx, df_du,
-                          impulse)
-    if impulse:
-        workspace.dv = vnext - v
-        workspace.ddv_dx = np.hstack([data.ddq_dq, data.ddq_dv])
-    return workspace
+def crocoddyl_contacts(croc, cstate, feet, six: bool, nu: int):
+    """Crocoddyl's ContactModelMultiple of :func:`contact_set`'s contacts."""
+    contacts = croc.ContactModelMultiple(cstate, nu)
+    for foot in feet:
+        fid = cstate.pinocchio.getFrameId(foot)
+        contacts.addContact(foot, croc.ContactModel6D(
+            cstate, fid, pin.SE3.Identity(), pin.LOCAL, nu, np.array([0.0, 50.0])) if six
+            else croc.ContactModel3D(cstate, fid, np.zeros(3), pin.LOCAL_WORLD_ALIGNED, nu,
+                                     np.array([0.0, 50.0])))
+    return contacts
 
 
 def both_costs(croc, state, cstate, feet, six: bool, nu: int, rng):
-    """The same contact cost terms as a ddpkit CostSum and a Crocoddyl CostModelSum: per
-    foot a friction cone (barrier), a force tracking term and, on 6D feet, a wrench cone
-    and a CoP support (barriers)."""
-    model, ours, theirs = state.pin_model, dc.CostSum(state, nu), croc.CostModelSum(cstate, nu)
+    """The same contact cost terms as a ddpkit CostSum and, when ``croc`` is given, a
+    Crocoddyl CostModelSum: per foot a friction cone (barrier), a force tracking term and,
+    on 6D feet, a wrench cone and a CoP support (barriers)."""
+    model, ours = state.pin_model, dc.CostSum(state, nu)
+    theirs = None if croc is None else croc.CostModelSum(cstate, nu)
     R, box, k = random_rotation(rng) if six else np.eye(3), np.array([0.2, 0.1]), 6 if six else 3
 
     def add(name, residual, cresidual, weight, cone=None):
         barrier = None if cone is None else dc.ActivationQuadBarrier(cone.lb, cone.ub)
         ours.add(name, residual, weight, barrier)
-        activation = (croc.ActivationModelQuad(residual.nr) if cone is None else
-                      croc.ActivationModelQuadraticBarrier(croc.ActivationBounds(cone.lb,
-                                                                                 cone.ub)))
-        theirs.addCost(name, croc.CostModelResidual(cstate, activation, cresidual), weight)
+        if croc is not None:
+            activation = (croc.ActivationModelQuad(residual.nr) if cone is None else
+                          croc.ActivationModelQuadraticBarrier(croc.ActivationBounds(cone.lb,
+                                                                                     cone.ub)))
+            theirs.addCost(name, croc.CostModelResidual(cstate, activation, cresidual()),
+                           weight)
 
     for foot in feet:
         fid = model.getFrameId(foot)
         cone = dc.FrictionCone(R, 0.7, 4, False, 5.0, 800.0)
         add(foot + "_cone", dc.ResidualContactFrictionCone(state, foot, cone, nu),
-            croc.ResidualModelContactFrictionCone(
+            lambda: croc.ResidualModelContactFrictionCone(
                 cstate, fid, croc.FrictionCone(R, 0.7, 4, False, 5.0, 800.0), nu), 10.0, cone)
         f_ref = 50 * rng.standard_normal(6)
         add(foot + "_force", dc.ResidualContactForce(state, foot, f_ref[:k], nu),
-            croc.ResidualModelContactForce(cstate, fid, pin.Force(f_ref), k, nu), 1e-3)
+            lambda: croc.ResidualModelContactForce(cstate, fid, pin.Force(f_ref), k, nu,
+                                                   True), 1e-3)
         if six:
             wrench = dc.WrenchCone(R, 0.7, box, 4, True, 0.0, 800.0)
             add(foot + "_wrench", dc.ResidualContactWrenchCone(state, foot, wrench, nu),
-                croc.ResidualModelContactWrenchCone(
+                lambda: croc.ResidualModelContactWrenchCone(
                     cstate, fid, croc.WrenchCone(R, 0.7, box, 4, True, 0.0, 800.0), nu), 5.0,
                 wrench)
             cop = dc.CoPSupport(R, box)
             add(foot + "_cop", dc.ResidualContactCoPPosition(state, foot, cop, nu),
-                croc.ResidualModelContactCoPPosition(cstate, fid, croc.CoPSupport(R, box), nu),
+                lambda: croc.ResidualModelContactCoPPosition(cstate, fid,
+                                                             croc.CoPSupport(R, box), nu),
                 3.0, cop)
     return ours, theirs
 
 
-def crocoddyl_contacts(croc, cstate, frames, six: bool, nu: int):
-    contacts = croc.ContactModelMultiple(cstate, nu)
-    for fid in frames:
-        contacts.addContact(str(fid), croc.ContactModel6D(
-            cstate, fid, pin.SE3.Identity(), pin.LOCAL, nu, np.array([0.0, 50.0])) if six
-            else croc.ContactModel3D(cstate, fid, np.zeros(3), pin.LOCAL_WORLD_ALIGNED, nu,
-                                     np.array([0.0, 50.0])))
-    return contacts
+def random_point(state, nu, rng):
+    """A state with moderate velocities and a control (the contact tests' points)."""
+    x = state.rand(rng)
+    x[state.nq:] *= 0.5
+    return x, 5.0 * rng.standard_normal(nu)
 
 
 def assert_relative(ours, theirs, tol=1e-9):
@@ -488,74 +466,104 @@ def assert_relative(ours, theirs, tol=1e-9):
 
 
 @pytest.mark.parametrize("name", ["anymal", "talos_legs"])
-def test_contact_costs_match_crocoddyl_on_pinocchio_forces(name, rng):
-    """Our cost sum on the forces Pinocchio's constraint dynamics give equals the same costs
-    on Crocoddyl's DifferentialActionModelContactFwdDynamics node: cost, Lx, Lu on a
-    running node; the cost on a terminal node (contact residuals zero there)."""
+def test_contact_costs_on_a_contact_node_match_finite_differences(name, rng):
+    """Every contact cost, the CoM velocity (whose ∂ċ/∂q the contact node's kinematics do
+    not give) and the CoM position on a ContactFwdDynamics node, integrated: Lx, Lu of the
+    one path against central differences of its cost; and the terminal node."""
+    state, six, nu = robot(name), SIZE[name] == 6, NU[name]
+    costs, _ = both_costs(None, state, None, FEET[name], six, nu, rng)
+    costs.add("com_velocity", dc.ResidualCoMVelocity(state, [0.2, 0.0, 0.0], nu), 10.0)
+    costs.add("com", dc.ResidualCoMPosition(state, [0.0, 0.0, 0.5], nu), 10.0)
+    dam = dk.ContactFwdDynamics(state, dk.ActuationFloatingBase(state),
+                                contact_set(state, FEET[name], six), costs)
+    x, u = random_point(state, nu, rng)
+    data = dam.create_data()
+    dam.calc(data, x, u)
+    assert data.cost > 1.0  # some cone or force term is active
+    for model in (dam, dk.IntegratedSemiImplicitEuler(dam, 1e-2)):
+        assert dk.check_derivatives(model, x, u, hessians=False, rng=rng).ok
+    assert dk.check_derivatives(dam, x, terminal=True, hessians=False, rng=rng).ok
+
+
+@pytest.mark.parametrize("name", ["anymal", "talos_legs"])
+def test_contact_costs_match_crocoddyl(name, rng):
+    """The same costs on ddpkit's ContactFwdDynamics and Crocoddyl's
+    DifferentialActionModelContactFwdDynamics: cost, Lx, Lu on running nodes; cost and Lx
+    on a terminal node (where Crocoddyl's contact residuals are zero)."""
     croc = pytest.importorskip("crocoddyl", reason="Crocoddyl is an optional peer for tests")
     state, six, nu = robot(name), SIZE[name] == 6, NU[name]
-    model = state.pin_model
-    frames = [model.getFrameId(foot) for foot in FEET[name]]
-    cstate = croc.StateMultibody(model)
+    cstate = croc.StateMultibody(state.pin_model)
     costs, ccosts = both_costs(croc, state, cstate, FEET[name], six, nu, rng)
-    node = croc.DifferentialActionModelContactFwdDynamics(
+    dam = dk.ContactFwdDynamics(state, dk.ActuationFloatingBase(state),
+                                contact_set(state, FEET[name], six), costs)
+    cdam = croc.DifferentialActionModelContactFwdDynamics(
         cstate, croc.ActuationModelFloatingBase(cstate),
-        crocoddyl_contacts(croc, cstate, frames, six, nu), ccosts, 0.0, True)
-    S = np.vstack([np.zeros((6, nu)), np.eye(nu)])
+        crocoddyl_contacts(croc, cstate, FEET[name], six, nu), ccosts, 0.0, True)
+    data, cdata = dam.create_data(), cdam.createData()
     for _ in range(2):
-        x, u = state.rand(rng), 20 * rng.standard_normal(nu)
-        cdata = node.createData()
-        node.calc(cdata, x, u)
-        node.calcDiff(cdata, x, u)
-        pin_data = model.createData()
-        pin_data.contacts = pinocchio_workspace(model, FEET[name], six, x, u, S)
-        data = costs.create_data(pin_data)
-        costs.calc(data, x, u)
-        costs.calc_diff(data, x, u)
-        assert cdata.cost > 1.0  # some cone or force term is active
+        x, u = random_point(state, nu, rng)
+        u *= 4.0  # forces outside the cones too
+        dam.calc(data, x, u)
+        dam.calc_diff(data, x, u)
+        cdam.calc(cdata, x, u)
+        cdam.calcDiff(cdata, x, u)
+        assert cdata.cost > 1.0
         assert_relative(data.cost, cdata.cost)
         assert_relative(data.Lx, cdata.Lx)
         assert_relative(data.Lu, cdata.Lu)
-        node.calc(cdata, x)  # terminal: Crocoddyl's contact residuals are zero
-        pin_data.contacts.f[:], pin_data.contacts.df_dx[:] = 0.0, 0.0
-        costs.calc(data, x, None)
-        costs.calc_diff(data, x, None)
+        dam.calc(data, x)
+        dam.calc_diff(data, x)
+        cdam.calc(cdata, x)
+        cdam.calcDiff(cdata, x)
         assert_relative(data.cost, cdata.cost)
-        assert not data.Lx.any()
+        assert_relative(data.Lx, cdata.Lx)
 
 
-def test_impulse_costs_match_crocoddyl(rng):
-    """ResidualImpulseCoM and a force residual on an impulse node against Crocoddyl's
-    ActionModelImpulseFwdDynamics (its force residual in forward-dynamics mode, whose
-    Jacobians follow the impulses)."""
+@pytest.mark.parametrize("name", ["anymal", "talos_legs"])
+def test_impulse_costs_match_crocoddyl_and_finite_differences(name, rng):
+    """ResidualImpulseCoM, a force and a friction-cone residual on ddpkit's
+    ImpulseFwdDynamics: Fx, Lx against central differences, and cost and Lx against
+    Crocoddyl's ActionModelImpulseFwdDynamics (its force residuals in forward-dynamics
+    mode, whose Jacobians follow the impulses)."""
     croc = pytest.importorskip("crocoddyl", reason="Crocoddyl is an optional peer for tests")
-    state = robot("anymal")
-    model, feet = state.pin_model, FEET["anymal"][:2]
-    frames = [model.getFrameId(foot) for foot in feet]
+    state, six = robot(name), SIZE[name] == 6
+    model, feet, k = state.pin_model, FEET[name][:2], SIZE[name]
+    fid = model.getFrameId(feet[0])
+    f_ref, cone = rng.standard_normal(6), dc.FrictionCone(np.eye(3), 0.7, 4, True, 0.5)
     costs = dc.CostSum(state, 0)
     costs.add("com", dc.ResidualImpulseCoM(state), 100.0)
-    costs.add("force", dc.ResidualContactForce(state, feet[0], [1.0, -2.0, 3.0], 0), 0.1)
+    costs.add("force", dc.ResidualContactForce(state, feet[0], f_ref[:k], 0), 0.1)
+    costs.add("cone", dc.ResidualContactFrictionCone(state, feet[0], cone, 0), 1.0,
+              dc.ActivationQuadBarrier(cone.lb, cone.ub))
+    node = dk.ImpulseFwdDynamics(state, contact_set(state, feet, six), costs)
     cstate = croc.StateMultibody(model)
     ccosts = croc.CostModelSum(cstate, 0)
     ccosts.addCost("com", croc.CostModelResidual(cstate, croc.ResidualModelImpulseCoM(cstate)),
                    100.0)
     ccosts.addCost("force", croc.CostModelResidual(cstate, croc.ResidualModelContactForce(
-        cstate, frames[0], pin.Force(np.r_[1.0, -2.0, 3.0, 0, 0, 0]), 3, 0, True)), 0.1)
+        cstate, fid, pin.Force(f_ref), k, 0, True)), 0.1)
+    ccone = croc.FrictionCone(np.eye(3), 0.7, 4, True, 0.5)
+    ccosts.addCost("cone", croc.CostModelResidual(
+        cstate, croc.ActivationModelQuadraticBarrier(croc.ActivationBounds(ccone.lb, ccone.ub)),
+        croc.ResidualModelContactFrictionCone(cstate, fid, ccone, 0, True)), 1.0)
     impulses = croc.ImpulseModelMultiple(cstate)
-    for foot, fid in zip(feet, frames):
-        impulses.addImpulse(foot, croc.ImpulseModel3D(cstate, fid, pin.LOCAL_WORLD_ALIGNED))
-    node = croc.ActionModelImpulseFwdDynamics(cstate, impulses, ccosts, 0.0, 1e-12, True)
-    x, u = state.rand(rng), np.zeros(0)
-    cdata = node.createData()
-    node.calc(cdata, x, u)
-    node.calcDiff(cdata, x, u)
-    pin_data = model.createData()
-    pin_data.contacts = pinocchio_workspace(model, feet, False, x, u, None, impulse=True)
-    data = costs.create_data(pin_data)
-    costs.calc(data, x, u)
-    costs.calc_diff(data, x, u)
+    for foot in feet:
+        foot_id = model.getFrameId(foot)
+        impulses.addImpulse(foot, croc.ImpulseModel6D(cstate, foot_id, pin.LOCAL) if six
+                            else croc.ImpulseModel3D(cstate, foot_id, pin.LOCAL_WORLD_ALIGNED))
+    cnode = croc.ActionModelImpulseFwdDynamics(cstate, impulses, ccosts, 0.0, 1e-12, True)
+    x, u = random_point(state, 0, rng)
+    assert dk.check_derivatives(node, x, u, hessians=False, rng=rng).ok
+    data, cdata = node.create_data(), cnode.createData()
+    node.calc(data, x, u)
+    node.calc_diff(data, x, u)
+    cnode.calc(cdata, x, u)
+    cnode.calcDiff(cdata, x, u)
     assert_relative(data.cost, cdata.cost)
     assert_relative(data.Lx, cdata.Lx)
+    # Without a control (as a node of nu = 0 may be called) the impulses still count.
+    node.calc(data, x)
+    assert_relative(data.cost, cdata.cost)
 
 
 # --- bad input ------------------------------------------------------------------------------

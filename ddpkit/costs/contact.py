@@ -16,8 +16,10 @@ a workspace that has ``contacts``, else at the first reading, again if the works
 ``contacts`` is replaced); a frame that is not among its node's contacts, or a node
 without ``contacts`` (free dynamics), is a ValueError.
 
-On a terminal node (u None) a force residual is zero, with zero Jacobians (Crocoddyl's
-``calc(data, x)`` of its contact residuals: a terminal node computes no forces).
+On a terminal contact node (u None) a force residual is zero, with zero Jacobians
+(Crocoddyl's ``calc(data, x)`` of its contact residuals: a terminal node computes no
+forces). An impulse node computes its impulses from x alone, so its force residuals read
+them with or without u (Crocoddyl's calc(data, x) of an impulse node would give zero).
 """
 
 from __future__ import annotations
@@ -206,10 +208,10 @@ class CoPSupport(_Inequalities):
 class _Binding:
     """Where a residual's contact sits in its node's ContactWorkspace (found once)."""
 
-    __slots__ = ("workspace", "rows")
+    __slots__ = ("workspace", "rows", "impulse")
 
     def __init__(self) -> None:
-        self.workspace, self.rows = None, None
+        self.workspace, self.rows, self.impulse = None, None, False
 
 
 class _ContactResidual(_MultibodyResidual):
@@ -258,7 +260,7 @@ class _ContactResidual(_MultibodyResidual):
         self._check_size(workspace.sizes[self.frame_id])
         start = workspace.slices[self.frame_id].start
         binding.rows = slice(start, start + self._nread)
-        binding.workspace = workspace
+        binding.workspace, binding.impulse = workspace, bool(workspace.impulse)
 
     def _check_size(self, size: int) -> None:
         if size not in self.SIZES:
@@ -286,8 +288,9 @@ class _ContactResidual(_MultibodyResidual):
 
     @staticmethod
     def _terminal(stack: Stack, us, *fields: str) -> bool:
-        """On a terminal node (us None) zero ``fields`` and return True."""
-        if us is not None:
+        """On a terminal contact node (us None, no impulses) zero ``fields``; return True
+        there."""
+        if us is not None or stack.contact.impulse:
             return False
         for name in fields:
             getattr(stack, name)[:] = 0.0
