@@ -159,7 +159,15 @@ def _residuals(state, nu):
             dk.ResidualFrameRotation(state, frame, M_ref.rotation, nu),
             dk.ResidualFrameVelocity(state, frame, np.ones(6), pin.LOCAL, nu),
             dk.ResidualFrameVelocity(state, frame, np.ones(6), pin.LOCAL_WORLD_ALIGNED, nu),
-            dk.ResidualCoMPosition(state, [0.0, 0.1, 0.2], nu)]
+            dk.ResidualCoMPosition(state, [0.0, 0.1, 0.2], nu),
+            dk.ResidualCoMVelocity(state, [0.1, 0.0, -0.2], nu)]
+
+
+#: The residuals of a contact (or impulse) node's forces: they read pin_data.contacts,
+#: which a residual's check does not make; tests/test_contact_costs.py checks them there.
+CONTACT_RESIDUALS = {dk.ResidualContactForce, dk.ResidualContactFrictionCone,
+                     dk.ResidualContactWrenchCone, dk.ResidualContactCoPPosition,
+                     dk.ResidualImpulseCoM}
 
 
 @pytest.mark.parametrize("robot", ["panda", "solo12"])
@@ -169,7 +177,7 @@ def test_every_residual_on_a_multibody_state(robot, rng):
     classes = {type(r) for r in residuals}
     public = {getattr(dk.costs, n) for n in dk.costs.__all__}
     assert {c for c in public if isinstance(c, type) and issubclass(c, dk.Residual)
-            and c is not dk.Residual} == classes
+            and c is not dk.Residual} == classes | CONTACT_RESIDUALS
     for residual in residuals:
         check = dk.check_derivatives(residual, rng=rng)
         assert set(check.errors) == {"Rx", "Ru"}, residual
