@@ -26,6 +26,7 @@ from typing import Callable, TextIO
 KERNEL_MODULES = ("ddpkit._dense", "ddpkit.policy", "ddpkit.solvers.kernels",
                   "ddpkit.analytic.cartpole", "ddpkit.costs.cost_sum",
                   "ddpkit.multibody.actuation", "ddpkit.multibody.free_fwd",
+                  "ddpkit.multibody.contact_fwd", "ddpkit.multibody.impulse",
                   "ddpkit.multibody.integrators")
 
 #: Seconds a cold :func:`warm_up` took per kernel it compiled, measured on a 2-core

@@ -32,7 +32,9 @@ SOURCES = ("ddpkit", "ddpkit.costs", "ddpkit.multibody", "ddpkit.solvers", "ddpk
 #: defines it, or under the package for the modules of these packages.
 SECTIONS = ("ddpkit.stack", "ddpkit.state", "ddpkit.policy", "ddpkit.action", "ddpkit.analytic",
             "ddpkit.multibody.kinematics", "ddpkit.multibody.actuation",
-            "ddpkit.multibody.free_fwd", "ddpkit.multibody.integrators", "ddpkit.costs.residual",
+            "ddpkit.multibody.free_fwd", "ddpkit.multibody.contacts",
+            "ddpkit.multibody.contact_fwd", "ddpkit.multibody.impulse",
+            "ddpkit.multibody.integrators", "ddpkit.costs.residual",
             "ddpkit.costs.frames", "ddpkit.costs.activation", "ddpkit.costs.cost_sum",
             "ddpkit.costs.contact",
             "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
