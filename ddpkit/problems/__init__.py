@@ -4,9 +4,11 @@ ProblemInfo, read with problem_info) says what it carries."""
 from ddpkit.problems._common import distance_to_target, frame_position
 from ddpkit.problems.cartpole import cartpole_swingup
 from ddpkit.problems.double_pendulum import double_pendulum
+from ddpkit.problems.legged import biped_gait, quadruped_gait
 from ddpkit.problems.info import ProblemInfo, RobotSource, problem_info
 from ddpkit.problems.panda import panda_reaching
 from ddpkit.problems.quadrotor import quadrotor
 
-__all__ = ["ProblemInfo", "RobotSource", "cartpole_swingup", "distance_to_target",
-           "double_pendulum", "frame_position", "panda_reaching", "problem_info", "quadrotor"]
+__all__ = ["ProblemInfo", "RobotSource", "biped_gait", "cartpole_swingup",
+           "distance_to_target", "double_pendulum", "frame_position", "panda_reaching",
+           "problem_info", "quadrotor", "quadruped_gait"]
