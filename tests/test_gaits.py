@@ -96,11 +96,10 @@ def problems() -> dict:
 
 @pytest.fixture(scope="module")
 def ddpkit_solutions(problems, crocoddyl_solutions) -> dict:
-    """ddpkit's FDDP on the reference cases from Crocoddyl's guess."""
+    """ddpkit's FDDP on every case from Crocoddyl's guess."""
     out = {}
-    for name in REFERENCE:
-        problem, cproblem = problems[name], crocoddyl_solutions[name][0]
-        x0 = cproblem.x0
+    for name, problem in problems.items():
+        cproblem, x0 = crocoddyl_solutions[name][0], crocoddyl_solutions[name][0].x0
         guess = ([np.array(x0)] * (problem.N + 1), cproblem.quasiStatic([x0] * cproblem.T))
         out[name] = dk.FDDP(problem, tol_grad=TOL_GRAD).solve(*guess, maxiter=100)
     return out
@@ -163,14 +162,20 @@ def test_costs_at_crocoddyls_solution(name, problems, crocoddyl_solutions):
 # -- ddpkit's optimum ------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", REFERENCE)
-def test_fddp_reaches_crocoddyls_optimum(name, ddpkit_solutions, crocoddyl_solutions):
-    (_, iterations, cost), result = REFERENCE[name], ddpkit_solutions[name]
+def test_crocoddyls_reference_figures(name, crocoddyl_solutions):
+    _, iterations, cost = REFERENCE[name]
     solver = crocoddyl_solutions[name][1]
     assert (solver.iter, round(solver.cost, 6)) == (iterations, cost)
-    assert result.converged, result.status
-    assert relative(result.cost, solver.cost) < 1e-6, (result.cost, solver.cost)
-    assert isinstance(result.us, list) and result.us[REFERENCE_IMPULSE[name]].shape == (0,)
 
+
+@pytest.mark.parametrize("name", CASES)
+def test_fddp_reaches_crocoddyls_optimum(name, ddpkit_solutions, crocoddyl_solutions):
+    result, solver = ddpkit_solutions[name], crocoddyl_solutions[name][1]
+    assert relative(result.cost, solver.cost) < 1e-6, (result.cost, solver.cost)
+    assert isinstance(result.us, list)
+    if name in REFERENCE:  # the jumps stall within 1e-11 of Crocoddyl's cost
+        assert result.converged, result.status
+        assert result.us[REFERENCE_IMPULSE[name]].shape == (0,)
 
 
 # -- bad input -------------------------------------------------------------------------------
