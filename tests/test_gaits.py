@@ -34,6 +34,9 @@ SHORT = {
     "hyq-walking": ("quadruped", "hyq", "walking", dict(step_knots=6)),
     "talos_legs-jumping": ("biped", "talos_legs", "jumping", dict(ground_knots=4,
                                                                    flying_knots=3)),
+    # from elsewhere: the plan starts at x0, the state cost still pulls to the standing pose
+    "anymal-trotting-x0": ("quadruped", "anymal", "trotting", dict(step_knots=8, x0=(
+        0.3, -0.1, 0.0, 0.0, 0.0, np.sin(0.1), np.cos(0.1)))),
 }
 #: One touch-down node of each reference case (no controls there).
 REFERENCE_IMPULSE = {"anymal-walking": 27, "anymal-trotting": 27, "talos_legs-walking": 30}
@@ -44,8 +47,21 @@ BUILDERS = {"quadruped": quadruped_gait, "biped": biped_gait}
 TOL_GRAD = 1e-5
 
 
+def initial_state(case) -> np.ndarray:
+    """The case's x0: the standing state, its base shifted by params["x0"][:3] and turned to
+    the orientation params["x0"][3:] (quaternion x, y, z, w) when given."""
+    kind, robot, _, params = case
+    model = robot_model(robot)
+    x0 = np.concatenate([model.referenceConfigurations[STANDING[kind]], np.zeros(model.nv)])
+    if "x0" in params:
+        x0[:3] += params["x0"][:3]
+        x0[3:7] = params["x0"][3:]
+    return x0
+
+
 def build(case) -> dk.ShootingProblem:
     kind, robot, gait, params = case
+    params = {**params, "x0": initial_state(case)} if "x0" in params else params
     return BUILDERS[kind](robot, gait, **params)
 
 
@@ -55,8 +71,8 @@ def crocoddyl_problem(case):
     from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
 
     kind, robot, gait, params = case
-    model = robot_model(robot)
-    x0 = np.concatenate([model.referenceConfigurations[STANDING[kind]], np.zeros(model.nv)])
+    model, x0 = robot_model(robot), initial_state(case)
+    params = {key: value for key, value in params.items() if key != "x0"}
     if kind == "quadruped":
         builder = SimpleQuadrupedalGaitProblem(model, *QUADRUPEDS[robot])
         p = {**QUADRUPED_GAITS[gait], **params}

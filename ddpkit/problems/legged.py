@@ -348,7 +348,8 @@ class GaitInfo(ProblemInfo):
     :class:`Knot`, the last one the terminal node's), ``contacts`` (per node the frame
     names of the feet in contact; at a touch-down those that land), ``footsteps``
     ((node, frame name, target position) of every touch-down) and ``impulses`` (the
-    touch-down nodes)."""
+    touch-down nodes). Its ``quasi_static`` is the default guess's controls, a list (empty
+    at the touch-downs)."""
 
     gait: str | None = None
     feet: dict | None = None
@@ -356,6 +357,11 @@ class GaitInfo(ProblemInfo):
     contacts: tuple = ()
     footsteps: tuple = ()
     impulses: tuple = ()
+
+    def __repr__(self) -> str:
+        return (f"GaitInfo(name={self.name!r}, robot={self.robot and self.robot.name!r}, "
+                f"gait={self.gait!r}, nodes={len(self.plan)}, impulses={self.impulses}, "
+                f"dt={self.dt!r})")
 
 
 def _finite(value, name: str) -> float:
@@ -484,9 +490,11 @@ def quadruped_gait(robot: str = "anymal", gait: str = "walking", x0=None,
       right front, left hind, left front), trotting the diagonal pairs, pacing the lateral
       pairs, bounding the front then the hind pair; the first steps of walking, trotting
       and pacing are half steps. Each step ends with the touch-down (an impulse node).
-    - "jumping" takes ``jump_height`` (0.15 m above the CoM's path), ``jump_length``
-      ((0, 0.3, 0) m), ``time_step`` (1e-2 s), ``ground_knots`` (10, before and after
-      the flight) and ``flying_knots`` (20, up and as many down).
+    - "jumping" takes ``jump_height`` (0.15 m: the CoM's target rises by it, and half the
+      jump, over the flight's first half), ``jump_length`` ((0, 0.3, 0) m),
+      ``time_step`` (1e-2 s), ``ground_knots`` (10, before and after the flight) and
+      ``flying_knots`` (20 nodes up, as many down); the touch-down puts every foot at its
+      start moved by ``jump_length`` (on the ground, z = 0, plus its z).
 
     Contact nodes cost (``weights`` overrides some of :data:`QUADRUPED_WEIGHTS`)::
 
