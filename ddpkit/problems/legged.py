@@ -21,6 +21,7 @@ optima (docs/problems.md, gait problems).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -171,7 +172,7 @@ def jumping_plan(feet: dict, com: np.ndarray, ground_z: float, jump_height: floa
 # -- nodes ---------------------------------------------------------------------------------
 
 @dataclass
-class _Legs:
+class _Legs(ABC):
     """What the nodes of one robot's gaits share: its state, actuation, feet frames and
     the cost weights; the quadruped and biped families differ in their contacts, cones,
     foot tasks, state weights and state bounds (Crocoddyl's two classes)."""
@@ -185,19 +186,28 @@ class _Legs:
     def __post_init__(self) -> None:
         self.actuation = ActuationFloatingBase(self.state)
 
+    def frame(self, foot: str) -> str:
+        """The foot's frame name."""
+        return self.state.pin_model.frames[self.frames[foot]].name
+
+    @abstractmethod
     def state_activation(self, impulse: bool) -> ActivationWeightedQuad:
-        raise NotImplementedError
+        """The state regularisation's weights W on a contact or a touch-down node."""
 
+    @abstractmethod
     def contact(self, foot: str, impulse: bool):
-        raise NotImplementedError
+        """The foot's contact (its Baumgarte gains unused at a touch-down)."""
 
+    @abstractmethod
     def cone(self, foot: str, nu: int) -> tuple:
-        raise NotImplementedError
+        """(residual, activation) of the foot's force cone."""
 
+    @abstractmethod
     def foot_task(self, foot: str, target: np.ndarray, nu: int):
-        raise NotImplementedError
+        """The residual of the foot's task: reach ``target`` (3,)."""
 
     def state_bounds(self, nu: int) -> tuple | None:
+        """(residual, activation) of the state bounds, or None (no bounds)."""
         return None
 
 
@@ -264,8 +274,7 @@ class _Biped(_Legs):
 def _contacts(legs: _Legs, feet: tuple, impulse: bool) -> ContactSet:
     contacts = ContactSet(legs.state)
     for foot in feet:
-        contacts.add(legs.state.pin_model.frames[legs.frames[foot]].name,
-                     legs.contact(foot, impulse))
+        contacts.add(legs.frame(foot), legs.contact(foot, impulse))
     return contacts
 
 
@@ -282,9 +291,9 @@ def _contact_node(legs: _Legs, knot: Knot, dt: float, integrator, terminal: bool
     if not terminal:
         for foot in knot.support:
             residual, activation = legs.cone(foot, nu)
-            costs.add(f"{foot}_cone", residual, w["cone"], activation)
+            costs.add(f"{legs.frame(foot)}_cone", residual, w["cone"], activation)
     for foot, target in knot.swing:
-        costs.add(f"{foot}_foot", legs.foot_task(foot, target, nu), w["foot"])
+        costs.add(f"{legs.frame(foot)}_foot", legs.foot_task(foot, target, nu), w["foot"])
     costs.add("state", ResidualState(state, legs.x_ref, nu), w["state"],
               legs.state_activation(impulse=False))
     if not terminal:
@@ -301,9 +310,9 @@ def _contact_node(legs: _Legs, knot: Knot, dt: float, integrator, terminal: bool
 
 
 class _Impulse(ImpulseFwdDynamics):
-    """ImpulseFwdDynamics with two work-arounds for the contact branch (5416773), until it
-    has them itself: a stack made with a problem's views (``cost``, ``Lx``, ``Lxx``) leaves
-    its costs in its cost sum's own stack (copied here); Pinocchio 4.0.0's
+    """ImpulseFwdDynamics with two work-arounds for the contact branch (as of f96dc29),
+    until it has them itself: a stack made with a problem's views (``cost``, ``Lx``,
+    ``Lxx``) leaves its costs in its cost sum's own stack (copied here); Pinocchio 4.0.0's
     ``computeImpulseDynamicsDerivatives`` adds into ``data.dvc_dq`` without clearing it,
     so that each call's derivatives depend on the previous call's point (cleared here
     before each node's)."""
@@ -333,7 +342,8 @@ def _impulse_node(legs: _Legs, knot: Knot):
     state, w = legs.state, legs.weights
     costs = CostSum(state, 0)
     for foot, target in knot.swing:
-        costs.add(f"{foot}_foot", legs.foot_task(foot, target, 0), w["impulse_foot"])
+        costs.add(f"{legs.frame(foot)}_foot", legs.foot_task(foot, target, 0),
+                  w["impulse_foot"])
     costs.add("state", ResidualState(state, legs.x_ref, 0), w["impulse_state"],
               legs.state_activation(impulse=True))
     return _Impulse(state, _contacts(legs, knot.support, True), costs)
