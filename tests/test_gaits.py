@@ -154,6 +154,24 @@ def test_default_guess_is_crocoddyls(name, problems, crocoddyl_solutions):
         np.testing.assert_allclose(ours[k, :len(u)], u, rtol=1e-9, atol=1e-9, err_msg=str(k))
 
 
+@pytest.mark.parametrize("robot", QUADRUPEDS)
+def test_state_bounds_are_crocoddyls(robot):
+    """Crocoddyl's StateMultibody lb/ub sliced as its gait problem does, [1:nv+1] and the
+    last nv, made ActivationBounds: its NaN (the free flyer) and ±1.8e308 read unbounded,
+    its beta = 1 rounding (m ± d) within an ulp."""
+    problem = quadruped_gait(robot, step_knots=2)
+    term = problem.running_models[0].differential.costs.terms["state_bounds"]
+    state = crocoddyl.StateMultibody(robot_model(robot))
+    nv = state.nv
+    bounds = crocoddyl.ActivationBounds(np.r_[state.lb[1:nv + 1], state.lb[-nv:]],
+                                        np.r_[state.ub[1:nv + 1], state.ub[-nv:]])
+    for ours, theirs in ((term.activation.lb, bounds.lb), (term.activation.ub, bounds.ub)):
+        theirs = np.where(np.abs(theirs) > 1e300, np.sign(theirs) * np.inf, theirs)
+        np.testing.assert_allclose(ours, theirs, rtol=1e-15, atol=0)
+    free = np.r_[0:6, nv:nv + 6]
+    assert np.isinf(term.activation.lb[free]).all() and np.isinf(term.activation.ub[free]).all()
+
+
 # -- Crocoddyl's solution, evaluated by ddpkit ---------------------------------------------------
 
 @pytest.mark.parametrize("name", CASES)

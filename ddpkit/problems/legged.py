@@ -237,11 +237,11 @@ class _Quadruped(_Legs):
         return ResidualFrameTranslation(self.state, self.frames[foot], target, nu)
 
     def state_bounds(self, nu: int) -> tuple:
-        """r = x ⊖ zero within Crocoddyl's state limits: none on the base, the joints'
-        position limits, their velocity limits."""
-        model = self.state.pin_model
-        lb = np.r_[np.full(6, -np.inf), model.lowerPositionLimit[7:], -model.velocityLimit]
-        ub = np.r_[np.full(6, np.inf), model.upperPositionLimit[7:], model.velocityLimit]
+        """r = x ⊖ zero within Crocoddyl's state limits: none on the base (Crocoddyl's NaN
+        there reads unbounded), the joints' position limits, their velocity limits."""
+        model, free = self.state.pin_model, np.full(6, np.inf)
+        lb = np.r_[-free, model.lowerPositionLimit[7:], -free, -model.velocityLimit[6:]]
+        ub = np.r_[free, model.upperPositionLimit[7:], free, model.velocityLimit[6:]]
         return ResidualState(self.state, None, nu), ActivationQuadBarrier(lb, ub)
 
 
