@@ -139,13 +139,14 @@ def test_cost_change_stop_is_configurable():
 
 def test_small_qu_is_not_convergence_while_the_kkt_residual_is_large():
     # Panda: at Crocoddyl's stop (|d1 + d2/2| < 1e-9, after 13 iterations) ||Qu|| is 3e-7
-    # but the Lagrangian's gradient 3.6e-4; converging means both below tol_grad.
+    # but the Lagrangian's gradient 3.6e-4, above tol_kkt s = 1e-4 * 2.2: one more step.
     problem = dk.problems.panda_reaching()
-    result = dk.FDDP(problem).solve(maxiter=100)
-    h = result.history
-    assert result.converged and max(h.qu_inf[-1], h.kkt[-1]) <= 1e-6
+    solver = dk.FDDP(problem)
+    result = solver.solve(maxiter=100)
+    h, s = result.history, solver.multiplier_scale
+    assert result.converged and h.qu_inf[-1] <= 1e-6 and h.kkt[-1] <= 1e-4 * s
     early = next(i for i, q in enumerate(h.qu_inf) if q <= 1e-6 and h.stop[i] <= 1e-9)
-    assert h.kkt[early] > 1e-5 and early < len(h) - 1
+    assert h.kkt[early] > 1e-4 * s and early < len(h) - 1
 
 
 class DoubleWell(dk.ActionModel):

@@ -163,10 +163,19 @@ class ImpulseFwdDynamics(ActionModel):
 
     def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
                method: str) -> None:
-        if self.costs is not None:
-            getattr(self.costs, method)(stack.costs, xs, us, read=False)
-        elif method == "calc_batch":
-            stack.cost[:] = 0.0
+        """The costs' batch phase, copied into the stack's own cost fields when a caller
+        (the problem) gave them as views: this node is the action model itself, with no
+        integrator in between to scale them."""
+        if self.costs is None:
+            if method == "calc_batch":
+                stack.cost[:] = 0.0
+            return
+        cstack = stack.costs
+        getattr(self.costs, method)(cstack, xs, us, read=False)
+        for name in (("cost",) if method == "calc_batch" else ("Lx", "Lxx")):
+            ours = getattr(stack, name)
+            if ours is not getattr(cstack, name):
+                ours[:] = getattr(cstack, name)
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
         """Node by node: ``pin.impulseDynamics`` (x+ into ``xnext``, the impulses into
@@ -214,6 +223,7 @@ class ImpulseFwdDynamics(ActionModel):
         for i, x in enumerate(xs):
             q, v = x[:nq], x[nq:]
             vnext = dynamics(model, pdata, q, v, cmodels, cdatas, e, prox)
+            pdata.dvc_dq[:] = 0.0  # Pinocchio 4.0.0's derivatives add into it, uncleared
             derivatives(model, pdata, cmodels, cdatas, e, prox)
             _store_derivatives(i, pdata.ddq_dq, pdata.ddq_dv, pdata.dlambda_dq,
                                pdata.dlambda_dv, Fx, df_dx, workspace.ddv_dx)

@@ -309,33 +309,6 @@ def _contact_node(legs: _Legs, knot: Knot, dt: float, integrator, terminal: bool
     return integrator(dynamics, dt)
 
 
-class _Impulse(ImpulseFwdDynamics):
-    """ImpulseFwdDynamics with two work-arounds for the contact branch (as of f96dc29),
-    until it has them itself: a stack made with a problem's views (``cost``, ``Lx``,
-    ``Lxx``) leaves its costs in its cost sum's own stack (copied here); Pinocchio 4.0.0's
-    ``computeImpulseDynamicsDerivatives`` adds into ``data.dvc_dq`` without clearing it,
-    so that each call's derivatives depend on the previous call's point (cleared here
-    before each node's)."""
-
-    def calc_batch(self, stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
-        ImpulseFwdDynamics.calc_batch(self, stack, xs, us)
-        if stack.cost is not stack.costs.cost:
-            stack.cost[:] = stack.costs.cost
-
-    def calc_diff_batch(self, stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
-        if stack.n == 1:
-            stack.pinocchio.dvc_dq[:] = 0.0
-            ImpulseFwdDynamics.calc_diff_batch(self, stack, xs, us)
-        else:
-            for i in range(stack.n):
-                self.calc_diff_batch(stack.rows(i, i + 1), xs[i:i + 1],
-                                     None if us is None else us[i:i + 1])
-        for name in ("Lx", "Lxx"):
-            ours, theirs = getattr(stack, name), getattr(stack.costs, name)
-            if ours is not theirs:
-                ours[:] = theirs
-
-
 def _impulse_node(legs: _Legs, knot: Knot):
     """A touch-down of the feet ``knot.support``: costs ``impulse_foot`` · ½‖task‖² per
     landing foot and ``impulse_state`` · ½‖x ⊖ x_ref‖²_W (no controls)."""
@@ -346,7 +319,7 @@ def _impulse_node(legs: _Legs, knot: Knot):
                   w["impulse_foot"])
     costs.add("state", ResidualState(state, legs.x_ref, 0), w["impulse_state"],
               legs.state_activation(impulse=True))
-    return _Impulse(state, _contacts(legs, knot.support, True), costs)
+    return ImpulseFwdDynamics(state, _contacts(legs, knot.support, True), costs)
 
 
 # -- problems ------------------------------------------------------------------------------

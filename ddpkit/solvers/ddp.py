@@ -42,15 +42,20 @@ class SolverDDPFamily:
 
     Keyword options:
 
-    - ``tol_grad`` (1e-6) and ``tol_stop`` (1e-9): converged when ||Qu||_inf and the KKT
-      residual ``kkt`` (:meth:`kkt_norm`: the Lagrangian's control gradient; for box
-      solvers both projected, ||u - clip(u - g)||_inf) are <= tol_grad and ``stop`` <=
-      tol_stop * max(1, |cost|), with the gaps closed. ``stop`` = |d1 + d2/2| is the
-      expected change of a full step (Crocoddyl's th_stop measure): it keeps badly scaled
-      problems (tiny weights, hence tiny gradients) from stopping early. Qu alone is not
-      enough: it is the gradient through the feedback gains, and on an unstable system
-      (the Panda's arm, a double pendulum) ||Qu|| = 1e-7 can sit beside a KKT residual
-      of 1e-4 to 1 at an iterate that more iterations still improve.
+    - ``tol_grad`` (1e-6), ``tol_kkt`` (1e-4) and ``tol_stop`` (1e-9): converged when,
+      with the gaps closed, ||Qu||_inf <= tol_grad, the KKT residual ``kkt``
+      (:meth:`kkt_norm`, the Lagrangian's control gradient; for box solvers both
+      projected, ||u - clip(u - g)||_inf) <= tol_kkt * s, and ``stop`` <= tol_stop *
+      max(1, |cost|). ``s = max(1, max |lam|)`` is the size of the dynamics' multipliers
+      (IPOPT's scaling of dual infeasibility: with weights of 1e8, as in the gait
+      problems, the KKT residual bottoms out at rounding far above 1e-4). ``stop`` =
+      |d1 + d2/2| is the expected change of a full step (Crocoddyl's th_stop measure): it
+      keeps badly scaled problems (tiny weights, hence tiny gradients) from stopping
+      early. Qu alone is not enough: it is the gradient through the feedback gains, and
+      on an unstable system (the Panda's arm, a double pendulum) ||Qu|| = 1e-8 can sit
+      beside a KKT residual of 1e-4 to 1 at an iterate that more iterations still
+      improve; the KKT residual carries those gains' terms Kᵀ Qu, amplified along the
+      horizon, hence its own, larger tolerance.
     - ``tol_cost`` (1e-12): stop, NOT converged, when an accepted step changes the cost by
       less than ``tol_cost * max(1, |cost|)`` and the KKT residual by less than a factor
       0.9 while the first-order test above fails (a stall: the status says so); 0
@@ -84,7 +89,7 @@ class SolverDDPFamily:
     box = False
 
     def __init__(self, problem: ShootingProblem, *, tol_grad: float = 1e-6,
-                 tol_cost: float = 1e-12, tol_stop: float = 1e-9, tol_gap: float = 1e-9,
+                 tol_kkt: float = 1e-4, tol_cost: float = 1e-12, tol_stop: float = 1e-9, tol_gap: float = 1e-9,
                  regularisation: str = "state", mu0: float | None = None,
                  mu_min: float = 1e-9, mu_max: float = 1e10, Delta0: float = 2.0,
                  alphas=None, alpha_small: float = 0.01, z_min: float = 0.1,
@@ -94,6 +99,7 @@ class SolverDDPFamily:
             raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
         self.problem = problem
         self.tol_grad = as_number(tol_grad, "tol_grad", strict=False)
+        self.tol_kkt = as_number(tol_kkt, "tol_kkt", strict=False)
         self.tol_cost = as_number(tol_cost, "tol_cost", strict=False)
         self.tol_stop = as_number(tol_stop, "tol_stop", strict=False)
         self.tol_gap = as_number(tol_gap, "tol_gap", strict=False)
@@ -122,6 +128,7 @@ class SolverDDPFamily:
         self._xs_try = np.zeros((problem.N + 1, problem.nx))
         self._us_try = np.zeros((problem.N, problem.nu))
         self._grad_L = np.zeros((problem.N, problem.nu))
+        self._scale = 1.0
         self._d1 = self._d2 = 0.0
         self._k, self._K = _read_only(self.backward.k), _read_only(self.backward.K)
         #: The regularisation and its schedule's factor (Tassa 2012), see increase_mu.
@@ -238,8 +245,14 @@ class SolverDDPFamily:
         residual of the discretised problem."""
         self._require("linearize")
         p = self.problem
-        kernels.lagrangian_gradient(p.Fx, p.Fu, p.Lx, p.Lu, self._grad_L)
+        self._scale = max(1.0, kernels.lagrangian_gradient(p.Fx, p.Fu, p.Lx, p.Lu,
+                                                           self._grad_L))
         return self._projected_norm(self._grad_L, us)
+
+    @property
+    def multiplier_scale(self) -> float:
+        """max(1, max |lam|) of the last :meth:`kkt_norm`: the gradients' tolerances scale."""
+        return self._scale
 
     def _projected_norm(self, g: np.ndarray, us) -> float:
         if g.size == 0:
@@ -497,11 +510,12 @@ class SolverDDPFamily:
     def _stop_test(self, row: dict, stalled: bool, last: bool,
                    out_of_time: bool = False) -> tuple[str, bool]:
         """(status, converged) of an iteration's ``row``; the status is empty to go on."""
-        closed = row["gaps"] <= self.tol_gap
-        if (closed and max(row["qu_inf"], row["kkt"]) <= self.tol_grad
+        closed, s = row["gaps"] <= self.tol_gap, self._scale
+        if (closed and row["qu_inf"] <= self.tol_grad and row["kkt"] <= self.tol_kkt * s
                 and row["stop"] <= self.tol_stop * max(1.0, abs(row["cost"]))):
-            return (f"converged: ||Qu||_inf = {row['qu_inf']:.2e}, KKT {row['kkt']:.2e} "
-                    f"<= tol_grad, stop = {row['stop']:.2e}"), True
+            return (f"converged: ||Qu||_inf = {row['qu_inf']:.2e} <= tol_grad, KKT "
+                    f"{row['kkt']:.2e} <= tol_kkt s (s = {s:.2g}), "
+                    f"stop = {row['stop']:.2e}"), True
         if closed and stalled:
             return ("stalled, not converged: relative cost change below tol_cost and "
                     "the KKT residual no longer falling, "

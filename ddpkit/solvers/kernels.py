@@ -466,12 +466,15 @@ def lagrangian_gradient(Fx, Fu, Lx, Lu, out):
     the multipliers of the dynamics from the adjoint recursion lam_N = Lx_N,
     lam_t = Lx_t + Fx_t' lam_{t+1} (which make the Lagrangian stationary in every x_t).
     Unlike Qu, it does not see the feedback gains: the first-order optimality of the
-    nonlinear program itself, whatever the gaps (they are its other residual)."""
+    nonlinear program itself, whatever the gaps (they are its other residual). Returns
+    max |lam|, the multipliers' scale."""
     N, ndx, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
     lam = np.empty(ndx)
     lam_prev = np.empty(ndx)
+    scale = 0.0
     for i in range(ndx):
         lam[i] = Lx[N, i]
+        scale = max(scale, abs(lam[i]))
     for t in range(N - 1, -1, -1):
         for j in range(nu):
             s = Lu[t, j]
@@ -485,6 +488,8 @@ def lagrangian_gradient(Fx, Fu, Lx, Lu, out):
             lam_prev[j] = s
         for j in range(ndx):
             lam[j] = lam_prev[j]
+            scale = max(scale, abs(lam[j]))
+    return scale
 
 
 @njit(**_JIT)
