@@ -1,0 +1,224 @@
+"""The display of legged problems: contact forces as animated arrows, foot targets as
+markers, Collada files whose meshes differ in texture coordinates (ANYmal's trunk), and
+the forces read from a problem's contact nodes (:func:`ddpkit.viz.contact_forces`)."""
+
+from __future__ import annotations
+
+import base64
+import gzip
+import re
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import umsgpack
+
+from ddpkit import viz
+from ddpkit.problems._common import load_robot
+
+from test_viz import _screenshot, needs_chromium
+
+FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
+
+
+@pytest.fixture(scope="module")
+def anymal():
+    """ANYmal's kinematic model and its standing configuration."""
+    robot = load_robot("anymal", (), "standing")
+    return robot.model, robot.q_ref
+
+
+def _feet(model, q) -> dict:
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    return {name: data.oMf[model.getFrameId(name)].translation.copy() for name in FEET}
+
+
+def _walk(model, q0, T: int = 8):
+    """T configurations moving forward and made-up forces: the weight shared by the feet,
+    pushing forward, the right front foot in the air at states 3 and 4."""
+    qs = np.tile(q0, (T, 1))
+    qs[:, 0] = np.linspace(0.0, 0.1, T)
+    weight = pin.computeTotalMass(model) * 9.81
+    forces = []
+    for k, q in enumerate(qs):
+        feet = _feet(model, q)
+        forces.append({name: (feet[name], np.array([5.0 * k, 0.0, weight / 4]))
+                       for name in FEET if not (name == "RF_FOOT" and k in (3, 4))})
+    return qs, forces
+
+
+def _commands(html) -> list[dict]:
+    """The meshcat commands of an exported page (the viewer's script left out)."""
+    blobs = re.findall(rb'"([A-Za-z0-9+/]{40,}=*)"', html.read_bytes())
+    return [umsgpack.unpackb(gzip.decompress(base64.b64decode(blob))) for blob in blobs[1:]]
+
+
+def _tracks(commands, path: str) -> dict:
+    """{property: [(time, value), ...]} of the animation of the node ``path``."""
+    (animate,) = [c for c in commands if c["type"] == "set_animation"]
+    (clip,) = [a["clip"] for a in animate["animations"] if a["path"] == f"/meshcat/{path}"]
+    return {t["name"]: [(k["time"], k["value"]) for k in t["keys"]] for t in clip["tracks"]}
+
+
+def test_forces_are_arrows_from_the_feet_hidden_out_of_contact(anymal, tmp_path):
+    model, q0 = anymal
+    qs, forces = _walk(model, q0)
+    scale = 2e-3
+    html = viz.export_html((model, pin.GeometryModel()), qs, tmp_path / "walk.html",
+                           dt=0.1, forces=forces, force_scale=scale)
+    commands = _commands(html)
+    objects = {c["path"] for c in commands if c["type"] == "set_object"}
+    for name in FEET:
+        assert {f"/meshcat/forces/{name}/shaft", f"/meshcat/forces/{name}/head"} <= objects
+    tracks = _tracks(commands, "forces/RF_FOOT")
+    assert [v for _, v in tracks[".visible"]] == [True, True, True, False, False, True,
+                                                  True, True]
+    # every state in contact: the arrow starts at the foot, along the force, its length
+    # scale |f| (the shaft to the head's base, the head to the tip)
+    shaft = dict(_tracks(commands, "forces/RF_FOOT/shaft")[".scale"])
+    head = dict(_tracks(commands, "forces/RF_FOOT/head")[".position"])
+    for (k, position), (_, quaternion) in zip(tracks[".position"], tracks[".quaternion"]):
+        foot, force = forces[int(k)]["RF_FOOT"]
+        assert position == pytest.approx(foot, abs=1e-9)
+        x, y, z, w = quaternion
+        along = pin.Quaternion(w, x, y, z).matrix()[:, 1]  # the arrow's axis is its y
+        assert along == pytest.approx(force / np.linalg.norm(force), abs=1e-9)
+        length = scale * np.linalg.norm(force)
+        assert shaft[k][1] == pytest.approx(length - viz.HEAD_LENGTH)
+        assert head[k][1] == pytest.approx(length - viz.HEAD_LENGTH / 2)
+    assert len(tracks[".position"]) == 6
+    # the scene before the animation plays: state 0
+    (static,) = [c for c in commands if c["type"] == "set_transform"
+                 and c["path"] == "/meshcat/forces/RF_FOOT"]
+    assert np.reshape(static["matrix"], (4, 4)).T[:3, 3] == pytest.approx(forces[0]["RF_FOOT"][0])
+
+
+def test_default_force_scale_draws_the_weight_as_tall_as_the_com(anymal):
+    """Four feet sharing the weight draw four arrows a quarter of the CoM's height."""
+    model, q0 = anymal
+    qs, forces = _walk(model, q0, T=2)
+    forces[0] = {name: (p, np.array([0.0, 0.0, f[2]])) for name, (p, f) in forces[0].items()}
+    scene = viz._scene((model, pin.GeometryModel()), qs, 0.1, None, forces=forces)
+    com = pin.centerOfMass(model, model.createData(), qs[0])
+    ground = min(p[2] for p, _ in forces[0].values())
+    lengths = [np.linalg.norm(v) for _, v, _ in scene.arrows[0].values()]
+    assert lengths == pytest.approx([(com[2] - ground) / 4] * 4)
+
+
+def test_forces_of_the_running_nodes_only(anymal):
+    """T - 1 dicts: one per running node; the last state draws no arrow."""
+    model, q0 = anymal
+    qs, forces = _walk(model, q0, T=3)
+    scene = viz._scene((model, pin.GeometryModel()), qs, 0.1, None, forces=forces[:2])
+    assert len(scene.arrows) == 2 and all(len(node) == 4 for node in scene.arrows)
+
+
+@pytest.mark.parametrize("keywords, message", [
+    (dict(forces=[{}] * 5), r"forces: expected 3 or 2 dicts"),
+    (dict(forces=[{}, [], {}]), r"forces\[1\]: expected a dict"),
+    (dict(forces=[{"LF_FOOT": (np.zeros(3),)}] * 3), r"forces\[0\]\['LF_FOOT'\]: expected "
+                                                      r"\(position, force\)"),
+    (dict(forces=[{"LF_FOOT": (np.zeros(3), [0.0, np.nan, 1.0])}] * 3), "force"),
+    (dict(forces=[{}] * 3, force_scale=-1.0), "force_scale: expected a positive"),
+    (dict(us=np.zeros((2, 12))), "us: the forces at"),
+])
+def test_bad_forces_raise(anymal, keywords, message, tmp_path):
+    model, q0 = anymal
+    qs = np.tile(q0, (3, 1))
+    with pytest.raises(ValueError, match=message):
+        viz.export_html((model, pin.GeometryModel()), qs, tmp_path / "x.html", dt=0.1,
+                        **keywords)
+    assert not (tmp_path / "x.html").exists()
+
+
+#: Two triangles of one Collada file: the first with texture coordinates, the second
+#: without (as ANYmal's trunk, whose meshes meshcat's viewer then fails to merge).
+_MESH = """<mesh><source id="{g}-positions"><float_array id="{g}-positions-array" count="9">
+{points}</float_array><technique_common><accessor source="#{g}-positions-array" count="3"
+stride="3"><param name="X" type="float"/><param name="Y" type="float"/><param name="Z"
+type="float"/></accessor></technique_common></source>{uv_source}<vertices id="{g}-vertices">
+<input semantic="POSITION" source="#{g}-positions"/></vertices><triangles count="1">
+<input semantic="VERTEX" source="#{g}-vertices" offset="0"/>{uv_input}<p>{p}</p></triangles>
+</mesh>"""
+_UV_SOURCE = """<source id="{g}-map"><float_array id="{g}-map-array" count="2">0.5 0.5
+</float_array><technique_common><accessor source="#{g}-map-array" count="1" stride="2"><param
+name="S" type="float"/><param name="T" type="float"/></accessor></technique_common></source>"""
+_DAE = """<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+<asset><unit name="meter" meter="1"/><up_axis>Z_UP</up_axis></asset>
+<library_geometries>{geometries}</library_geometries>
+<library_visual_scenes><visual_scene id="Scene">{nodes}</visual_scene></library_visual_scenes>
+<scene><instance_visual_scene url="#Scene"/></scene></COLLADA>"""
+
+
+def _dae(textured: tuple[bool, ...]) -> str:
+    geometries, nodes = [], []
+    for i, uv in enumerate(textured):
+        g = f"g{i}"
+        x = 0.6 * i - 0.6  # two upright triangles side by side
+        points = f"{x} 0 -0.3  {x + 0.6} 0 -0.3  {x + 0.3} 0 0.3"
+        mesh = _MESH.format(g=g, points=points, uv_source=_UV_SOURCE.format(g=g) if uv else "",
+                            uv_input=(f'<input semantic="TEXCOORD" source="#{g}-map" offset="1"'
+                                      ' set="0"/>') if uv else "",
+                            p="0 0 1 0 2 0" if uv else "0 1 2")
+        geometries.append(f'<geometry id="{g}" name="{g}">{mesh}</geometry>')
+        nodes.append(f'<node id="n{i}"><instance_geometry url="#{g}"/></node>')
+    return _DAE.format(geometries="".join(geometries), nodes="".join(nodes))
+
+
+def test_uniform_dae_gives_every_mesh_texture_coordinates():
+    text = _dae((True, False))
+    fixed = viz._uniform_dae(text)
+    meshes = re.findall(r"<mesh>.*?</mesh>", fixed, re.S)
+    assert all('semantic="TEXCOORD"' in mesh for mesh in meshes)
+    assert meshes[0] == re.findall(r"<mesh>.*?</mesh>", text, re.S)[0]  # untouched
+    # the added coordinates: a zero pair per vertex, indexed as the vertices (offset 0)
+    assert re.search(r'count="6">0 0 0 0 0 0</float_array>', meshes[1])
+    assert re.search(r'<input semantic="TEXCOORD" source="#ddpkit-uv-0" offset="0"', meshes[1])
+    for same in (_dae((False, False)), _dae((True, True))):
+        assert viz._uniform_dae(same) == same
+
+
+def _mesh_scene(path) -> pin.GeometryModel:
+    """A visual model of one Collada file on the universe."""
+    import coal
+
+    geometry = pin.GeometryModel()
+    obj = pin.GeometryObject("mesh", 0, 0, pin.SE3.Identity(), coal.BVHModelOBBRSS())
+    obj.meshPath = str(path)
+    obj.meshScale = np.ones(3)
+    geometry.addGeometryObject(obj)
+    return geometry
+
+
+@needs_chromium
+def test_browser_draws_a_file_whose_meshes_differ_in_texture_coordinates(tmp_path):
+    """Without the completed coordinates the viewer drew nothing of the file (and, in an
+    exported page, nothing after it: here the red marker)."""
+    model = pin.Model()
+    (tmp_path / "mixed.dae").write_text(_dae((True, False)))
+    html = viz.export_html((model, _mesh_scene(tmp_path / "mixed.dae")), np.zeros((2, 0)),
+                           tmp_path / "mixed.html", dt=0.1, markers=[[0.0, 0.0, 0.5]])
+    empty = viz.export_html((model, pin.GeometryModel()), np.zeros((2, 0)),
+                            tmp_path / "empty.html", dt=0.1)
+    drawn, background = _screenshot(html), _screenshot(empty)
+    differ = np.abs(drawn - background).max(axis=2) > 40
+    red = (drawn[..., 0] > 150) & (drawn[..., 1] < 80) & (drawn[..., 2] < 80)
+    assert differ.sum() - red.sum() > 1000 and red.sum() > 100
+
+
+@needs_chromium
+def test_browser_hides_an_arrow_out_of_contact(anymal, tmp_path):
+    """One foot pushing at every state, or at state 0 only: the screenshot, taken about
+    1 s into the animation, shows the arrow in the first page and not in the second."""
+    model, q0 = anymal
+    qs = np.tile(q0, (20, 1))
+    foot = _feet(model, q0)["LF_FOOT"]
+    push = [{"LF_FOOT": (foot, np.array([0.0, 0.0, 600.0]))}]  # 0.6 m
+    visual = (model, pin.GeometryModel())
+    always, first = (_screenshot(viz.export_html(visual, qs, tmp_path / f"{name}.html",
+                                                 dt=0.1, forces=forces, force_scale=1e-3))
+                     for name, forces in (("always", push * 20), ("first", push + [{}] * 19)))
+    # the pages differ by the arrow only (the same scene, camera and animation length)
+    assert (np.abs(always - first).max(axis=2) > 40).sum() > 400
