@@ -35,6 +35,7 @@ import pinocchio as pin
 from ddpkit.analytic import CartPoleModel
 from ddpkit.costs import ResidualFramePlacement, ResidualFrameTranslation
 from ddpkit.models import CARTPOLE_URDF
+from ddpkit.multibody import ContactFwdDynamics, ImpulseFwdDynamics, IntegratedActionModel
 from ddpkit.problem import ShootingProblem
 from ddpkit._checks import as_dt, as_number, as_vector
 from ddpkit.problems.info import problem_info
@@ -210,6 +211,8 @@ def foot_targets(problem: ShootingProblem) -> list[FootTarget]:
         if found is None:
             continue
         contacts, costs, impulse = found
+        if costs is None:
+            continue
         in_contact = {frame_id for frame_id, _, _ in _contact_frames(contacts)}
         for term in (t for t in costs.terms.values() if t.active):
             r = term.residual
@@ -226,14 +229,15 @@ def foot_targets(problem: ShootingProblem) -> list[FootTarget]:
 
 
 def _contact_model(model) -> tuple | None:
-    """(contact set, cost sum, is an impulse node) of a contact or impulse node's model,
-    or None for a node without contacts."""
+    """(contact set, cost sum, is an impulse node) of a contact node's model (an
+    integrated ContactFwdDynamics) or an impulse node's, or None for another node."""
+    if isinstance(model, ImpulseFwdDynamics):
+        return model.contacts, model.costs, True
     differential = getattr(model, "differential", None)
-    if differential is not None:
-        contacts = getattr(differential, "contacts", None)
-        return None if contacts is None else (contacts, differential.costs, False)
-    contacts = getattr(model, "contacts", None)
-    return None if contacts is None else (contacts, model.costs, True)
+    if isinstance(model, IntegratedActionModel) and isinstance(differential,
+                                                              ContactFwdDynamics):
+        return differential.contacts, differential.costs, False
+    return None
 
 
 def _contact_run(model, stack) -> tuple | None:
@@ -513,7 +517,7 @@ def _scene(source, xs, dt, markers, us=None, forces=None, force_scale=None) -> _
             raise ValueError("us: the forces at (xs, us) are those of a problem's nodes; "
                              "with (robot_model, visual_model) pass forces= instead")
         impulses = {k for k, m in enumerate(problem.running_models)
-                    if getattr(m, "contacts", None) is not None}
+                    if isinstance(m, ImpulseFwdDynamics)}
         nodes = contact_forces(problem, xs, us)
         arrows = [{name: (p, f / dt if k in impulses else f, k in impulses)
                    for name, (p, f) in node.items()} for k, node in enumerate(nodes)]

@@ -222,3 +222,122 @@ def test_browser_hides_an_arrow_out_of_contact(anymal, tmp_path):
                      for name, forces in (("always", push * 20), ("first", push + [{}] * 19)))
     # the pages differ by the arrow only (the same scene, camera and animation length)
     assert (np.abs(always - first).max(axis=2) > 40).sum() > 400
+
+
+# -- the forces and targets of a problem's contact nodes -----------------------------------
+
+def _step_problem(model, q0, reference=pin.LOCAL_WORLD_ALIGNED, dt=0.02):
+    """Two nodes on four feet, one on three (the right front foot swinging to a target),
+    its touch-down (an impulse node, with its footstep), a terminal node on four feet."""
+    import ddpkit as dk
+
+    state = dk.StateMultibody(model)
+    actuation = dk.ActuationFloatingBase(state)
+    nu = actuation.nu
+
+    def contacts(feet, gains=(0.0, 50.0)):
+        ids = dk.ContactSet(state)
+        for foot in feet:
+            ids.add(foot, dk.Contact3D(state, foot, None, reference, gains))
+        return ids
+
+    def costs(n, **targets):
+        total = dk.CostSum(state, n)
+        total.add("state", dk.ResidualState(state, np.r_[q0, np.zeros(model.nv)], n), 1.0)
+        for foot, target in targets.items():
+            total.add(foot, dk.ResidualFrameTranslation(state, foot, target, n), 1e3)
+        return total
+
+    swing, step = np.array([0.4, -0.2, 0.05]), np.array([0.45, -0.2, 0.0])
+    support = dk.IntegratedSemiImplicitEuler(
+        dk.ContactFwdDynamics(state, actuation, contacts(FEET), costs(nu)), dt)
+    three = dk.IntegratedSemiImplicitEuler(dk.ContactFwdDynamics(
+        state, actuation, contacts([f for f in FEET if f != "RF_FOOT"]),
+        costs(nu, RF_FOOT=swing)), dt)
+    touchdown = dk.ImpulseFwdDynamics(state, contacts(["RF_FOOT"], (0.0, 0.0)),
+                                      costs(0, RF_FOOT=step))
+    terminal = dk.IntegratedSemiImplicitEuler(
+        dk.ContactFwdDynamics(state, actuation, contacts(FEET), costs(nu)), dt)
+    x0 = np.r_[q0, np.zeros(model.nv)]
+    problem = dk.ShootingProblem(x0, [support, support, three, touchdown], terminal)
+    return problem, swing, step
+
+
+def _rotated(q0):
+    """The standing configuration with the base turned (yaw 0.6, roll 0.1 rad)."""
+    q = q0.copy()
+    q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(0.1, 0.0, 0.6)).coeffs()
+    return q
+
+
+def test_contact_forces_of_a_problem_hold_the_robot(anymal):
+    """At rest under the quasi-static controls each contact node's forces carry the
+    weight; a swinging foot has none; an impulse node gives the impulses of its landing
+    foot; the positions are the feet's."""
+    model, q0 = anymal
+    problem, _, _ = _step_problem(model, q0)
+    xs = np.tile(problem.x0, (problem.N + 1, 1))
+    xs[3:, model.nq + 2] = -0.3  # the landing foot comes down at 0.3 m/s
+    us = problem.quasi_static(xs)
+    nodes = viz.contact_forces(problem, xs, us)
+    weight = pin.computeTotalMass(model) * np.linalg.norm(model.gravity.linear)
+    assert [sorted(node) for node in nodes] == [sorted(FEET)] * 2 + [
+        sorted(set(FEET) - {"RF_FOOT"}), ["RF_FOOT"]]
+    for node in nodes[:3]:
+        total = sum(force for _, force in node.values())
+        assert total == pytest.approx([0.0, 0.0, weight], abs=1e-6 * weight)
+    feet = _feet(model, q0)
+    for name, (position, _) in nodes[0].items():
+        assert position == pytest.approx(feet[name], abs=1e-12)
+    # the impulse stops the foot: upwards, what the stack holds
+    (impulse_stack,) = [stack for m, a, b, stack in problem.runs if a == 3]
+    assert nodes[3]["RF_FOOT"][1] == pytest.approx(impulse_stack.f[0], abs=1e-12)
+    assert nodes[3]["RF_FOOT"][1][2] > 0.1
+
+
+def test_local_forces_are_turned_to_the_world(anymal):
+    """The same nodes with their forces in the feet's own axes (pin.LOCAL), the base
+    turned: the same world forces once turned by each foot's rotation."""
+    model, q0 = anymal
+    q = _rotated(q0)
+    world, _, _ = _step_problem(model, q)
+    local, _, _ = _step_problem(model, q, pin.LOCAL)
+    xs = np.tile(world.x0, (world.N + 1, 1))
+    us = world.quasi_static(xs)
+    expected = viz.contact_forces(world, xs, us)
+    got = viz.contact_forces(local, xs, local.quasi_static(xs))
+    (raw,) = [stack.differential.f[0] for m, a, b, stack in local.runs if a == 0]
+    assert np.abs(raw[:3] - expected[0]["LF_FOOT"][1]).max() > 1.0  # they do differ raw
+    for mine, theirs in zip(got, expected):
+        assert mine.keys() == theirs.keys()
+        for name in mine:
+            assert mine[name][1] == pytest.approx(theirs[name][1], abs=1e-6)
+
+
+def test_foot_targets_and_the_drawn_problem(anymal, tmp_path):
+    import ddpkit as dk
+
+    model, q0 = anymal
+    problem, swing, step = _step_problem(model, q0)
+    targets = viz.foot_targets(problem)
+    assert [(t.node, t.frame, t.touchdown) for t in targets] == [
+        (2, "RF_FOOT", False), (3, "RF_FOOT", True)]
+    assert targets[0].position == pytest.approx(swing)
+    assert targets[1].position == pytest.approx(step)
+    assert viz.foot_targets(dk.problems.panda_reaching(N=2)) == []  # no foot there
+    # drawn: forces blue, the impulse orange as p / dt, the targets as markers
+    problem.info = dk.problems.ProblemInfo(robot_model=model, visual_model=pin.GeometryModel(),
+                                           dt=0.02)
+    xs = np.tile(problem.x0, (problem.N + 1, 1))
+    xs[3:, model.nq + 2] = -0.3
+    us = problem.quasi_static(xs)
+    scene = viz._scene(problem, xs, None, None, us=us, force_scale=1e-3)
+    impulse = viz.contact_forces(problem, xs, us)[3]["RF_FOOT"][1]
+    origin, vector, is_impulse = scene.arrows[3]["RF_FOOT"]
+    assert is_impulse and vector == pytest.approx(1e-3 * impulse / 0.02)
+    assert not any(is_impulse for node in scene.arrows[:3] for _, _, is_impulse in node.values())
+    assert [touchdown for _, touchdown in scene.footsteps] == [False, True]
+    commands = _commands(viz.export_html(problem, xs, tmp_path / "step.html", us=us))
+    objects = {c["path"] for c in commands if c["type"] == "set_object"}
+    assert {"/meshcat/impulses/RF_FOOT/head", "/meshcat/forces/RF_FOOT/head",
+            "/meshcat/footsteps/0", "/meshcat/footsteps/1"} <= objects
