@@ -23,7 +23,19 @@ PROBLEMS = {
     "cartpole": "cart-pole swing-up from hanging (analytic model, the reference weights)",
     "panda": "Panda arm reaching a point with its hand (the reference reaching problem)",
     "quadrotor": "hector quadrotor flying to a goal placement (Crocoddyl's example)",
+    "anymal": "ANYmal quadruped, a gait of Crocoddyl's examples (--gait, default walking)",
+    "solo12": "Solo12 quadruped, the same gaits",
+    "hyq": "HyQ quadruped, the same gaits",
+    "talos_legs": "Talos legs biped, walking or jumping (--gait, default walking)",
 }
+#: The legged robots: their builder in ``ddpkit.problems`` and its gaits.
+LEGGED = {"anymal": "quadruped_gait", "solo12": "quadruped_gait", "hyq": "quadruped_gait",
+          "talos_legs": "biped_gait"}
+GAITS = {"quadruped_gait": ("walking", "trotting", "pacing", "bounding", "jumping"),
+         "biped_gait": ("walking", "jumping")}
+#: The gait builders' knot counts the command sets, and the gaits that take each.
+KNOTS = {"step_knots": "periodic", "support_knots": "periodic", "ground_knots": "jumping",
+         "flying_knots": "jumping"}
 SOLVERS = {
     "ilqr": "iLQR: Gauss-Newton DDP, single shooting",
     "ddp": "DDP with the exact Hessian (second-order dynamics terms), single shooting",
@@ -67,7 +79,13 @@ def _parser() -> argparse.ArgumentParser:
                     "node; the builder's controls).",
         epilog=f"problems:\n{_describe(PROBLEMS)}\n\nsolvers:\n{_describe(SOLVERS)}\n\n"
                "The box solvers solve the bounded variant of the problem (cart-pole "
-               "|u| <= 10, Panda's effort limits, quadrotor 0.1 <= u <= 5).")
+               "|u| <= 10, Panda's effort limits, quadrotor 0.1 <= u <= 5).\n\n"
+               "gaits (legged robots, dk.problems.quadruped_gait / biped_gait, Crocoddyl's "
+               "parameters and\nguess: x0 at every node, the quasi-static controls):\n"
+               "  quadrupeds  walking, trotting, pacing, bounding, jumping\n"
+               "  talos_legs  walking, jumping\n"
+               "A gait's horizon is set with --step-knots and --support-knots (walking ... "
+               "bounding)\nor --ground-knots and --flying-knots (jumping).")
     solve.add_argument("problem", type=str.lower, choices=sorted(PROBLEMS),
                        help="the problem to solve")
     solve.add_argument("--solver", type=str.lower, choices=sorted(SOLVERS), default="fddp",
@@ -92,6 +110,14 @@ def _parser() -> argparse.ArgumentParser:
                             "ones at every node (Panda, quadrotor: hover thrust, better for "
                             "single shooting)")
     solve.add_argument("--quiet", action="store_true", help="no iteration table")
+    solve.add_argument("--gait", type=str.lower, default=None, metavar="GAIT",
+                       help="legged robots only: the gait (default walking; see below)")
+    for knots, text in (("step", "nodes per step"), ("support", "nodes on every foot between "
+                                                                 "steps"),
+                        ("ground", "nodes on the ground before the jump"),
+                        ("flying", "nodes of flight up (as many down)")):
+        solve.add_argument(f"--{knots}-knots", type=int, default=None, metavar="N",
+                           help=f"gaits only: {text} (default the gait's)")
     demo = sub.add_parser("demo", help="solve the cart-pole swing-up and check it in "
                                        "closed loop (the README's demo)")
     demo.add_argument("--plot", metavar="FILE", help="write the convergence plot (PNG)")
@@ -126,13 +152,20 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def build_problem(name: str, bounded: bool, weights: str = "upright", **keywords):
+def build_problem(name: str, bounded: bool, weights: str = "upright",
+                  gait: str | None = None, **keywords):
     """The built-in problem ``name`` as its builder makes it by default (the cart-pole with
     the ``weights`` set, "upright" by default as ``cartpole_swingup()``; the bounded
-    variant for the box solvers), with ``keywords`` passed on to the builder (``N``), and
-    its initial guess (xs, us)."""
+    variant for the box solvers; a legged robot's ``gait``, walking by default), with
+    ``keywords`` passed on to the builder (``N``, a gait's knots), and its initial guess
+    (xs, us): x0 at every node and the builder's controls."""
     from ddpkit import problems
 
+    if name in LEGGED:
+        problem = getattr(problems, LEGGED[name])(robot=name, gait=gait or "walking",
+                                                  **keywords)
+        us = problem.initial_us()
+        return problem, problem.initial_xs(us), us
     if name == "cartpole":
         problem = problems.cartpole_swingup(weights=weights, u_bound=10.0 if bounded else None,
                                             **keywords)
@@ -141,6 +174,20 @@ def build_problem(name: str, bounded: bool, weights: str = "upright", **keywords
     else:
         problem = problems.quadrotor(bounded=bounded, **keywords)
     return problem, np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
+
+
+def gait_keywords(args) -> dict:
+    """The knot counts given to ``ddpkit solve`` (as the gait builders' keywords)."""
+    return {knots: getattr(args, knots) for knots in KNOTS if getattr(args, knots) is not None}
+
+
+def tiny_keywords(name: str, gait: str | None) -> dict:
+    """The keywords of the tiny copy of problem ``name`` solved before the timed solve."""
+    if name not in LEGGED:
+        return {"N": WARM_UP_N[name]}
+    if gait == "jumping":
+        return {"ground_knots": 2, "flying_knots": 1}
+    return {"step_knots": 2, "support_knots": 1}
 
 
 def check_output(option: str, path: str) -> str | None:
@@ -174,6 +221,9 @@ def _check_solve(args) -> str | None:
     if args.weights is not None and args.problem != "cartpole":
         return (f"--weights: only the cart-pole has weight sets ({', '.join(WEIGHTS)}), "
                 f"not {args.problem}")
+    message = _check_gait(args)
+    if message:
+        return message
     outputs = [(option, getattr(args, option[2:])) for option in ("--json", "--plot", "--html")
                if getattr(args, option[2:])]
     for option, path in outputs:
@@ -187,6 +237,36 @@ def _check_solve(args) -> str | None:
     return None
 
 
+def _check_gait(args) -> str | None:
+    """The first bad gait argument of ``ddpkit solve``, or None."""
+    given = [f"--{k.replace('_', '-')}" for k in KNOTS if getattr(args, k) is not None]
+    if args.problem not in LEGGED:
+        if args.gait is not None or given:
+            option = "--gait" if args.gait is not None else given[0]
+            return (f"{option}: {args.problem} is not a legged robot; the gaits are those of "
+                    f"{', '.join(LEGGED)}")
+        return None
+    gaits = GAITS[LEGGED[args.problem]]
+    gait = args.gait or "walking"
+    if gait not in gaits:
+        return (f"--gait: {args.problem} has no gait {gait!r}; expected one of "
+                f"{', '.join(gaits)}")
+    if SOLVER_CLASSES[args.solver].startswith("Box"):
+        return (f"--solver {args.solver}: the gait problems have no control bounds to box; "
+                "use fddp (the default), ilqr or ddp")
+    kind = "jumping" if gait == "jumping" else "periodic"
+    for knots in KNOTS:
+        value, option = getattr(args, knots), f"--{knots.replace('_', '-')}"
+        if value is None:
+            continue
+        if KNOTS[knots] != kind:
+            takes = [f"--{k.replace('_', '-')}" for k, v in KNOTS.items() if v == kind]
+            return f"{option}: the {gait} gait does not take it (it takes {' and '.join(takes)})"
+        if value < 1:
+            return f"{option} must be a positive integer"
+    return None
+
+
 def _solve(args) -> int:
     import ddpkit as dk
     from ddpkit import warmup
@@ -196,8 +276,10 @@ def _solve(args) -> int:
         return _error("solve", message)
     solver_class = getattr(dk, SOLVER_CLASSES[args.solver])
     weights = args.weights or "upright"
-    problem, xs0, us0 = build_problem(args.problem, solver_class.box, weights)
-    if args.init_us == "quasi-static":
+    legged = args.problem in LEGGED
+    problem, xs0, us0 = build_problem(args.problem, solver_class.box, weights, args.gait,
+                                      **gait_keywords(args))
+    if args.init_us == "quasi-static" and not legged:  # a gait's guess is quasi-static
         from ddpkit.problems import problem_info
 
         quasi_static = problem_info(problem).quasi_static
@@ -207,12 +289,11 @@ def _solve(args) -> int:
     options = {} if args.tol_grad is None else {"tol_grad": args.tol_grad}
     solver = solver_class(problem, **options)
     warmup.notice()  # after every check: a refused command compiles nothing
-    tiny = WARM_UP_N[args.problem]
-    first_call = warmup.warm_up_solver(
-        solver_class, lambda: build_problem(args.problem, solver_class.box, weights,
-                                            N=tiny)[0])
+    tiny = build_problem(args.problem, solver_class.box, weights, args.gait,
+                         **tiny_keywords(args.problem, args.gait))[0]
+    first_call = warmup.warm_up_solver(solver_class, lambda: tiny)
     result = solver.solve(xs0, us0, maxiter=args.maxiter, verbose=not args.quiet)
-    _report(args, problem, result, first_call, tiny)
+    _report(args, problem, result, first_call, tiny.N)
     if args.json:
         _write_json(args.json, result, args)
     if args.plot:
@@ -223,11 +304,12 @@ def _solve(args) -> int:
     if args.html or args.viz:
         from ddpkit import viz
 
+        us = result.us if legged else None  # the contact forces drawn
         if args.html:
-            viz.export_html(problem, result.xs, args.html)
+            viz.export_html(problem, result.xs, args.html, us=us)
             print(f"  animation written to {args.html}")
         if args.viz:
-            viz.show(problem, result.xs)
+            viz.show(problem, result.xs, us=us)
             try:  # the server ends with the process: keep it up while the user watches
                 input("The animation loops in the viewer; Enter quits: ")
             except (EOFError, KeyboardInterrupt):
@@ -244,12 +326,16 @@ def first_call_line(seconds: float, solver: str, N: int) -> str:
 def _report(args, problem, result, first_call: float, tiny: int) -> None:
     per_iteration = result.solve_time / max(result.iterations, 1)
     weights = f" ({args.weights or 'upright'} weights)" if args.problem == "cartpole" else ""
+    if args.problem in LEGGED:
+        weights = f" {args.gait or 'walking'} (N = {problem.N})"
     print(f"\n{args.problem}{weights} with {args.solver}: {result.status}")
     print(f"  cost {result.cost:.10g} after {result.iterations} iterations, solve in "
           f"{1e3 * result.solve_time:.1f} ms ({1e3 * per_iteration:.3f} ms per iteration)")
     print(first_call_line(first_call, args.solver, tiny))
     if args.problem == "cartpole":
         print(f"  final angle {result.xs[-1, 1]:+.5f} rad")
+    elif args.problem in LEGGED:
+        print(gait_line(problem, result.xs))
     else:
         from ddpkit.problems import distance_to_target, problem_info
 
@@ -258,10 +344,32 @@ def _report(args, problem, result, first_call: float, tiny: int) -> None:
               f" mm from the target {info.target.tolist()}")
 
 
+def gait_line(problem, xs) -> str:
+    """How far the base went, and how close the feet landed to their footsteps."""
+    import pinocchio as pin
+
+    from ddpkit.viz import foot_targets
+
+    model = problem.state.pin_model
+    data = model.createData()
+    misses = []
+    for target in foot_targets(problem):
+        if target.touchdown:
+            pin.framesForwardKinematics(model, data, xs[target.node][:model.nq])
+            landed = data.oMf[model.getFrameId(target.frame)].translation
+            misses.append(np.linalg.norm(landed - target.position))
+    base = xs[-1][:3] - xs[0][:3]
+    landed = (f"; {len(misses)} footsteps, the feet land within {1e3 * max(misses):.2f} mm "
+              "of them" if misses else "")
+    return f"  base moved by {np.round(base, 4).tolist()} m{landed}"
+
+
 def _write_json(path: str, result, args) -> None:
     """Every field of the SolverResult (xs, us, K, k, cost, iterations, converged, status,
     solve_time, gaps and each history column), and the problem and solver it came from."""
     extra = {"problem": args.problem, "solver": args.solver}
+    if args.problem in LEGGED:
+        extra["gait"] = args.gait or "walking"
     if args.problem == "cartpole":
         extra["weights"] = args.weights or "upright"
     result.save(path, **extra)
@@ -344,8 +452,8 @@ def main(argv: list[str] | None = None) -> int:
         outcome = cartpole_demo(plot=args.plot, maxiter=args.maxiter, weights=args.weights)
         return 0 if outcome["result"].converged else 1
     print("problems:\n" + _describe(PROBLEMS) + "\n\nsolvers:\n" + _describe(SOLVERS))
-    print("\nBuild them in Python with ddpkit.problems.cartpole_swingup(), panda_reaching() and"
-          "\nquadrotor().")
+    print("\nBuild them in Python with ddpkit.problems.cartpole_swingup(), panda_reaching(),"
+          "\nquadrotor(), quadruped_gait() and biped_gait().")
     return 0
 
 

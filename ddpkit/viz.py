@@ -304,15 +304,21 @@ def _start_server() -> tuple[str, str]:
     return _server["zmq_url"], _server["web_url"]
 
 
-def _lowered(command, compact: bool = False) -> dict:
+def _lowered(command, compact: bool = False, done: dict | None = None) -> dict:
     """A meshcat command as the data sent, its Collada meshes made drawable
-    (:func:`_uniform_dae`) and, if ``compact``, smaller (:func:`_compact_dae`)."""
+    (:func:`_uniform_dae`) and, if ``compact``, smaller (:func:`_compact_dae`); ``done``
+    keeps the meshes made, by their text (a robot's legs share theirs)."""
     data = command.lower()
     mesh = data.get("object", {}).get("object", {}) if data["type"] == "set_object" else {}
     if mesh.get("type") == "_meshfile_object" and mesh.get("format") == "dae":
-        mesh["data"] = _uniform_dae(mesh["data"])
-        if compact:
-            mesh["data"] = _compact_dae(mesh["data"])
+        text = mesh["data"]
+        made = None if done is None else done.get(text)
+        if made is None:
+            made = _uniform_dae(text)
+            made = _compact_dae(made) if compact else made
+            if done is not None:
+                done[text] = made
+        mesh["data"] = made
     return data
 
 
@@ -336,12 +342,13 @@ class _OfflineWindow:
 
         self.tree = SceneTree()
         self._replies: list[bytes] = []
+        self._meshes: dict[str, str] = {}
         self.zmq_socket = SimpleNamespace(send=self._replies.append)
 
     def send(self, command) -> None:
         import umsgpack
 
-        data = _lowered(command, compact=True)
+        data = _lowered(command, compact=True, done=self._meshes)
         self._handle([data["type"].encode(), data["path"].encode(), umsgpack.packb(data)])
 
     def get_scene(self) -> str:
