@@ -154,10 +154,9 @@ def export_html(problem_or_models, xs, path: str | Path, dt: float | None = None
     # meshcat's commands gzipped, unzipped by the browser (DecompressionStream: Chrome 80,
     # Firefox 113, Safari 16.4): the Panda reaching animation takes 2.9 MB instead of 15.
     scene = _scene(problem_or_models, xs, dt, markers, us, forces, force_scale)
-    viewer = _meshcat().Visualizer(window=_OfflineWindow())
-    _draw(viewer, scene)
-    html = _compressed_page(viewer.static_html())
-    Path(path).write_text(html, encoding="utf-8")
+    window = _OfflineWindow()
+    _draw(_meshcat().Visualizer(window=window), scene)
+    Path(path).write_text(window.page(), encoding="utf-8")
     return Path(path)
 
 
@@ -334,8 +333,7 @@ def _send_live(window, command) -> None:
 
 class _OfflineWindow:
     """A meshcat window that runs the server's handler (``ZMQWebSocketBridge.handle_zmq``)
-    in process: it keeps the scene and writes its static HTML, which inlines the viewer's
-    JavaScript, exactly as the server would."""
+    in process: it keeps the scene as the server would, and writes it as :data:`_PAGE`."""
 
     def __init__(self) -> None:
         from meshcat.servers.tree import SceneTree
@@ -351,8 +349,23 @@ class _OfflineWindow:
         data = _lowered(command, compact=True, done=self._meshes)
         self._handle([data["type"].encode(), data["path"].encode(), umsgpack.packb(data)])
 
-    def get_scene(self) -> str:
-        return self._handle([b"get_scene"]).decode("utf-8")
+    def page(self) -> str:
+        """The scene as :data:`_PAGE`: meshcat's viewer script and the scene's commands in
+        the order of the server's own static page (its walk of the scene tree), each
+        gzipped. (The server's page, which inlines them in base64 by repeated string
+        concatenation, took 3 s of ANYmal's 7.)"""
+        from meshcat.servers.tree import walk
+        from meshcat.servers.zmqserver import VIEWER_ROOT
+
+        commands = []
+        for node in walk(self.tree):
+            commands += [node.object] if node.object is not None else []
+            commands += node.properties
+            commands += [node.transform] if node.transform is not None else []
+            commands += [node.animation] if node.animation is not None else []
+        script = (Path(VIEWER_ROOT) / "main.min.js").read_bytes()
+        return _PAGE.format(script=_zipped(script),
+                            commands="".join(f'"{_zipped(c)}",\n' for c in commands))
 
     def forward_to_websockets(self, frames) -> None:  # no browser is connected
         pass
@@ -435,9 +448,6 @@ def _uniform_dae(text: str) -> str:
     return _MESH.sub(complete, text)
 
 
-#: meshcat's static HTML: its viewer's script, then one fetch per command.
-_VIEWER_JS = re.compile(r"<script>\s*(.*?)\s*</script>", re.S)
-_COMMAND = re.compile(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)')
 #: The page: the viewer's script and each command gzipped, unzipped by the browser, run in
 #: order (meshcat's separate fetches may end in any order: an animation must not arrive
 #: before its objects). ``viewer`` is global, as in meshcat's page.
@@ -473,17 +483,6 @@ var viewer;
 
 def _zipped(data: bytes) -> str:
     return base64.b64encode(gzip.compress(data, compresslevel=6, mtime=0)).decode("ascii")
-
-
-def _compressed_page(html: str) -> str:
-    """meshcat's static HTML as :data:`_PAGE`: its script and its commands gzipped (a
-    meshcat that writes its page otherwise gets its page back as it is)."""
-    script, commands = _VIEWER_JS.search(html), _COMMAND.findall(html)
-    if script is None or "MeshCat" not in script.group(1) or not commands:
-        return html
-    return _PAGE.format(script=_zipped(script.group(1).encode("utf-8")),
-                        commands="".join(f'"{_zipped(base64.b64decode(c))}",\n'
-                                         for c in commands))
 
 
 def _scene(source, xs, dt, markers, us=None, forces=None, force_scale=None) -> _Scene:
