@@ -482,7 +482,9 @@ var viewer;
 
 
 def _zipped(data: bytes) -> str:
-    return base64.b64encode(gzip.compress(data, compresslevel=6, mtime=0)).decode("ascii")
+    """``data`` gzipped, in base64. Level 5: 1% larger than level 9 (the Panda's page
+    2.94 MB) in a fifth of the time (ANYmal's 26 MB of commands in 1.5 s)."""
+    return base64.b64encode(gzip.compress(data, compresslevel=5, mtime=0)).decode("ascii")
 
 
 def _scene(source, xs, dt, markers, us=None, forces=None, force_scale=None) -> _Scene:

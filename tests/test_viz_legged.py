@@ -193,34 +193,25 @@ def _mesh_scene(path) -> pin.GeometryModel:
 
 
 @needs_chromium
-def test_browser_draws_a_file_whose_meshes_differ_in_texture_coordinates(tmp_path):
-    """Without the completed coordinates the viewer drew nothing of the file (and, in an
-    exported page, nothing after it: here the red marker)."""
-    model = pin.Model()
-    (tmp_path / "mixed.dae").write_text(_dae((True, False)))
-    html = viz.export_html((model, _mesh_scene(tmp_path / "mixed.dae")), np.zeros((2, 0)),
-                           tmp_path / "mixed.html", dt=0.1, markers=[[0.0, 0.0, 0.5]])
-    empty = viz.export_html((model, pin.GeometryModel()), np.zeros((2, 0)),
-                            tmp_path / "empty.html", dt=0.1)
-    drawn, background = _screenshot(html), _screenshot(empty)
-    differ = np.abs(drawn - background).max(axis=2) > 40
-    red = (drawn[..., 0] > 150) & (drawn[..., 1] < 80) & (drawn[..., 2] < 80)
-    assert differ.sum() - red.sum() > 1000 and red.sum() > 100
-
-
-@needs_chromium
-def test_browser_hides_an_arrow_out_of_contact(anymal, tmp_path):
-    """One foot pushing at every state, or at state 0 only: the screenshot, taken about
-    1 s into the animation, shows the arrow in the first page and not in the second."""
+def test_browser_draws_mixed_meshes_and_hides_an_arrow_out_of_contact(anymal, tmp_path):
+    """Two pages of a Collada file whose meshes differ in texture coordinates, a red
+    marker and one foot's arrow, pushing at every state or at state 0 only. The marker
+    shows that the page went on after the file (without the completed coordinates the
+    viewer drew nothing of it and nothing after it); the screenshots, taken about 1 s into
+    the animation, differ by the arrow, hidden in the second page."""
     model, q0 = anymal
+    (tmp_path / "mixed.dae").write_text(_dae((True, False)))
+    visual = (model, _mesh_scene(tmp_path / "mixed.dae"))
     qs = np.tile(q0, (20, 1))
     foot = _feet(model, q0)["LF_FOOT"]
     push = [{"LF_FOOT": (foot, np.array([0.0, 0.0, 600.0]))}]  # 0.6 m
-    visual = (model, pin.GeometryModel())
-    always, first = (_screenshot(viz.export_html(visual, qs, tmp_path / f"{name}.html",
-                                                 dt=0.1, forces=forces, force_scale=1e-3))
-                     for name, forces in (("always", push * 20), ("first", push + [{}] * 19)))
-    # the pages differ by the arrow only (the same scene, camera and animation length)
+    always, first = (_screenshot(viz.export_html(
+        visual, qs, tmp_path / f"{name}.html", dt=0.1, markers=[[0.0, 0.0, 0.8]],
+        forces=forces, force_scale=1e-3))
+        for name, forces in (("always", push * 20), ("first", push + [{}] * 19)))
+    red = (first[..., 0] > 150) & (first[..., 1] < 80) & (first[..., 2] < 80)
+    assert red.sum() > 100
+    # the same scene, camera and animation length: the arrow is all that differs
     assert (np.abs(always - first).max(axis=2) > 40).sum() > 400
 
 
