@@ -305,6 +305,35 @@ def test_local_forces_are_turned_to_the_world(anymal):
             assert mine[name][1] == pytest.approx(theirs[name][1], abs=1e-6)
 
 
+def test_local_wrenches_are_turned_to_the_world():
+    """Talos' soles on 6D contacts, the base turned: the linear part of a LOCAL wrench,
+    turned by the sole's rotation, is the LOCAL_WORLD_ALIGNED one, and both feet carry the
+    weight."""
+    import ddpkit as dk
+
+    robot = load_robot("talos_legs", (), "half_sitting")
+    model, q = robot.model, _rotated(robot.q_ref)
+    state = dk.StateMultibody(model)
+    actuation = dk.ActuationFloatingBase(state)
+    forces, raw = {}, {}
+    for reference in (pin.LOCAL, pin.LOCAL_WORLD_ALIGNED):
+        contacts = dk.ContactSet(state)
+        for sole in ("left_sole_link", "right_sole_link"):
+            contacts.add(sole, dk.Contact6D(state, sole, None, reference, (0.0, 30.0)))
+        node = dk.IntegratedSemiImplicitEuler(
+            dk.ContactFwdDynamics(state, actuation, contacts), 0.03)
+        problem = dk.ShootingProblem(np.r_[q, np.zeros(model.nv)], [node], node)
+        xs = np.tile(problem.x0, (2, 1))
+        (forces[reference],) = viz.contact_forces(problem, xs, problem.quasi_static(xs))
+        raw[reference] = problem.runs[0][3].differential.f[0, :3]
+    assert np.abs(raw[pin.LOCAL] - raw[pin.LOCAL_WORLD_ALIGNED]).max() > 1.0
+    for sole, (position, force) in forces[pin.LOCAL].items():
+        assert force == pytest.approx(forces[pin.LOCAL_WORLD_ALIGNED][sole][1], abs=1e-6)
+    weight = pin.computeTotalMass(model) * np.linalg.norm(model.gravity.linear)
+    total = sum(force for _, force in forces[pin.LOCAL].values())
+    assert total == pytest.approx([0.0, 0.0, weight], abs=1e-6 * weight)
+
+
 def test_foot_targets_and_the_drawn_problem(anymal, tmp_path):
     import ddpkit as dk
 
