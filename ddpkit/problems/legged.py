@@ -21,6 +21,7 @@ optima (docs/problems.md, gait problems).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -171,7 +172,7 @@ def jumping_plan(feet: dict, com: np.ndarray, ground_z: float, jump_height: floa
 # -- nodes ---------------------------------------------------------------------------------
 
 @dataclass
-class _Legs:
+class _Legs(ABC):
     """What the nodes of one robot's gaits share: its state, actuation, feet frames and
     the cost weights; the quadruped and biped families differ in their contacts, cones,
     foot tasks, state weights and state bounds (Crocoddyl's two classes)."""
@@ -185,19 +186,28 @@ class _Legs:
     def __post_init__(self) -> None:
         self.actuation = ActuationFloatingBase(self.state)
 
+    def frame(self, foot: str) -> str:
+        """The foot's frame name."""
+        return self.state.pin_model.frames[self.frames[foot]].name
+
+    @abstractmethod
     def state_activation(self, impulse: bool) -> ActivationWeightedQuad:
-        raise NotImplementedError
+        """The state regularisation's weights W on a contact or a touch-down node."""
 
+    @abstractmethod
     def contact(self, foot: str, impulse: bool):
-        raise NotImplementedError
+        """The foot's contact (its Baumgarte gains unused at a touch-down)."""
 
+    @abstractmethod
     def cone(self, foot: str, nu: int) -> tuple:
-        raise NotImplementedError
+        """(residual, activation) of the foot's force cone."""
 
+    @abstractmethod
     def foot_task(self, foot: str, target: np.ndarray, nu: int):
-        raise NotImplementedError
+        """The residual of the foot's task: reach ``target`` (3,)."""
 
     def state_bounds(self, nu: int) -> tuple | None:
+        """(residual, activation) of the state bounds, or None (no bounds)."""
         return None
 
 
@@ -227,11 +237,11 @@ class _Quadruped(_Legs):
         return ResidualFrameTranslation(self.state, self.frames[foot], target, nu)
 
     def state_bounds(self, nu: int) -> tuple:
-        """r = x ⊖ zero within Crocoddyl's state limits: none on the base, the joints'
-        position limits, their velocity limits."""
-        model = self.state.pin_model
-        lb = np.r_[np.full(6, -np.inf), model.lowerPositionLimit[7:], -model.velocityLimit]
-        ub = np.r_[np.full(6, np.inf), model.upperPositionLimit[7:], model.velocityLimit]
+        """r = x ⊖ zero within Crocoddyl's state limits: none on the base (Crocoddyl's NaN
+        there reads unbounded), the joints' position limits, their velocity limits."""
+        model, free = self.state.pin_model, np.full(6, np.inf)
+        lb = np.r_[-free, model.lowerPositionLimit[7:], -free, -model.velocityLimit[6:]]
+        ub = np.r_[free, model.upperPositionLimit[7:], free, model.velocityLimit[6:]]
         return ResidualState(self.state, None, nu), ActivationQuadBarrier(lb, ub)
 
 
@@ -264,8 +274,7 @@ class _Biped(_Legs):
 def _contacts(legs: _Legs, feet: tuple, impulse: bool) -> ContactSet:
     contacts = ContactSet(legs.state)
     for foot in feet:
-        contacts.add(legs.state.pin_model.frames[legs.frames[foot]].name,
-                     legs.contact(foot, impulse))
+        contacts.add(legs.frame(foot), legs.contact(foot, impulse))
     return contacts
 
 
@@ -282,9 +291,9 @@ def _contact_node(legs: _Legs, knot: Knot, dt: float, integrator, terminal: bool
     if not terminal:
         for foot in knot.support:
             residual, activation = legs.cone(foot, nu)
-            costs.add(f"{foot}_cone", residual, w["cone"], activation)
+            costs.add(f"{legs.frame(foot)}_cone", residual, w["cone"], activation)
     for foot, target in knot.swing:
-        costs.add(f"{foot}_foot", legs.foot_task(foot, target, nu), w["foot"])
+        costs.add(f"{legs.frame(foot)}_foot", legs.foot_task(foot, target, nu), w["foot"])
     costs.add("state", ResidualState(state, legs.x_ref, nu), w["state"],
               legs.state_activation(impulse=False))
     if not terminal:
@@ -301,9 +310,9 @@ def _contact_node(legs: _Legs, knot: Knot, dt: float, integrator, terminal: bool
 
 
 class _Impulse(ImpulseFwdDynamics):
-    """ImpulseFwdDynamics with two work-arounds for the contact branch (5416773), until it
-    has them itself: a stack made with a problem's views (``cost``, ``Lx``, ``Lxx``) leaves
-    its costs in its cost sum's own stack (copied here); Pinocchio 4.0.0's
+    """ImpulseFwdDynamics with two work-arounds for the contact branch (as of f96dc29),
+    until it has them itself: a stack made with a problem's views (``cost``, ``Lx``,
+    ``Lxx``) leaves its costs in its cost sum's own stack (copied here); Pinocchio 4.0.0's
     ``computeImpulseDynamicsDerivatives`` adds into ``data.dvc_dq`` without clearing it,
     so that each call's derivatives depend on the previous call's point (cleared here
     before each node's)."""
@@ -333,7 +342,8 @@ def _impulse_node(legs: _Legs, knot: Knot):
     state, w = legs.state, legs.weights
     costs = CostSum(state, 0)
     for foot, target in knot.swing:
-        costs.add(f"{foot}_foot", legs.foot_task(foot, target, 0), w["impulse_foot"])
+        costs.add(f"{legs.frame(foot)}_foot", legs.foot_task(foot, target, 0),
+                  w["impulse_foot"])
     costs.add("state", ResidualState(state, legs.x_ref, 0), w["impulse_state"],
               legs.state_activation(impulse=True))
     return _Impulse(state, _contacts(legs, knot.support, True), costs)
@@ -348,7 +358,8 @@ class GaitInfo(ProblemInfo):
     :class:`Knot`, the last one the terminal node's), ``contacts`` (per node the frame
     names of the feet in contact; at a touch-down those that land), ``footsteps``
     ((node, frame name, target position) of every touch-down) and ``impulses`` (the
-    touch-down nodes)."""
+    touch-down nodes). Its ``quasi_static`` is the default guess's controls, a list (empty
+    at the touch-downs)."""
 
     gait: str | None = None
     feet: dict | None = None
@@ -356,6 +367,11 @@ class GaitInfo(ProblemInfo):
     contacts: tuple = ()
     footsteps: tuple = ()
     impulses: tuple = ()
+
+    def __repr__(self) -> str:
+        return (f"GaitInfo(name={self.name!r}, robot={self.robot and self.robot.name!r}, "
+                f"gait={self.gait!r}, nodes={len(self.plan)}, impulses={self.impulses}, "
+                f"dt={self.dt!r})")
 
 
 def _finite(value, name: str) -> float:
@@ -484,9 +500,11 @@ def quadruped_gait(robot: str = "anymal", gait: str = "walking", x0=None,
       right front, left hind, left front), trotting the diagonal pairs, pacing the lateral
       pairs, bounding the front then the hind pair; the first steps of walking, trotting
       and pacing are half steps. Each step ends with the touch-down (an impulse node).
-    - "jumping" takes ``jump_height`` (0.15 m above the CoM's path), ``jump_length``
-      ((0, 0.3, 0) m), ``time_step`` (1e-2 s), ``ground_knots`` (10, before and after
-      the flight) and ``flying_knots`` (20, up and as many down).
+    - "jumping" takes ``jump_height`` (0.15 m: the CoM's target rises by it, and half the
+      jump, over the flight's first half), ``jump_length`` ((0, 0.3, 0) m),
+      ``time_step`` (1e-2 s), ``ground_knots`` (10, before and after the flight) and
+      ``flying_knots`` (20 nodes up, as many down); the touch-down puts every foot at its
+      start moved by ``jump_length`` (on the ground, z = 0, plus its z).
 
     Contact nodes cost (``weights`` overrides some of :data:`QUADRUPED_WEIGHTS`)::
 
