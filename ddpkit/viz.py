@@ -64,9 +64,9 @@ ARROW_RADIUS, HEAD_RADIUS, HEAD_LENGTH = 0.012, 0.03, 0.05
 
 
 class FootTarget(NamedTuple):
-    """A swinging foot's target: at running node ``node`` the frame ``frame`` (a name)
-    should be at ``position`` (3,, world); ``touchdown`` when the node is the foot's
-    touch-down (an impulse node), else a point of its swing."""
+    """A swinging foot's target: at node ``node`` (N: the terminal node) the frame
+    ``frame`` (a name) should be at ``position`` (3,), world frame; ``touchdown`` when the
+    node is the foot's touch-down (an impulse node), else a point of its swing."""
 
     node: int
     frame: str
