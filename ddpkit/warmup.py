@@ -35,8 +35,11 @@ SECONDS_PER_KERNEL = 0.75
 
 #: The tiny reference problems :func:`warm_up` solves: a builder's name and its keywords.
 TINY_PROBLEMS = (("cartpole_swingup", {"N": 5}), ("panda_reaching", {"N": 3}),
-                 ("quadrotor", {"N": 3}))
-#: The keyword of each builder that gives the bounded variant the box solvers solve.
+                 ("quadrotor", {"N": 3}),
+                 ("quadruped_gait", {"gait": "trotting", "step_knots": 2,
+                                     "support_knots": 1}))
+#: The keyword of each builder that gives the bounded variant the box solvers solve (the
+#: gaits have no bounds: FDDP alone).
 BOUNDED = {"cartpole_swingup": {"u_bound": 10.0}, "panda_reaching": {"bounded": True},
            "quadrotor": {"bounded": True}}
 
@@ -108,9 +111,9 @@ def warm_up_solver(solver_class: type, builder: Callable, **keywords) -> float:
 def warm_up(stream: TextIO | None = None) -> float:
     """Compile (or load) every kernel the library uses and return the seconds it took:
     the solver kernels (:func:`ddpkit.solvers.kernels.warm_up`), then FDDP and BoxFDDP
-    for 2 iterations on each tiny reference problem of :data:`TINY_PROBLEMS`, which
-    compiles the models' kernels, and the one kernel they leave out (the inverse mass
-    matrix of models with armature). Prints one line per step on ``stream`` if given."""
+    (FDDP alone on a gait) for 2 iterations on each tiny problem of
+    :data:`TINY_PROBLEMS`, which compiles the models' kernels, and the one kernel they
+    leave out (the inverse mass matrix of models with armature). Prints one line per step on ``stream`` if given."""
     import numpy as np
 
     from ddpkit import problems
@@ -125,7 +128,7 @@ def warm_up(stream: TextIO | None = None) -> float:
         print(f"  solver kernels: {time.perf_counter() - step:.1f} s", file=stream)
     for name, keywords in TINY_PROBLEMS:
         builder = getattr(problems, name)
-        for solver_class in (FDDP, BoxFDDP):
+        for solver_class in (FDDP, BoxFDDP) if name in BOUNDED else (FDDP,):
             bounds = {} if solver_class is FDDP else BOUNDED[name]
             seconds = warm_up_solver(solver_class, builder, **keywords, **bounds)
             if stream is not None:
