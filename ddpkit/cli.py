@@ -11,7 +11,6 @@ tiny copy of the problem, whose time (compilation or cache loading) is printed a
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys

@@ -21,7 +21,7 @@ from ddpkit.problem import ShootingProblem
 from ddpkit.solvers.ddp import FDDP, SolverDDPFamily
 from ddpkit.solvers.forward import forward_pass
 from ddpkit.solvers.result import SolverResult
-from ddpkit.policy import apply_policy, control_law
+from ddpkit.policy import control_law
 
 TAILS = ("repeat", "zero")
 STATE_SHIFTS = ("shift", "rollout")

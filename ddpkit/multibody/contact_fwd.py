@@ -30,7 +30,8 @@ from numba import njit
 from ddpkit._checks import as_vector
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
-from ddpkit.multibody.free_fwd import DifferentialActionModel, _check_costs
+from ddpkit.multibody.free_fwd import (DifferentialActionModel, _check_costs, check_actuation,
+                                       with_costs)
 from ddpkit.multibody.kinematics import calc_calls, contact_calls, diff_calls
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
@@ -75,6 +76,39 @@ def check_contacts(contacts, state: StateMultibody) -> ContactSet:
         raise ValueError(f"contacts: built on a state with nx={cstate.nx}, ndx={cstate.ndx}, "
                          f"expected nx={state.nx}, ndx={state.ndx}")
     return contacts
+
+
+class ConstrainedNode:
+    """What the contact and impulse nodes share: the armature (held in the Pinocchio model
+    their algorithms run on), the size of their stacked forces, and pickling without
+    Pinocchio's proximal settings (made anew, with the class's KKT ``damping``)."""
+
+    #: The damping of J M^-1 J^T in the KKT solve (Crocoddyl's JMinvJt_damping).
+    damping = 0.0
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Rotor inertias (nv) added to the diagonal of the mass matrix."""
+        return self._armature
+
+    @armature.setter
+    def armature(self, value) -> None:
+        self._armature = check_armature(value, self.nv)
+        self._dynamics_model = dynamics_model(self.pin_model, self._armature)
+
+    @property
+    def nc(self) -> int:
+        """The size of the stacked contact forces (impulses at an impulse node)."""
+        return self.contacts.nc
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_prox"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._prox = proximal_settings(self.damping)
 
 
 class ContactLayout:
@@ -188,7 +222,7 @@ class ContactPlan:
         self.model._costs(self.stack, xs, us, "calc_batch")
 
 
-class ContactFwdDynamics(DifferentialActionModel):
+class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
     """Contact forward dynamics: the acceleration ``a`` and the contact forces ``f`` of
     the KKT system above, with cost ``l(x, u)``.
 
@@ -212,46 +246,14 @@ class ContactFwdDynamics(DifferentialActionModel):
     def __init__(self, state: StateMultibody, actuation: ActuationModel,
                  contacts: ContactSet, costs=None, armature=None, u_lb=None,
                  u_ub=None) -> None:
-        if not isinstance(state, StateMultibody):
-            raise ValueError(f"state: expected a StateMultibody, got {type(state).__name__}")
-        if not isinstance(actuation, ActuationModel):
-            raise ValueError("actuation: expected an ActuationModel, "
-                             f"got {type(actuation).__name__}")
-        if (actuation.state.nx, actuation.nv) != (state.nx, state.nv):
-            raise ValueError(f"actuation: built on a state with nx={actuation.state.nx}, "
-                             f"nv={actuation.nv}, expected nx={state.nx}, nv={state.nv}")
+        check_actuation(state, actuation)
         super().__init__(state, actuation.nu, u_lb, u_ub)
         self.pin_model = state.pin_model
         self.actuation = actuation
         self.contacts = check_contacts(contacts, state)
         self.costs = _check_costs(costs, state, actuation.nu)
         self.armature = armature
-        self._prox = proximal_settings()
-
-    @property
-    def armature(self) -> np.ndarray:
-        """Rotor inertias (nv) added to the diagonal of the mass matrix."""
-        return self._armature
-
-    @armature.setter
-    def armature(self, value) -> None:
-        self._armature = check_armature(value, self.nv)
-        self._dynamics_model = dynamics_model(self.pin_model, self._armature)
-
-    @property
-    def nc(self) -> int:
-        """The size of the stacked contact forces."""
-        return self.contacts.nc
-
-    def __getstate__(self) -> dict:
-        """Pickled without Pinocchio's proximal settings (not picklable), made anew."""
-        state = self.__dict__.copy()
-        del state["_prox"]
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._prox = proximal_settings()
+        self._prox = proximal_settings(self.damping)
 
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The base fields (the cost derivatives those of the cost sum's stack ``costs``),
@@ -262,14 +264,8 @@ class ContactFwdDynamics(DifferentialActionModel):
         layout = ContactLayout(self.contacts, impulse=False)
         pin.initConstraintDynamics(self._dynamics_model, pdata, layout.models, layout.datas)
         pdata.contacts = ContactWorkspace(self.contacts, nu)  # before the costs' stacks
-        if self.costs is not None:
-            cstack = self.costs.create_stack(n, pdata)
-            views = dict(dict(cost=cstack.cost, Lx=cstack.Lx, Lu=cstack.Lu, Lxx=cstack.Lxx,
-                              Lxu=cstack.Lxu, Luu=cstack.Luu), **views)
-        stack = super().create_stack(n, **views)
-        if self.costs is not None:
-            stack.add("costs", cstack)
-        stack.pinocchio, stack.contact_layout = pdata, layout
+        stack = with_costs(self.costs, n, pdata, views, super().create_stack)
+        stack.contact_layout = layout
         stack.add("f", (nc,))
         stack.add("df_dx", (nc, ndx))
         stack.add("df_du", (nc, nu))

@@ -181,14 +181,7 @@ class FreeFwdDynamics(DifferentialActionModel):
 
     def __init__(self, state: StateMultibody, actuation: ActuationModel, costs=None,
                  armature=None, u_lb=None, u_ub=None) -> None:
-        if not isinstance(state, StateMultibody):
-            raise ValueError(f"state: expected a StateMultibody, got {type(state).__name__}")
-        if not isinstance(actuation, ActuationModel):
-            raise ValueError("actuation: expected an ActuationModel, "
-                             f"got {type(actuation).__name__}")
-        if (actuation.state.nx, actuation.nv) != (state.nx, state.nv):
-            raise ValueError(f"actuation: built on a state with nx={actuation.state.nx}, "
-                             f"nv={actuation.nv}, expected nx={state.nx}, nv={state.nv}")
+        check_actuation(state, actuation)
         super().__init__(state, actuation.nu, u_lb, u_ub)
         self.pin_model = state.pin_model
         self.actuation = actuation
@@ -217,14 +210,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         ``Fu`` itself when the actuation is the identity); the workspace ``pinocchio``."""
         nv = self.nv
         pdata = self.pin_model.createData()
-        if self.costs is not None:
-            cstack = self.costs.create_stack(n, pdata)
-            views = dict(dict(cost=cstack.cost, Lx=cstack.Lx, Lu=cstack.Lu, Lxx=cstack.Lxx,
-                              Lxu=cstack.Lxu, Luu=cstack.Luu), **views)
-        stack = super().create_stack(n, **views)
-        if self.costs is not None:
-            stack.add("costs", cstack)
-        stack.pinocchio = pdata
+        stack = with_costs(self.costs, n, pdata, views, super().create_stack)
         stack.add("actuation", self.actuation.create_stack(n))
         stack.add("chol", (nv, nv))
         S = self.actuation.constant_dtau_du
@@ -380,6 +366,36 @@ def quasi_static_controls(actuation: ActuationModel, q: np.ndarray) -> np.ndarra
     actuation.calc_batch(stack, x_still, zero)
     actuation.calc_diff_batch(stack, x_still, zero)
     return np.linalg.lstsq(stack.dtau_du[0], g - stack.tau[0], rcond=None)[0]
+
+
+def check_actuation(state, actuation) -> None:
+    """Raise ValueError unless ``state`` is a StateMultibody and ``actuation`` an
+    ActuationModel on the same model."""
+    if not isinstance(state, StateMultibody):
+        raise ValueError(f"state: expected a StateMultibody, got {type(state).__name__}")
+    if not isinstance(actuation, ActuationModel):
+        raise ValueError("actuation: expected an ActuationModel, "
+                         f"got {type(actuation).__name__}")
+    if (actuation.state.nx, actuation.nv) != (state.nx, state.nv):
+        raise ValueError(f"actuation: built on a state with nx={actuation.state.nx}, "
+                         f"nv={actuation.nv}, expected nx={state.nx}, nv={state.nv}")
+
+
+def with_costs(costs, n: int, pdata: pin.Data, views: dict, create) -> Stack:
+    """A node model's stack, ``create(n, **views)``, whose cost fields are those of the
+    cost sum's stack (added as ``costs``, reading the workspace ``pdata``) unless
+    ``views`` gives them (a problem's arrays: the model then copies into them), and
+    whose workspace ``pinocchio`` is ``pdata``."""
+    cstack = None
+    if costs is not None:
+        cstack = costs.create_stack(n, pdata)
+        views = dict(dict(cost=cstack.cost, Lx=cstack.Lx, Lu=cstack.Lu, Lxx=cstack.Lxx,
+                          Lxu=cstack.Lxu, Luu=cstack.Luu), **views)
+    stack = create(n, **views)
+    if cstack is not None:
+        stack.add("costs", cstack)
+    stack.pinocchio = pdata
+    return stack
 
 
 def _check_costs(costs, state: State, nu: int):

@@ -29,10 +29,10 @@ from numba import njit
 
 from ddpkit._checks import as_number
 from ddpkit.action import ActionModel
-from ddpkit.multibody.contact_fwd import (ContactLayout, check_armature, check_contacts,
-                                          dynamics_model, proximal_settings, rotate_wrenches)
+from ddpkit.multibody.contact_fwd import (ConstrainedNode, ContactLayout, check_contacts,
+                                          proximal_settings, rotate_wrenches)
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
-from ddpkit.multibody.free_fwd import _check_costs
+from ddpkit.multibody.free_fwd import _check_costs, with_costs
 from ddpkit.multibody.kinematics import contact_calls
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
@@ -61,7 +61,7 @@ def _store_derivatives(i, ddv_dq, ddv_dv, dl_dq, dl_dv, Fx, df_dx, ddv_dx):
             df_dx[i, r, nv + c] = dl_dv[r, c]
 
 
-class ImpulseFwdDynamics(ActionModel):
+class ImpulseFwdDynamics(ConstrainedNode, ActionModel):
     """The impulse node ``x+ = [q, v+(q, v)]`` of the system above (nu = 0), with cost l(x).
 
     Parameters
@@ -73,12 +73,14 @@ class ImpulseFwdDynamics(ActionModel):
         the impulses from ``pin_data.contacts``.
     r_coeff: the restitution coefficient e >= 0 (0: the frames stop).
     armature: nv non-negative rotor inertias added to M's diagonal (None: zero), as
-        Crocoddyl's ``armature`` (an addition to the spec's signature, for a gait whose
-        contact nodes have armature).
+        Crocoddyl's ``armature``: a gait whose contact nodes have armature has it at its
+        impulses too.
 
     A stack has the action fields (Fu, Lu, Lxu, Luu with nu = 0), ``f`` (n, nc) the
     impulses and ``df_dx`` (n, nc, ndx).
     """
+
+    damping = JMINVJT_DAMPING
 
     def __init__(self, state: StateMultibody, contacts: ContactSet, costs=None,
                  r_coeff: float = 0.0, armature=None) -> None:
@@ -91,32 +93,7 @@ class ImpulseFwdDynamics(ActionModel):
         self.costs = _check_costs(costs, state, 0)
         self.r_coeff = as_number(r_coeff, "r_coeff", strict=False)
         self.armature = armature
-        self._prox = proximal_settings(JMINVJT_DAMPING)
-
-    @property
-    def armature(self) -> np.ndarray:
-        """Rotor inertias (nv) added to the diagonal of the mass matrix."""
-        return self._armature
-
-    @armature.setter
-    def armature(self, value) -> None:
-        self._armature = check_armature(value, self.nv)
-        self._dynamics_model = dynamics_model(self.pin_model, self._armature)
-
-    @property
-    def nc(self) -> int:
-        """The size of the stacked impulses."""
-        return self.contacts.nc
-
-    def __getstate__(self) -> dict:
-        """Pickled without Pinocchio's proximal settings (not picklable), made anew."""
-        state = self.__dict__.copy()
-        del state["_prox"]
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._prox = proximal_settings(JMINVJT_DAMPING)
+        self._prox = proximal_settings(self.damping)
 
     def quasi_static(self, x: np.ndarray) -> np.ndarray:
         """No controls (nu = 0): an empty vector (Crocoddyl's impulse quasiStatic does
@@ -133,14 +110,8 @@ class ImpulseFwdDynamics(ActionModel):
         layout = ContactLayout(self.contacts, impulse=True)
         pin.initConstraintDynamics(self._dynamics_model, pdata, layout.models, layout.datas)
         pdata.contacts = ContactWorkspace(self.contacts, 0, impulse=True)
-        if self.costs is not None:
-            cstack = self.costs.create_stack(n, pdata)
-            views = dict(dict(cost=cstack.cost, Lx=cstack.Lx, Lu=cstack.Lu, Lxx=cstack.Lxx,
-                              Lxu=cstack.Lxu, Luu=cstack.Luu), **views)
-        stack = super().create_stack(n, **views)
-        if self.costs is not None:
-            stack.add("costs", cstack)
-        stack.pinocchio, stack.contact_layout = pdata, layout
+        stack = with_costs(self.costs, n, pdata, views, super().create_stack)
+        stack.contact_layout = layout
         stack.add("f", (nc,))
         stack.add("df_dx", (nc, ndx))
         return stack
