@@ -30,8 +30,8 @@ from numba import njit
 from ddpkit._checks import as_vector
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
-from ddpkit.multibody.free_fwd import (DifferentialActionModel, _check_costs, check_actuation,
-                                       with_costs)
+from ddpkit.multibody.free_fwd import (DifferentialActionModel, FreeFwdDynamics, _check_costs,
+                                       check_actuation, with_costs)
 from ddpkit.multibody.kinematics import calc_calls, contact_calls, diff_calls
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
@@ -293,13 +293,7 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
             calls = loops[key] = calls
         return calls, readers
 
-    def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None, method: str,
-               with_cost: bool = True) -> None:
-        """The costs' batch phase (``method`` "calc_batch" or "calc_diff_batch")."""
-        if with_cost and self.costs is not None:
-            getattr(self.costs, method)(stack.costs, xs, us, read=False)
-        elif method == "calc_batch":
-            stack.cost[:] = 0.0
+    _costs = FreeFwdDynamics._costs  # the costs' batch phase, as on a free node
 
     def _terminal(self, stack: Stack, xs: np.ndarray, phase: str, with_cost: bool) -> None:
         """A terminal pass: no dynamics and no forces (zero), the kinematics the costs need
