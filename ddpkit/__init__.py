@@ -4,6 +4,7 @@ from ddpkit import costs, problems
 from ddpkit.action import ActionBatch, ActionData, ActionModel, NumDiff, check_derivatives
 from ddpkit.analytic import CartPoleModel, LQModel
 from ddpkit.batch import FailedSolve, solve_many
+from ddpkit.constraints import ConstraintSet
 from ddpkit.costs import (Activation, ActivationQuad, ActivationQuadBarrier,
                           ActivationWeightedQuad, ActivationWeightedQuadBarrier, CostSum,
                           Residual, ResidualCoMPosition, ResidualControl,
@@ -38,7 +39,7 @@ __all__ = [
     "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad",
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",
     "ActuationFloatingBase", "ActuationFull", "ActuationModel", "ActuationSelect",
-    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "CostSum", "DDP",
+    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "ConstraintSet", "CostSum", "DDP",
     "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "History", "ILQR",
     "IntegratedActionModel", "IntegratedEuler", "IntegratedRK4", "IntegratedSemiImplicitEuler",
     "LQModel", "LinearActuation", "MPC", "NumDiff", "Residual", "ResidualCoMPosition",

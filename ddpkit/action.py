@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ddpkit._checks import as_bounds, as_number, as_vector
+from ddpkit.constraints import ConstraintSet, as_constraints
 from ddpkit.policy import control_law
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State
@@ -35,10 +36,21 @@ ActionData, ActionBatch = Row, Stack
 
 
 class ControlledModel:
-    """What the discrete- and continuous-time models share: a ``state``, ``nu`` controls
-    and their bounds ``u_lb <= u <= u_ub`` (infinite entries: unbounded)."""
+    """What the discrete- and continuous-time models share: a ``state``, ``nu`` controls,
+    their bounds ``u_lb <= u <= u_ub`` (infinite entries: unbounded) and the node's
+    ``constraints`` (a :class:`~ddpkit.ConstraintSet` or None), evaluated with the model:
+    ``calc`` fills ``data.g``, ``calc_diff`` ``data.Gx`` and ``data.Gu``.
 
-    def __init__(self, state: State, nu: int, u_lb=None, u_ub=None) -> None:
+    The library's models evaluate their constraints themselves
+    (``evaluates_constraints``); for a subclass that writes its own calc or calc_diff
+    (either form) the base class evaluates them right after it, on the node's stack."""
+
+    #: True when the class's calc and calc_diff fill g, Gx, Gu themselves; a subclass that
+    #: rewrites them loses the claim and has the constraints evaluated after its methods.
+    evaluates_constraints = False
+
+    def __init__(self, state: State, nu: int, u_lb=None, u_ub=None,
+                 constraints: ConstraintSet | None = None) -> None:
         if not isinstance(state, State):
             raise ValueError(f"state: expected a ddpkit State, got {type(state).__name__}")
         if int(nu) != nu or nu < 0:
@@ -46,11 +58,89 @@ class ControlledModel:
         self.state = state
         self.nu = int(nu)
         self.u_lb, self.u_ub = as_bounds(u_lb, u_ub, self.nu)
+        self._constraints = as_constraints(constraints, state, self.nu)
 
     @property
     def has_bounds(self) -> bool:
         """True when some control has a finite bound."""
         return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
+
+    @property
+    def constraints(self) -> ConstraintSet | None:
+        """The node's constraints ``lb <= g(x, u) <= ub`` (None: none)."""
+        return self._constraints
+
+    @property
+    def nc(self) -> int:
+        """The number of constraint rows (0 without constraints)."""
+        constraints = self.constraints
+        return 0 if constraints is None else constraints.nc
+
+    def add_constraint_fields(self, stack: Stack, views: dict, constraints=None,
+                              pin_data=None, lay_out: bool = True) -> None:
+        """Give ``stack`` the constraint fields ``g`` (n, nc), ``Gx`` (n, nc, ndx), ``Gu``
+        (n, nc, nu) (or the caller's arrays in ``views``) and, with ``lay_out``, the
+        stack ``constraints`` of the set ``constraints`` (default :attr:`constraints`)
+        laid out on them, reading ``pin_data``."""
+        constraints = self.constraints if constraints is None else constraints
+        nc, ndx = (0 if constraints is None else constraints.nc), self.state.ndx
+        for name, shape in (("g", (nc,)), ("Gx", (nc, ndx)), ("Gu", (nc, self.nu))):
+            stack.add(name, views.get(name, shape))
+        stack.constraint_set = constraints
+        if constraints is not None and lay_out:
+            stack.add("constraints", constraints.create_stack(
+                stack.n, pin_data, g=stack.g, Gx=stack.Gx, Gu=stack.Gu))
+
+    def calc_constraints(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                         read: bool = True) -> None:
+        """``stack.g`` at (xs, us) from the stack's constraint set (nothing without one);
+        ``read=False`` when a node loop ran the readers."""
+        if "constraints" in stack.fields:
+            stack.constraint_set.calc_batch(stack.constraints, xs, us, read)
+
+    def calc_diff_constraints(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                              read: bool = True) -> None:
+        """``stack.Gx``, ``stack.Gu`` at (xs, us), after :meth:`calc_constraints`."""
+        if "constraints" in stack.fields:
+            stack.constraint_set.calc_diff_batch(stack.constraints, xs, us, read)
+
+
+def _then_constraints(method, phase: str, batch: bool):
+    """``method`` (a calc or calc_diff, per node or batch) followed by the evaluation of
+    the constraints on its stack (on a node's stack of one for the per-node form); a
+    differential model's ``with_cost=False`` (RK4's inner stages) skips them."""
+    evaluate = "calc_constraints" if phase == "calc" else "calc_diff_constraints"
+
+    def wrapped(self, data, x, u=None, *args, **kwargs):
+        method(self, data, x, u, *args, **kwargs)
+        stack = data if batch else data.stack
+        if ("constraints" not in stack.fields
+                or not kwargs.get("with_cost", args[0] if args else True)):
+            return
+        if batch:
+            getattr(self, evaluate)(data, x, u)
+        else:
+            getattr(self, evaluate)(data.one(), np.asarray(x)[None],
+                                    None if u is None else np.asarray(u)[None])
+
+    wrapped.__name__, wrapped.__doc__ = method.__name__, method.__doc__
+    wrapped.__wrapped__ = method
+    return wrapped
+
+
+def constraints_after(cls, written: frozenset) -> None:
+    """For a subclass that writes calc or calc_diff (either form) without claiming
+    ``evaluates_constraints``: both forms of each pair then evaluate the constraints after
+    the model's own equations (each form once: they are wrapped separately)."""
+    pairs = {"calc": ("calc", "calc_batch"), "calc_diff": ("calc_diff", "calc_diff_batch")}
+    inherited_unless(cls, written, {"calc", "calc_batch", "calc_diff", "calc_diff_batch"},
+                     "evaluates_constraints", False)
+    if cls.evaluates_constraints:
+        return
+    for phase, (node, batch) in pairs.items():
+        if written & {node, batch}:
+            setattr(cls, node, _then_constraints(getattr(cls, node), phase, batch=False))
+            setattr(cls, batch, _then_constraints(getattr(cls, batch), phase, batch=True))
 
 
 class ActionModel(ControlledModel, OnePath):
@@ -91,15 +181,24 @@ class ActionModel(ControlledModel, OnePath):
         both = {"calc", "calc_batch", "calc_diff", "calc_diff_batch"}
         inherited_unless(cls, written, both, "dynamics_hessian", ActionModel.dynamics_hessian)
         inherited_unless(cls, written, both, "exact_cost_hessian", False)
+        constraints_after(cls, written)
 
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The results of n nodes: ``xnext`` (n, nx), ``cost`` (n,), ``Fx`` (n, ndx, ndx),
-        ``Fu`` (n, ndx, nu), ``Lx`` ... ``Luu``; ``views`` replaces some by a caller's arrays
-        (the problem's stacks). Subclasses add their scratch."""
+        ``Fu`` (n, ndx, nu), ``Lx`` ... ``Luu``, the constraints' ``g`` (n, nc), ``Gx``
+        (n, nc, ndx), ``Gu`` (n, nc, nu) (:meth:`add_constraint_fields`); ``views``
+        replaces some by a caller's arrays (the problem's stacks). Subclasses add their
+        scratch."""
         nx, ndx, nu = self.state.nx, self.state.ndx, self.nu
         shapes = dict(xnext=(nx,), cost=(), Fx=(ndx, ndx), Fu=(ndx, nu), Lx=(ndx,), Lu=(nu,),
                       Lxx=(ndx, ndx), Lxu=(ndx, nu), Luu=(nu, nu))
-        return Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
+        stack = Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
+        self.add_constraint_fields(stack, views, lay_out=not self.constraints_wrapped)
+        return stack
+
+    #: True when a wrapped model (an integrator's differential model, NumDiff's model)
+    #: lays out and evaluates the constraints rather than this model's stack.
+    constraints_wrapped = False
 
     def create_data(self) -> Row:
         """A fresh data object for one node (a stack of one)."""
@@ -225,11 +324,15 @@ class NumDiff(ActionModel):
 
     States are perturbed on their manifold (``x ⊕ h e_i``) and next states compared in the
     tangent space (``f(x ⊕ h e_i, u) ⊖ f(x, u)``). Hessians are second differences of the
-    cost, with a larger step because their error grows as eps / h^2.
+    cost, with a larger step because their error grows as eps / h^2. The constraints are
+    the wrapped model's: ``g`` is its values, ``Gx`` and ``Gu`` central differences of them.
     """
 
+    evaluates_constraints = constraints_wrapped = True  # g copied, Gx and Gu differenced
+
     def __init__(self, model: ActionModel, eps: float = 1e-6, eps_hessian: float = 1e-4) -> None:
-        super().__init__(model.state, model.nu, model.u_lb, model.u_ub)
+        super().__init__(model.state, model.nu, model.u_lb, model.u_ub,
+                         constraints=model.constraints)
         self.model = model
         self.eps = as_number(eps, "eps")
         self.eps_hessian = as_number(eps_hessian, "eps_hessian")
@@ -253,10 +356,11 @@ class NumDiff(ActionModel):
         if u is not None:
             data.xnext[:] = data.inner.xnext
         data.cost = data.inner.cost
+        data.g[:] = data.inner.g
 
     def _eval(self, data: ActionData, x: np.ndarray, u: np.ndarray | None):
         self.model.calc(data.probe, x, u)
-        return data.probe.xnext.copy(), data.probe.cost
+        return data.probe.xnext.copy(), data.probe.cost, data.probe.g.copy()
 
     def _perturbed(self, x, u, dz):
         """(x ⊕ dz[:ndx], u + dz[ndx:])."""
@@ -272,19 +376,23 @@ class NumDiff(ActionModel):
         h = self.eps
         grad = np.zeros(nz)
         jac = np.zeros((ndx, nz))
+        G = np.zeros((self.nc, nz))
         x0 = data.inner.xnext.copy()
         for i in range(nz):
             dz = np.zeros(nz)
             dz[i] = h
-            xp, cp = self._eval(data, *self._perturbed(x, u, dz))
-            xm, cm = self._eval(data, *self._perturbed(x, u, -dz))
+            xp, cp, gp = self._eval(data, *self._perturbed(x, u, dz))
+            xm, cm, gm = self._eval(data, *self._perturbed(x, u, -dz))
             grad[i] = (cp - cm) / (2 * h)
+            G[:, i] = (gp - gm) / (2 * h)
             if u is not None:
                 jac[:, i] = (self.state.diff(x0, xp) - self.state.diff(x0, xm)) / (2 * h)
         hess = self._hessian(data, x, u, nz)
         data.Lx[:] = grad[:ndx]
         data.Lxx[:] = hess[:ndx, :ndx]
+        data.Gx[:] = G[:, :ndx]
         if u is not None:
+            data.Gu[:] = G[:, ndx:]
             data.Fx[:] = jac[:, :ndx]
             data.Fu[:] = jac[:, ndx:]
             data.Lu[:] = grad[ndx:]
@@ -460,30 +568,35 @@ def _model_blocks(model, x, u, hessians: bool, discrete: bool):
     data, probe = model.create_data(), model.create_data()
     model.calc(data, x, u)
     model.calc_diff(data, x, u)
-    analytic = {n: np.array(getattr(data, n), dtype=float) for n in DERIVATIVES}
+    analytic = {n: np.array(getattr(data, n), dtype=float) for n in DERIVATIVES + ("Gx", "Gu")}
     f0 = None if u is None else np.array(getattr(data, out), dtype=float)
+    nc = data.g.shape[0]
 
     def values(dz):
+        """[f ⊖ f0 (running), cost, g] at the perturbed point, and their magnitudes."""
         xp, up = _perturb(state, x, u, dz)
         model.calc(probe, xp, up)
-        cost = probe.cost
+        cost, g = probe.cost, np.array(probe.g, dtype=float)
         if u is None:
-            return np.array([cost]), np.array([abs(cost)])
+            return np.append(cost, g), np.append(abs(cost), np.abs(g))
         f = getattr(probe, out)
         y = state.diff(f0, f) if discrete else np.array(f, dtype=float)
         m = np.full(y.size, np.max(np.abs(f))) if discrete else np.abs(f)
-        return np.append(y, cost), np.append(m, abs(cost))
+        return np.concatenate([y, [cost], g]), np.concatenate([m, [abs(cost)], np.abs(g)])
 
     J, E = _jacobian_by_differences(values, nz)
     blocks = {}
-    if u is None:
-        blocks["Lx"] = (analytic["Lx"], J[0], E[0], False)
-    else:
-        nf = J.shape[0] - 1
+    nf = J.shape[0] - 1 - nc  # the rows of f (0 on a terminal node), then cost, then g
+    if u is not None:
         blocks["Fx"] = (analytic["Fx"], J[:nf, :ndx], E[:nf, :ndx], False)
         blocks["Fu"] = (analytic["Fu"], J[:nf, ndx:], E[:nf, ndx:], False)
-        blocks["Lx"] = (analytic["Lx"], J[nf, :ndx], E[nf, :ndx], False)
+    blocks["Lx"] = (analytic["Lx"], J[nf, :ndx], E[nf, :ndx], False)
+    if u is not None:
         blocks["Lu"] = (analytic["Lu"], J[nf, ndx:], E[nf, ndx:], False)
+    if nc:
+        blocks["Gx"] = (analytic["Gx"], J[nf + 1:, :ndx], E[nf + 1:, :ndx], False)
+        if u is not None:
+            blocks["Gu"] = (analytic["Gu"], J[nf + 1:, ndx:], E[nf + 1:, ndx:], False)
     if not hessians:
         return blocks
 
@@ -586,10 +699,11 @@ def check_derivatives(obj: ActionModel | DifferentialActionModel | Residual | St
 
     ``obj`` is one of:
 
-    - an :class:`ActionModel`: Fx, Fu (of ``f(x ⊕ dx, u + du) ⊖ f(x, u)``), Lx, Lu and,
-      unless ``hessians=False``, Lxx, Lxu, Luu;
+    - an :class:`ActionModel`: Fx, Fu (of ``f(x ⊕ dx, u + du) ⊖ f(x, u)``), Lx, Lu, the
+      constraint Jacobians Gx, Gu (of g, when the model has constraints) and, unless
+      ``hessians=False``, Lxx, Lxu, Luu;
     - a :class:`~ddpkit.multibody.DifferentialActionModel`: Fx = ∂xout/∂x, Fu = ∂xout/∂u
-      and the same cost derivatives;
+      and the same cost and constraint derivatives;
     - a :class:`~ddpkit.costs.Residual`: Rx, Ru of r(x ⊕ dx, u + du); on a multibody state
       the kinematics of the node contract (forward kinematics, frame placements, centre of
       mass; then joint Jacobians, velocity derivatives, Jcom) are computed in a fresh

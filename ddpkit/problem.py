@@ -11,6 +11,11 @@ rest is padding that no model writes: zero controls, zero derivatives, and a uni
 that the backward pass's Quu stays positive definite with k = 0 and K = 0 there. Such a
 problem takes and gives Crocoddyl-style lists of controls (a node's own size, an empty
 vector at an impulse node) as well as padded (N, nu) arrays.
+
+The nodes' constraints ``lb_k <= g_k(x_k, u_k) <= ub_k`` (each model's
+:class:`~ddpkit.ConstraintSet`) are stacked the same way: ``g`` (N+1, nc), ``Gx``
+(N+1, nc, ndx), ``Gu`` (N, nc, nu) and their bounds ``g_lb``, ``g_ub`` with
+``nc = max_k nc_k``; a node's padding rows are bounded by (-inf, inf), so they never bind.
 """
 
 from __future__ import annotations
@@ -46,6 +51,10 @@ class ShootingProblem:
         self.nx, self.ndx, self.nu = self.state.nx, self.state.ndx, int(self.nus.max())
         #: True when every node has ``nu`` controls (controls are then plain (N, nu) arrays).
         self.uniform_nu = bool((self.nus == self.nu).all())
+        #: Each node's number of constraint rows (N+1, the terminal last); ``nc`` the largest.
+        self.ncs = np.array([m.nc for m in self.running_models + [self.terminal_model]],
+                            dtype=int)
+        self.nc = int(self.ncs.max())
         self._x0 = self.state.check(x0, "x0")
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
@@ -75,6 +84,13 @@ class ShootingProblem:
         self.Luu = np.zeros((N, nu, nu))
         self.u_lb = np.full((N, nu), -np.inf)
         self.u_ub = np.full((N, nu), np.inf)
+        nc = self.nc
+        self.g = np.zeros((N + 1, nc))
+        self.Gx = np.zeros((N + 1, nc, ndx))
+        self.Gu = np.zeros((N, nc, nu))
+        self.g_lb = np.full((N + 1, nc), -np.inf)
+        self.g_ub = np.full((N + 1, nc), np.inf)
+        self._constraint_versions = self._versions()
         #: (model, start, stop, stack) for each run of nodes sharing one model object.
         self.runs: list[tuple[ActionModel, int, int, Stack]] = []
         for model, a, b in _runs(self.running_models):
@@ -82,14 +98,19 @@ class ShootingProblem:
             self.u_lb[s, :m], self.u_ub[s, :m] = model.u_lb, model.u_ub
             padding = np.arange(m, nu)
             self.Luu[s, padding, padding] = 1.0  # k = 0, K = 0 on controls the node lacks
+            c = model.nc
             stack = model.create_stack(
                 b - a, xnext=self.xnext[s], cost=self.costs[s], Fx=self.Fx[s],
                 Fu=self.Fu[s, :, :m], Lx=self.Lx[s], Lu=self.Lu[s, :m], Lxx=self.Lxx[s],
-                Lxu=self.Lxu[s, :, :m], Luu=self.Luu[s, :m, :m])
+                Lxu=self.Lxu[s, :, :m], Luu=self.Luu[s, :m, :m], g=self.g[s, :c],
+                Gx=self.Gx[s, :c], Gu=self.Gu[s, :c, :m])
             self.runs.append((model, a, b, stack))
+        c = self.terminal_model.nc
         self.terminal_stack = self.terminal_model.create_stack(
-            1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:])
+            1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:], g=self.g[N:, :c],
+            Gx=self.Gx[N:, :c])
         self.terminal_data = self.terminal_stack.row(0)
+        self.constraint_bounds()
 
     @functools.cached_property
     def running_datas(self) -> list[Row]:
@@ -109,6 +130,46 @@ class ShootingProblem:
     def has_bounds(self) -> bool:
         """True when some running node bounds its controls."""
         return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
+
+    @property
+    def has_constraints(self) -> bool:
+        """True when some node has constraints (a :class:`~ddpkit.ConstraintSet`)."""
+        return self.nc > 0
+
+    def _versions(self) -> list:
+        models = self.running_models + [self.terminal_model]
+        return [None if m.constraints is None else (id(m.constraints), m.constraints.version)
+                for m in models]
+
+    def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(g_lb, g_ub) (N+1, nc), refreshed from the nodes' constraint sets (whose
+        bounds ``set_bounds`` may have moved). Raises ValueError if a set gained rows
+        since the problem was built: its stacks no longer fit."""
+        if self._versions() != self._constraint_versions:
+            raise ValueError("constraints: a node's constraint set changed (added rows) "
+                             "after the problem was built: build the ShootingProblem again")
+        for model, a, b, _ in self.runs:
+            if model.nc:
+                self.g_lb[a:b, :model.nc] = model.constraints.lb
+                self.g_ub[a:b, :model.nc] = model.constraints.ub
+        terminal = self.terminal_model
+        if terminal.nc:
+            self.g_lb[-1, :terminal.nc] = terminal.constraints.lb
+            self.g_ub[-1, :terminal.nc] = terminal.constraints.ub
+        return self.g_lb, self.g_ub
+
+    def constraint_violation(self) -> float:
+        """The largest constraint violation ``max(g_lb - g, g - g_ub, 0)`` over the nodes
+        at the last :meth:`calc` (0 without constraints)."""
+        if not self.nc:
+            return 0.0
+        lb, ub = self.constraint_bounds()
+        return float(np.maximum(np.maximum(lb - self.g, self.g - ub), 0.0).max())
+
+    def per_node_constraints(self, a: np.ndarray) -> list:
+        """A padded per-node constraint array (N+1, nc, ...) such as ``g`` or the
+        multipliers, as each node's rows ``a[k, :nc_k]`` (copies)."""
+        return [np.array(a[k, :c]) for k, c in enumerate(self.ncs)]
 
     def check_xs(self, xs, name: str = "xs") -> np.ndarray:
         """``xs`` as an (N+1, nx) array of states on the manifold, or raise ValueError."""

@@ -34,15 +34,19 @@ class CartPoleModel(ActionModel):
 
     Parameters: ``dt`` the time step; ``integrator`` "semi-implicit" or "euler";
     ``Q`` a 4x4 matrix or 4 diagonal weights; ``R`` the control weight; ``x_ref`` the goal;
-    the physical constants ``M m l g``; optional bounds ``u_lb u_ub``.
+    the physical constants ``M m l g``; optional bounds ``u_lb u_ub``; ``constraints``, a
+    :class:`~ddpkit.ConstraintSet` on a 4-dimensional :class:`~ddpkit.StateVector` with
+    one control.
     """
 
     exact_cost_hessian = True  # quadratic costs
+    evaluates_constraints = True  # in calc_batch, calc_diff_batch and the rollout
 
     def __init__(self, dt: float = 0.02, integrator: str = "semi-implicit", Q=None,
                  R: float = 0.01, x_ref=None, M: float = 1.0, m: float = 0.1,
-                 l: float = 1.0, g: float = 9.81, u_lb=None, u_ub=None) -> None:
-        super().__init__(StateVector(4), 1, u_lb, u_ub)
+                 l: float = 1.0, g: float = 9.81, u_lb=None, u_ub=None,
+                 constraints=None) -> None:
+        super().__init__(StateVector(4), 1, u_lb, u_ub, constraints)
         self.dt = as_dt(dt)
         self.integrator = as_choice(integrator, INTEGRATORS, "integrator")
         self.M, self.m, self.l = (as_number(M, "M"), as_number(m, "m"), as_number(l, "l"))
@@ -152,18 +156,23 @@ class CartPoleModel(ActionModel):
                 bounds=None) -> bool:
         """The forward pass over this run of nodes as one compiled loop."""
         none = np.empty((0, 0))
-        return _rollout(xs, us, k, K, float(alpha), xs_out, us_out, stack.xnext, stack.cost,
-                        none if gaps is None else gaps, gaps is not None,
-                        none if bounds is None else bounds[0],
-                        none if bounds is None else bounds[1], bounds is not None,
-                        *self._constants())
+        ok = _rollout(xs, us, k, K, float(alpha), xs_out, us_out, stack.xnext, stack.cost,
+                      none if gaps is None else gaps, gaps is not None,
+                      none if bounds is None else bounds[0],
+                      none if bounds is None else bounds[1], bounds is not None,
+                      *self._constants())
+        if ok:
+            self.calc_constraints(stack, xs_out[:len(us_out)], us_out)
+        return ok
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
         _calc(xs, np.empty((0, 1)) if us is None else us, us is not None, stack.xnext,
               stack.cost, *self._constants())
+        self.calc_constraints(stack, xs, us)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray,
                         us: np.ndarray | None = None) -> None:
+        self.calc_diff_constraints(stack, xs, us)
         stack.Lx[:] = (xs - self.x_ref) @ self.Q
         stack.Lxx[:] = self.Q
         if us is None:

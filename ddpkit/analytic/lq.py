@@ -18,19 +18,22 @@ from ddpkit.state import StateVector
 class LQModel(ActionModel):
     """x+ = A x + B u + c, l = 1/2 x'Qx + x'Su + 1/2 u'Ru + q'x + r'u (all but A, B optional).
 
-    As a terminal model only ``Q`` and ``q`` matter: see :meth:`terminal`.
+    As a terminal model only ``Q`` and ``q`` matter: see :meth:`terminal`. ``constraints``
+    is an optional :class:`~ddpkit.ConstraintSet` of the node (on a ``StateVector(n)``
+    with ``m`` controls).
     """
 
     exact_cost_hessian = True  # quadratic costs
+    evaluates_constraints = True  # in calc_batch and calc_diff_batch
 
     def __init__(self, A, B, Q=None, R=None, c=None, S=None, q=None, r=None,
-                 u_lb=None, u_ub=None) -> None:
+                 u_lb=None, u_ub=None, constraints=None) -> None:
         A = np.atleast_2d(np.array(A, dtype=float))
         n = A.shape[0]
         B = np.array(B, dtype=float)
         B = B.reshape(-1, 1) if B.ndim == 1 else B
         m = B.shape[-1]
-        super().__init__(StateVector(n), m, u_lb, u_ub)
+        super().__init__(StateVector(n), m, u_lb, u_ub, constraints)
         self.A = as_matrix(A, (n, n), "A")
         self.B = as_matrix(B, (n, m), "B")
         self.c = np.zeros(n) if c is None else as_matrix(c, (n,), "c")
@@ -43,11 +46,12 @@ class LQModel(ActionModel):
             raise ValueError("Q, R: expected symmetric matrices")
 
     @classmethod
-    def terminal(cls, Q, q=None) -> "LQModel":
-        """A cost-only model ``1/2 x'Qx + q'x`` for the terminal node."""
+    def terminal(cls, Q, q=None, constraints=None) -> "LQModel":
+        """A cost-only model ``1/2 x'Qx + q'x`` for the terminal node (its ``constraints``
+        on a state of the size of Q, with no control)."""
         Q = np.atleast_2d(np.array(Q, dtype=float))
         n = Q.shape[0]
-        return cls(np.eye(n), np.zeros((n, 0)), Q=Q, q=q)
+        return cls(np.eye(n), np.zeros((n, 0)), Q=Q, q=q, constraints=constraints)
 
     def dynamics_hessian(self, data, x, u, lam):
         """Linear dynamics: the second-order terms are zero."""
@@ -56,6 +60,7 @@ class LQModel(ActionModel):
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
         stack.cost[:] = 0.5 * np.einsum("ki,ij,kj->k", xs, self.Q, xs) + xs @ self.q
+        self.calc_constraints(stack, xs, us)
         if us is None:
             return
         stack.xnext[:] = xs @ self.A.T + us @ self.B.T + self.c
@@ -64,6 +69,7 @@ class LQModel(ActionModel):
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray,
                         us: np.ndarray | None = None) -> None:
+        self.calc_diff_constraints(stack, xs, us)
         stack.Lxx[:] = self.Q
         if us is None:
             stack.Lx[:] = xs @ self.Q + self.q

@@ -33,7 +33,7 @@ from numba import njit
 
 from ddpkit._checks import as_vector, unwritten
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
-from ddpkit.action import ControlledModel
+from ddpkit.action import ControlledModel, constraints_after
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
@@ -49,16 +49,20 @@ class DifferentialActionModel(ControlledModel, OnePath):
     for a stack (``calc_batch(stack, xs, us, with_cost=True)``, ``calc_diff_batch``).
 
     ``u`` is None on a terminal node (only the cost and Lx, Lxx). ``with_cost=False`` lets
-    a caller that only needs the dynamics (RK4's inner stages) skip the cost terms and the
-    kinematics they need. calc_diff follows calc at the same point and may reuse it.
+    a caller that only needs the dynamics (RK4's inner stages) skip the cost terms, the
+    constraints and the kinematics they need. calc_diff follows calc at the same point
+    and may reuse it. ``constraints`` (a :class:`~ddpkit.ConstraintSet`) are evaluated
+    with the costs: ``data.g``, ``data.Gx``, ``data.Gu``; an integrator passes them
+    through to its discrete-time node.
     """
 
     PAIRS = (("calc", "calc_batch"), ("calc_diff", "calc_diff_batch"))
 
-    def __init__(self, state: State, nu: int, u_lb=None, u_ub=None) -> None:
+    def __init__(self, state: State, nu: int, u_lb=None, u_ub=None,
+                 constraints=None) -> None:
         if isinstance(state, State) and state.ndx % 2:
             raise ValueError(f"state: expected x = [q, v] with ndx = 2 nv, got ndx={state.ndx}")
-        super().__init__(state, nu, u_lb, u_ub)
+        super().__init__(state, nu, u_lb, u_ub, constraints)
         self.nv = state.ndx // 2
 
     @classmethod
@@ -66,14 +70,21 @@ class DifferentialActionModel(ControlledModel, OnePath):
         # The control-affine form describes the parent's equations, not a subclass's.
         inherited_unless(cls, written, {"calc", "calc_batch"}, "affine_plan",
                          DifferentialActionModel.affine_plan)
+        constraints_after(cls, written)
 
-    def create_stack(self, n: int, **views: np.ndarray) -> Stack:
-        """``xout`` (n, nv), ``cost`` (n,), ``Fx`` (n, nv, ndx), ``Fu`` (n, nv, nu) and the
-        cost derivatives ``Lx`` ... ``Luu``; ``views`` replaces some by a caller's arrays."""
+    def create_stack(self, n: int, **views) -> Stack:
+        """``xout`` (n, nv), ``cost`` (n,), ``Fx`` (n, nv, ndx), ``Fu`` (n, nv, nu), the
+        cost derivatives ``Lx`` ... ``Luu`` and the constraints' ``g``, ``Gx``, ``Gu``;
+        ``views`` replaces some by a caller's arrays, and may give ``constraint_set`` (a
+        ConstraintSet in place of the model's: an integrator's) and ``pin_data`` (the
+        workspace its residuals read)."""
         nv, ndx, nu = self.nv, self.state.ndx, self.nu
         shapes = dict(xout=(nv,), cost=(), Fx=(nv, ndx), Fu=(nv, nu), Lx=(ndx,), Lu=(nu,),
                       Lxx=(ndx, ndx), Lxu=(ndx, nu), Luu=(nu, nu))
-        return Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
+        stack = Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
+        self.add_constraint_fields(stack, views, views.get("constraint_set"),
+                                   views.get("pin_data"))
+        return stack
 
     def create_data(self) -> Row:
         """A fresh data object for one node (a stack of one)."""
@@ -174,10 +185,14 @@ class FreeFwdDynamics(DifferentialActionModel):
     costs: a ``ddpkit.costs.CostSum`` (None: zero cost).
     armature: nv non-negative rotor inertias added to the diagonal of M (None: zero).
     u_lb, u_ub: optional control bounds (default unbounded).
+    constraints: a :class:`~ddpkit.ConstraintSet` on the same state and nu (None: none),
+        evaluated in the node loop with the costs.
     """
 
+    evaluates_constraints = True  # in the node loop, with the costs
+
     def __init__(self, state: StateMultibody, actuation: ActuationModel, costs=None,
-                 armature=None, u_lb=None, u_ub=None) -> None:
+                 armature=None, u_lb=None, u_ub=None, constraints=None) -> None:
         if not isinstance(state, StateMultibody):
             raise ValueError(f"state: expected a StateMultibody, got {type(state).__name__}")
         if not isinstance(actuation, ActuationModel):
@@ -186,7 +201,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         if (actuation.state.nx, actuation.nv) != (state.nx, state.nv):
             raise ValueError(f"actuation: built on a state with nx={actuation.state.nx}, "
                              f"nv={actuation.nv}, expected nx={state.nx}, nv={state.nv}")
-        super().__init__(state, actuation.nu, u_lb, u_ub)
+        super().__init__(state, actuation.nu, u_lb, u_ub, constraints)
         self.pin_model = state.pin_model
         self.actuation = actuation
         self.costs = _check_costs(costs, state, actuation.nu)
@@ -209,7 +224,8 @@ class FreeFwdDynamics(DifferentialActionModel):
 
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The base fields, with the cost derivatives those of the cost sum's stack
-        ``costs``; the actuation's stack ``actuation``; ``chol`` (n, nv, nv), the Cholesky
+        ``costs``; the constraints' stack ``constraints`` (when there are constraints);
+        the actuation's stack ``actuation``; ``chol`` (n, nv, nv), the Cholesky
         factors of M + diag(armature) of the last calc; ``Minv`` (n, nv, nv) (the stack
         ``Fu`` itself when the actuation is the identity); the workspace ``pinocchio``."""
         nv = self.nv
@@ -218,7 +234,7 @@ class FreeFwdDynamics(DifferentialActionModel):
             cstack = self.costs.create_stack(n, pdata)
             views = dict(dict(cost=cstack.cost, Lx=cstack.Lx, Lu=cstack.Lu, Lxx=cstack.Lxx,
                               Lxu=cstack.Lxu, Luu=cstack.Luu), **views)
-        stack = super().create_stack(n, **views)
+        stack = super().create_stack(n, **views, pin_data=pdata)
         if self.costs is not None:
             stack.add("costs", cstack)
         stack.pinocchio = pdata
@@ -233,13 +249,13 @@ class FreeFwdDynamics(DifferentialActionModel):
     def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
         """(calls, readers) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls for
         ``phase`` ("calc" or "calc_diff", see :mod:`ddpkit.multibody.kinematics`), then
-        each reader ``fn(rows[i], i, xs, us, data)`` of the costs' ``readers``."""
-        costs = self.costs if with_cost else None
-        if costs is None:
-            needs, frames, readers = frozenset(), False, _NO_READERS
-        else:
-            needs, frames = costs.needs, costs.frames_in_loop
-            readers = costs.readers(stack.costs, phase)
+        each reader ``fn(rows[i], i, xs, us, data)`` of the costs' and the constraints'
+        ``readers``."""
+        parts = self._parts(stack, with_cost)
+        needs = frozenset().union(*(part.needs for part, _ in parts))
+        frames = any(part.frames_in_loop for part, _ in parts)
+        readers = _merged_readers(stack, phase, [part.readers(pstack, phase)
+                                                 for part, pstack in parts])
         # Keyed by all that the calls depend on, so a stack's views may share the cache.
         loops = stack.__dict__.setdefault("loops", {})
         key = (phase, running, needs, frames)
@@ -249,19 +265,32 @@ class FreeFwdDynamics(DifferentialActionModel):
             calls = loops[key] = make(self.pin_model, needs, frames, running)
         return calls, readers
 
+    def _parts(self, stack: Stack, with_cost: bool) -> list:
+        """(model, its stack) of what the node loop evaluates besides the dynamics: the
+        cost sum and the constraint set, those that exist (none without ``with_cost``)."""
+        if not with_cost:
+            return []
+        parts = [] if self.costs is None else [(self.costs, stack.costs)]
+        if "constraints" in stack.fields:
+            parts.append((stack.constraint_set, stack.constraints))
+        return parts
+
     def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None, method: str,
                with_cost: bool = True) -> None:
-        """The costs' batch phase (``method`` "calc_batch" or "calc_diff_batch")."""
+        """The batch phase (``method`` "calc_batch" or "calc_diff_batch") of the costs and
+        of the constraints."""
         if with_cost and self.costs is not None:
             getattr(self.costs, method)(stack.costs, xs, us, read=False)
         elif method == "calc_batch":
             stack.cost[:] = 0.0
+        if with_cost and "constraints" in stack.fields:
+            getattr(stack.constraint_set, method)(stack.constraints, xs, us, read=False)
 
     def _terminal(self, stack: Stack, xs: np.ndarray, phase: str, with_cost: bool) -> None:
-        """A terminal pass (no dynamics): the kinematics the costs need node by node, if
-        any, then the costs' batch phase."""
+        """A terminal pass (no dynamics): the kinematics the costs and constraints need
+        node by node, if any, then their batch phase."""
         calls, readers = self._loop(stack, phase, False, with_cost)
-        if readers or (with_cost and self.costs is not None and self.costs.needs):
+        if readers or any(part.needs for part, _ in self._parts(stack, with_cost)):
             nq, pdata = self.state.nq, stack.pinocchio
             for i, x in enumerate(xs):
                 calls(pdata, x[:nq], x[nq:])
@@ -353,11 +382,24 @@ class FreeFwdDynamics(DifferentialActionModel):
             return None
         plan = stack.__dict__.get("plan")  # a view of the stack has its own plan
         if plan is None or plan.stack is not stack or (
-                self.costs is not None
-                and plan.readers is not self.costs.readers(stack.costs, "calc")):
+                plan.readers is not self._loop(stack, "calc", running=True)[1]):
             plan = stack.plan = AffinePlan(self, stack)
         plan.armature = self.armature  # it may have been reassigned since
         return plan
+
+
+def _merged_readers(stack: Stack, phase: str, lists: list) -> list:
+    """The concatenation of the readers ``lists`` (the costs', the constraints'), one list
+    object while its parts are the same objects (the plans compare readers by identity)."""
+    lists = [part for part in lists if part]
+    if len(lists) <= 1:
+        return lists[0] if lists else _NO_READERS
+    cache = stack.__dict__.setdefault("merged_readers", {})
+    entry = cache.get(phase)
+    if entry is None or len(entry[0]) != len(lists) or any(
+            a is not b for a, b in zip(entry[0], lists)):
+        entry = cache[phase] = (lists, [reader for part in lists for reader in part])
+    return entry[1]
 
 
 def quasi_static_controls(actuation: ActuationModel, q: np.ndarray) -> np.ndarray:

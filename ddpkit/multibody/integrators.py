@@ -41,17 +41,35 @@ class IntegratedActionModel(ActionModel):
     """Base of the integrators: ``x+ = x ⊕ dx(x, u)`` from a DifferentialActionModel,
     running cost ``dt * l(x, u)``, terminal cost ``l(x)``.
 
-    The wrapped model is ``.differential``; the control bounds are its bounds.
+    The wrapped model is ``.differential``; the control bounds are its bounds. The node's
+    constraints (``g``, ``Gx``, ``Gu`` at the node's (x, u), not scaled by dt) are the
+    differential model's, or ``constraints`` given here (a node-specific set on a shared
+    differential model, which must then have none): either way the differential model
+    evaluates them, in its node loop.
     """
 
-    def __init__(self, diff_model: DifferentialActionModel, dt: float) -> None:
+    evaluates_constraints = constraints_wrapped = True  # by the differential model
+
+    def __init__(self, diff_model: DifferentialActionModel, dt: float,
+                 constraints=None) -> None:
         if not isinstance(diff_model, DifferentialActionModel):
             raise ValueError("diff_model: expected a DifferentialActionModel, "
                              f"got {type(diff_model).__name__}")
         self.differential = diff_model  # first: the u_lb / u_ub setters write to it
-        super().__init__(diff_model.state, diff_model.nu, diff_model.u_lb, diff_model.u_ub)
+        super().__init__(diff_model.state, diff_model.nu, diff_model.u_lb, diff_model.u_ub,
+                         constraints)
+        if self._constraints is not None and diff_model.constraints is not None:
+            raise ValueError("constraints: the differential model has constraints of its "
+                             "own; give the node's constraints to one of the two")
         self.nv = diff_model.nv
         self.dt = dt
+
+    @property
+    def constraints(self):
+        """The node's constraints: those given to the integrator, else the differential
+        model's (None: none)."""
+        own = self._constraints
+        return self.differential.constraints if own is None else own
 
     # The bounds live on the differential model, so both always agree.
     u_lb = property(lambda self: self.differential.u_lb,
@@ -74,13 +92,15 @@ class IntegratedActionModel(ActionModel):
 
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The action fields, the step ``dx`` (n, ndx), its Jacobians ``Dx`` (n, ndx, ndx)
-        and ``Du`` (n, ndx, nu), and the differential model's stack ``differential``."""
+        and ``Du`` (n, ndx, nu), and the differential model's stack ``differential``
+        (whose constraints write this stack's ``g``, ``Gx``, ``Gu``)."""
         stack = super().create_stack(n, **views)
         ndx, nv = self.state.ndx, self.nv
         stack.add("dx", (ndx,))
         stack.add("Dx", (ndx, ndx))
         stack.add("Du", (ndx, self.nu))
-        stack.add("differential", self.differential.create_stack(n))
+        stack.add("differential", self.differential.create_stack(
+            n, constraint_set=self.constraints, g=stack.g, Gx=stack.Gx, Gu=stack.Gu))
         if self.state.pinocchio_ops:  # Jintegrate = diag(dIntegrate, I)
             stack.add("Jq", (nv, nv))
             stack.add("Jdq", (nv, nv))
