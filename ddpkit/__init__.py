@@ -18,7 +18,8 @@ from ddpkit.multibody import (ActuationFloatingBase, ActuationFull, ActuationMod
                               IntegratedRK4, IntegratedSemiImplicitEuler, LinearActuation,
                               Thruster)
 from ddpkit.problem import ShootingProblem
-from ddpkit.solvers import DDP, FDDP, ILQR, BoxDDP, BoxFDDP, History, SolverResult
+from ddpkit.solvers import (DDP, FDDP, ILQR, AugLagDDP, BoxDDP, BoxFDDP, History,
+                            SolverResult)
 from ddpkit.stack import Row, Stack
 from ddpkit.state import State, StateMultibody, StateVector
 
@@ -36,7 +37,7 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'ddpkit' has no attribute {name!r}")
 
 __all__ = [
-    "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad",
+    "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad", "AugLagDDP",
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",
     "ActuationFloatingBase", "ActuationFull", "ActuationModel", "ActuationSelect",
     "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "ConstraintSet", "CostSum", "DDP",

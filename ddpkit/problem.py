@@ -90,7 +90,6 @@ class ShootingProblem:
         self.Gu = np.zeros((N, nc, nu))
         self.g_lb = np.full((N + 1, nc), -np.inf)
         self.g_ub = np.full((N + 1, nc), np.inf)
-        self._constraint_versions = self._versions()
         #: (model, start, stop, stack) for each run of nodes sharing one model object.
         self.runs: list[tuple[ActionModel, int, int, Stack]] = []
         for model, a, b in _runs(self.running_models):
@@ -110,6 +109,7 @@ class ShootingProblem:
             1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:], g=self.g[N:, :c],
             Gx=self.Gx[N:, :c])
         self.terminal_data = self.terminal_stack.row(0)
+        self._constraint_versions = self._versions()
         self.constraint_bounds()
 
     @functools.cached_property
@@ -137,9 +137,10 @@ class ShootingProblem:
         return self.nc > 0
 
     def _versions(self) -> list:
-        models = self.running_models + [self.terminal_model]
-        return [None if m.constraints is None else (id(m.constraints), m.constraints.version)
-                for m in models]
+        """(set, version) of each run's constraint set (None without), the terminal last."""
+        sets = [model.constraints for model, _, _, _ in self.runs]
+        sets.append(self.terminal_model.constraints)
+        return [None if c is None else (id(c), c.version) for c in sets]
 
     def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(g_lb, g_ub) (N+1, nc), refreshed from the nodes' constraint sets (whose
@@ -148,14 +149,13 @@ class ShootingProblem:
         if self._versions() != self._constraint_versions:
             raise ValueError("constraints: a node's constraint set changed (added rows) "
                              "after the problem was built: build the ShootingProblem again")
-        for model, a, b, _ in self.runs:
-            if model.nc:
-                self.g_lb[a:b, :model.nc] = model.constraints.lb
-                self.g_ub[a:b, :model.nc] = model.constraints.ub
-        terminal = self.terminal_model
-        if terminal.nc:
-            self.g_lb[-1, :terminal.nc] = terminal.constraints.lb
-            self.g_ub[-1, :terminal.nc] = terminal.constraints.ub
+        N = self.N
+        for model, a, b in [(m, a, b) for m, a, b, _ in self.runs] + [
+                (self.terminal_model, N, N + 1)]:
+            constraints = model.constraints
+            if constraints is not None:
+                self.g_lb[a:b, :constraints.nc] = constraints.lb
+                self.g_ub[a:b, :constraints.nc] = constraints.ub
         return self.g_lb, self.g_ub
 
     def constraint_violation(self) -> float:

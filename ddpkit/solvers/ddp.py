@@ -76,6 +76,9 @@ class SolverDDPFamily:
     exact_hessian = False
     multiple_shooting = False
     box = False
+    #: Whether the solver meets the nodes' constraints (``AugLagDDP``); the others
+    #: ignore them, with a warning when the solver is made.
+    handles_constraints = False
 
     def __init__(self, problem: ShootingProblem, *, tol_grad: float = 1e-6,
                  tol_cost: float = 1e-12, tol_stop: float = 1e-9, tol_gap: float = 1e-9,
@@ -87,6 +90,10 @@ class SolverDDPFamily:
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
         self.problem = problem
+        if problem.has_constraints and not self.handles_constraints:
+            warnings.warn(f"constraints ignored: use ddpkit.AugLagDDP to meet them, "
+                          f"{type(self).__name__} solves the problem without its nodes' "
+                          "ConstraintSets", stacklevel=2)
         self.tol_grad = as_number(tol_grad, "tol_grad", strict=False)
         self.tol_cost = as_number(tol_cost, "tol_cost", strict=False)
         self.tol_stop = as_number(tol_stop, "tol_stop", strict=False)

@@ -37,9 +37,12 @@ class History:
     gaps: list = field(default_factory=list)
     active: list = field(default_factory=list)
 
+    #: The columns of this kind of history: (name, header, format).
+    COLUMNS = COLUMNS
+
     def append(self, **row) -> None:
         """Add a row given as one keyword per column."""
-        for name, _, _ in COLUMNS:
+        for name, _, _ in self.COLUMNS:
             getattr(self, name).append(row[name])
 
     def __len__(self) -> int:
@@ -47,22 +50,48 @@ class History:
 
     def as_arrays(self) -> dict:
         """Every column as a numpy array."""
-        return {name: np.asarray(getattr(self, name)) for name, _, _ in COLUMNS}
+        return {name: np.asarray(getattr(self, name)) for name, _, _ in self.COLUMNS}
 
-    @staticmethod
-    def header() -> str:
+    @classmethod
+    def header(cls) -> str:
         """The header line of :meth:`table`."""
-        widths = {"cost": 16, "active": 6}
-        return "iter " + " ".join(f"{h:>{widths.get(n, 9)}}" for n, h, _ in COLUMNS)
+        widths = {"cost": 16, "active": 6, "outer": 5}
+        return "iter " + " ".join(f"{h:>{widths.get(n, 9)}}" for n, h, _ in cls.COLUMNS)
 
     def row(self, i: int) -> str:
         """Row ``i`` as a line of :meth:`table`."""
-        cells = [fmt.format(getattr(self, name)[i]) for name, _, fmt in COLUMNS]
+        cells = [fmt.format(getattr(self, name)[i]) for name, _, fmt in self.COLUMNS]
         return f"{i:>4} " + " ".join(cells)
 
     def table(self) -> str:
         """The whole history as the text table that ``verbose=True`` prints."""
         return "\n".join([self.header()] + [self.row(i) for i in range(len(self))])
+
+
+#: The columns a constrained solve adds: the largest constraint violation, the KKT
+#: residual of the iterate, the penalty and the number of multiplier updates so far.
+CONSTRAINED_COLUMNS = (
+    ("violation", "|viol|", "{:>9.2e}"),
+    ("kkt", "KKT", "{:>9.2e}"),
+    ("rho", "rho", "{:>9.2e}"),
+    ("outer", "outer", "{:>5d}"),
+)
+
+
+@dataclass
+class ConstrainedHistory(History):
+    """A :class:`History` with, per row, the iterate's largest constraint ``violation``
+    (inf-norm), its ``kkt`` residual (the inf-norm of the gradient of the Lagrangian and
+    of the complementarity, :func:`ddpkit.solvers.kkt.kkt_residual`), the penalty ``rho``
+    of the augmented Lagrangian and the number of ``outer`` (multiplier or penalty)
+    updates made before it."""
+
+    COLUMNS = COLUMNS + CONSTRAINED_COLUMNS
+
+    violation: list = field(default_factory=list)
+    kkt: list = field(default_factory=list)
+    rho: list = field(default_factory=list)
+    outer: list = field(default_factory=list)
 
 
 @dataclass
@@ -77,6 +106,12 @@ class SolverResult:
     ``status`` why it stopped, ``history`` the per-iteration record, ``solve_time`` seconds.
     When the nodes have different control sizes (an impulse node has none), ``us``, ``k``
     and ``K`` are lists of each node's arrays (Crocoddyl's convention).
+
+    A constrained solver (:class:`~ddpkit.solvers.auglag.AugLagDDP`) also gives the
+    ``multipliers`` of the constraints (a list of N+1 arrays, node k's of its nc_k rows:
+    positive where an upper bound binds, negative where a lower one does), the largest
+    constraint ``violation`` and the ``kkt`` residual at the returned iterate, and a
+    :class:`ConstrainedHistory`; the unconstrained solvers leave them None.
     """
 
     xs: np.ndarray
@@ -90,9 +125,13 @@ class SolverResult:
     history: History
     solve_time: float
     gaps: float = 0.0
+    multipliers: list | None = None
+    violation: float | None = None
+    kkt: float | None = None
 
     _ARRAYS = ("xs", "us", "K", "k")
     _SCALARS = ("cost", "iterations", "converged", "status", "solve_time", "gaps")
+    _CONSTRAINED = ("violation", "kkt")
 
     def to_dict(self) -> dict:
         """Every field as JSON-ready values: the arrays as nested lists, the history as
@@ -103,6 +142,9 @@ class SolverResult:
         data.update({name: _to_lists(getattr(self, name)) for name in self._ARRAYS})
         data["history"] = {name: np.asarray(column).tolist()
                            for name, column in self.history.as_arrays().items()}
+        if self.multipliers is not None:
+            data["multipliers"] = _to_lists(self.multipliers)
+            data.update({name: float(getattr(self, name)) for name in self._CONSTRAINED})
         return data
 
     def save(self, path, **extra) -> Path:
@@ -125,14 +167,22 @@ class SolverResult:
         missing = [n for n in cls._ARRAYS + cls._SCALARS + ("history",) if n not in data]
         if missing:
             raise ValueError(f"path: {path} is not a saved SolverResult (no {missing})")
-        history = History(**{name: list(data["history"].get(name, []))
-                             for name, _, _ in COLUMNS})
+        constrained = "multipliers" in data
+        kind = ConstrainedHistory if constrained else History
+        history = kind(**{name: list(data["history"].get(name, []))
+                          for name, _, _ in kind.COLUMNS})
+        extra = {}
+        if constrained:
+            extra = {name: data.get(name) for name in cls._CONSTRAINED}
+            extra["multipliers"] = [np.array(m, dtype=float) for m in data["multipliers"]]
         return cls(**{name: _from_lists(data[name]) for name in cls._ARRAYS},
-                   **{name: data[name] for name in cls._SCALARS}, history=history)
+                   **{name: data[name] for name in cls._SCALARS}, history=history, **extra)
 
     def __repr__(self) -> str:
+        constrained = ("" if self.multipliers is None else
+                       f", violation={self.violation:.2e}, kkt={self.kkt:.2e}")
         return (f"SolverResult(cost={self.cost:.10g}, iterations={self.iterations}, "
-                f"converged={self.converged}, status={self.status!r})")
+                f"converged={self.converged}{constrained}, status={self.status!r})")
 
 
 def _to_lists(a) -> list:
