@@ -351,3 +351,70 @@ def test_warm_start_from_the_multipliers_and_the_solution(tmp_path):
         np.testing.assert_array_equal(a, b)
     assert isinstance(loaded.history, dk.solvers.ConstrainedHistory)
     assert loaded.history.violation == first.history.violation
+
+
+# -- robots and MPC ----------------------------------------------------------------------------
+
+def test_quadrotor_flies_through_the_window():
+    """A window 0.15 m to the side at the middle node: Box-FDDP inside (thrusts in
+    [0.1, 5]), an equality (the window's plane) and two-sided bounds at one node."""
+    from ddpkit.problems import frame_position
+
+    problem = dk.problems.quadrotor_window()
+    free = dk.BoxFDDP(dk.problems.quadrotor(bounded=True)).solve()
+    assert frame_position(problem, free.xs[16])[1] < 0.01  # the straight flight misses it
+    result = dk.AugLagDDP(problem).solve()
+    assert result.converged, result.status
+    assert result.violation <= 1e-6 and result.kkt <= 1e-4
+    p = frame_position(problem, result.xs[16])
+    assert p[0] == pytest.approx(0.25, abs=1e-6)
+    assert 0.05 - 1e-6 <= p[1] <= 0.25 + 1e-6 and 0.3 - 1e-6 <= p[2] <= 0.5 + 1e-6
+    us = np.asarray(result.us)
+    assert us.min() >= 0.1 - 1e-12 and us.max() <= 5.0 + 1e-12
+    assert result.multipliers[16][0] != 0.0  # the plane's equality binds
+    assert [m.size for m in result.multipliers] == [0] * 16 + [3] + [0] * 17
+
+
+def test_panda_stays_above_the_table_within_its_limits():
+    from ddpkit.problems import frame_position
+
+    problem = dk.problems.panda_limits(N=30, dt=0.02)
+    result = dk.AugLagDDP(problem).solve()
+    assert result.converged, result.status
+    assert result.violation <= 1e-6 and result.kkt <= 1e-4
+    heights = np.array([frame_position(problem, x)[2] for x in result.xs])
+    assert heights.min() >= 0.45 - 1e-6 and heights[-1] == pytest.approx(0.45, abs=1e-5)
+    model = problem.state.pin_model
+    assert (result.xs[:, :7] <= model.upperPositionLimit + 1e-6).all()
+    assert (np.abs(result.xs[:, 7:]) <= model.velocityLimit + 1e-6).all()
+
+
+def test_real_time_iteration_keeps_the_cart_on_its_rail():
+    """AugLagDDP in MPC's real-time iteration: the multipliers shift with the horizon, the
+    controls stay finite and the cart within its rail."""
+    from ddpkit.control.mpc import MPC
+
+    problem = dk.problems.cartpole_rail(N=40, cart=0.3)
+    mpc = MPC(problem, dk.AugLagDDP)
+    first = mpc.solver.solve()
+    assert first.converged
+    mpc.reset(first.xs, first.us)
+    before = mpc.solver.multipliers.copy()
+    mpc.prepare(problem.x0)
+    mpc.feedback(problem.x0)
+    mpc.prepare(problem.x0)  # a policy step, then the shift of the plan and multipliers
+    assert mpc.last_stats.status == "ok"
+    np.testing.assert_array_equal(mpc.solver.multipliers[:-2], before[1:-1])
+    np.testing.assert_array_equal(mpc.solver.multipliers[-2:], before[-2:])
+    mpc.reset(first.xs, first.us)
+    x, plant = problem.x0.copy(), problem.running_models[0]
+    data = plant.create_data()
+    positions = []
+    for _ in range(40):
+        mpc.prepare(x)
+        u = mpc.feedback(x)
+        assert np.isfinite(u).all() and abs(u[0]) <= 20.0 + 1e-12
+        plant.calc(data, x, u)
+        x = data.xnext.copy()
+        positions.append(x[0])
+    assert np.abs(positions).max() <= 0.3 + 5e-3

@@ -203,6 +203,8 @@ class MPC:
         model, data = self.problem.running_models[-1], self.problem.running_datas[-1]
         model.calc(data, xs[-2], us[-1])
         xs[-1] = data.xnext
+        if self.solver.handles_constraints:
+            self.solver.shift_multipliers()
 
     def step(self, x) -> np.ndarray:
         """Solve from the measured state ``x`` within the budget; return the control
@@ -238,13 +240,17 @@ class MPC:
         solver, cold = self.solver, False
         if init_xs is not None and not solver.multiple_shooting:
             init_xs = None  # single shooting starts from the rollout of the controls
+        # A constrained solver keeps its (shifted) multipliers and penalty: a budgeted
+        # solve from zero multipliers would hardly see the constraints.
+        warm = {"init_multipliers": "current"} if solver.handles_constraints else {}
         try:
             result = solver.solve(init_xs=init_xs, init_us=init_us, maxiter=self.maxiter,
-                                  time_limit=self.time_budget)
+                                  time_limit=self.time_budget, **warm)
         except ValueError:  # the warm start diverged from this state: start cold
             cold = True
             try:
-                result = solver.solve(maxiter=self.maxiter, time_limit=self.time_budget)
+                result = solver.solve(maxiter=self.maxiter, time_limit=self.time_budget,
+                                      **warm)
             except ValueError:
                 return None, True
         if not all(np.isfinite(a).all() for a in (result.xs, result.us, result.k, result.K)):
@@ -367,9 +373,12 @@ class MPC:
         solver, problem = self.solver, self.problem
         if not self._direction:
             return False
-        before = problem.calc(self.xs, self.us)
+        problem.calc(self.xs, self.us)
+        before = solver.merit()  # the cost, with a constrained solver's penalty
         full = forward_pass(problem, self.xs, self.us, self._k, self.K, 1.0,
                             self._xs_next, self._us_next, clamp=solver.box)
+        if np.isfinite(full):
+            full = solver.merit()
         step_xs, step_us = self._xs_next, self._us_next
         solver.reset_mu(self._mu)  # the schedule restarts at each step (Delta = 1)
         if not (np.isfinite(full) and full <= 10.0 * max(before, 1e-12)):

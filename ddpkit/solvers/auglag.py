@@ -118,7 +118,8 @@ class AugLagDDP(SolverDDPFamily):
         return penalty.value(self.problem.g, self.multipliers, self.rho, self._lb, self._ub)
 
     def merit(self) -> float:
-        """The augmented cost at the problem's last evaluation: cost + penalty."""
+        """The augmented cost at the problem's last evaluation: cost + penalty (what the
+        line search compares with)."""
         return float(self.problem.costs.sum()) + self.penalty()
 
     def linearize(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
@@ -148,6 +149,13 @@ class AugLagDDP(SolverDDPFamily):
         self._require("linearize")
         self.multipliers[:] = self._nu
         self._augment()
+
+    def shift_multipliers(self) -> None:
+        """Move the running nodes' multipliers one node earlier, the last running node
+        keeping its own (a receding horizon's shift, for nodes that share one constraint
+        layout); the terminal node's stay."""
+        lam = self.multipliers
+        lam[:-2] = lam[1:-1].copy()
 
     def set_penalty(self, rho: float) -> None:
         """A new penalty rho, the derivatives at the linearised point updated (if any)."""
@@ -185,16 +193,21 @@ class AugLagDDP(SolverDDPFamily):
               verbose: bool | None = None, callback=None, time_limit: float | None = None,
               init_multipliers=None) -> SolverResult:
         """Solve from the initial guess (:meth:`initial_guess`) and the multipliers
-        ``init_multipliers`` (N+1 arrays of each node's nc_k, default zeros), starting at
-        the penalty ``rho0``; ``maxiter`` bounds the iterations (a backward pass and a
-        line search), the other arguments as :meth:`SolverDDPFamily.solve`."""
+        ``init_multipliers`` (N+1 arrays of each node's nc_k, default zeros) at the
+        penalty ``rho0``, or, with ``init_multipliers="current"``, from the solver's
+        current :attr:`multipliers` and penalty (a receding horizon's warm start);
+        ``maxiter`` bounds the iterations (a backward pass and a line search), the other
+        arguments as :meth:`SolverDDPFamily.solve`."""
         maxiter = as_count(maxiter, "maxiter", 0)
         if time_limit is not None:
             time_limit = as_number(time_limit, "time_limit")
         verbose = self.verbose if verbose is None else verbose
         start = time.perf_counter()
         problem, bp = self.problem, self.backward
-        lam0 = self._check_multipliers(init_multipliers)
+        current = isinstance(init_multipliers, str) and init_multipliers == "current"
+        lam0 = self.multipliers.copy() if current else self._check_multipliers(
+            init_multipliers)
+        rho0 = self.rho if current else self.rho0
         xs, us = self.initial_guess(init_xs, init_us)
         bp.k[:] = 0.0
         with np.errstate(all="ignore"):
@@ -203,7 +216,7 @@ class AugLagDDP(SolverDDPFamily):
             raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
         self.multipliers[:] = lam0
         self._lb, self._ub = problem.constraint_bounds()
-        self._start_schedule()
+        self._start_schedule(rho0)
         self.reset_mu()
         history = ConstrainedHistory()
         if verbose:
@@ -311,10 +324,10 @@ class AugLagDDP(SolverDDPFamily):
                             multipliers=problem.per_node_constraints(nu), violation=viol,
                             kkt=kkt)
 
-    def _start_schedule(self) -> None:
-        """The outer loop's start: rho = rho0, no violation to compare with yet, the
-        inner tolerance omega = 1."""
-        self.rho, self._omega, self._last_violation = self.rho0, 1.0, np.inf
+    def _start_schedule(self, rho: float) -> None:
+        """The outer loop's start: the penalty ``rho``, no violation to compare with yet,
+        the inner tolerance omega = 1."""
+        self.rho, self._omega, self._last_violation = rho, 1.0, np.inf
 
     def _outer_update(self, viol: float) -> bool:
         """After an inner solve at violation ``viol``: the multipliers' first-order update
@@ -338,6 +351,9 @@ class AugLagDDP(SolverDDPFamily):
         lam = np.zeros((problem.N + 1, problem.nc))
         if multipliers is None:
             return lam
+        if isinstance(multipliers, str):
+            raise ValueError(f"init_multipliers: expected N+1 arrays or 'current', got "
+                             f"{multipliers!r}")
         if isinstance(multipliers, np.ndarray) and multipliers.shape == lam.shape:
             lam[:] = multipliers
         else:

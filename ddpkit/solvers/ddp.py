@@ -208,6 +208,11 @@ class SolverDDPFamily:
                                         bp.K, gaps)
         return float(d1), float(d2)
 
+    def merit(self) -> float:
+        """What :meth:`line_search` compares trial costs with, at the problem's last
+        evaluation: its total cost (a constrained solver adds its penalty)."""
+        return float(self.problem.costs.sum())
+
     def expected_change(self, alpha: float) -> float:
         """Model prediction of cost(alpha) - cost: alpha d1 + alpha^2 d2 / 2."""
         return alpha * self._d1 + 0.5 * alpha * alpha * self._d2

@@ -42,12 +42,14 @@ def estimate(g: np.ndarray, lam: np.ndarray, rho: float, lb: np.ndarray,
 
 def value(g: np.ndarray, lam: np.ndarray, rho: float, lb: np.ndarray,
           ub: np.ndarray) -> float:
-    """sum over the rows of phi(g) (the module docstring)."""
+    """sum over the rows of phi(g) + |lambda|^2 / (2 rho) = rho/2 dist(z, [lb, ub])^2: the
+    term without its constant, which no comparison at fixed multipliers sees (and which
+    keeps the merit cost + penalty at least the cost)."""
     if g.size == 0:
         return 0.0
     z = shifted(g, lam, rho)
     outside = z - np.clip(z, lb, ub)
-    return float(0.5 * rho * np.sum(outside * outside) - np.sum(lam * lam) / (2.0 * rho))
+    return float(0.5 * rho * np.sum(outside * outside))
 
 
 def add_derivatives(problem, nu: np.ndarray, active: np.ndarray, rho: float) -> None:
