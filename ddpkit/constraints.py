@@ -199,10 +199,6 @@ class ConstraintSet:
         stack.index = None
         return stack
 
-    def create_data(self, pin_data: pin.Data | None = None) -> Stack:
-        """One node's results, a stack of one (its row 0 is the node's data)."""
-        return self.create_stack(1, pin_data)
-
     def _plan(self, stack: Stack) -> tuple:
         """(items with their residual stacks, readers by phase) of ``stack``, made once per
         stack (a view made by ``Stack.rows`` gets its own, on its own rows)."""

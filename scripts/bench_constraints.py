@@ -13,6 +13,8 @@ to 1e-5 relative.
 
 - cartpole: ``cartpole_rail()``, |p| <= 0.8 m at every node, |u| <= 20 N, upright weights;
   the force bound as the models' box (Box-FDDP inside) and as a constraint (FDDP inside).
+  At that optimum the force peaks at 19.69 N, so only the rail binds; with |u| <= 15 N
+  (the second case) both bind.
 - panda: ``panda_limits()``, joint position and velocity limits at every node, the hand
   above z = 0.45 along the whole path (the target lies below it).
 - quadrotor: ``quadrotor_window()``, thrusts in [0.1, 5] (box), through a window at the
@@ -23,7 +25,8 @@ times are medians of CPU time (process time: the machine may be shared) and of w
 CSQP (mim_solvers 0.3.0 on Crocoddyl 3.2.1, benchmarks/csqp_problems.py) runs with its
 defaults (ADMM eps 1e-4, at most 1000 QP iterations) from the same guess, at its default
 termination tolerance (1e-6 on its own KKT measure) and at 1e-4; its solution is
-evaluated in ddpkit as well (cost, violation, gaps). Prints one table per problem and the PASS/FAIL of the targets.
+evaluated in ddpkit as well (cost, violation, gaps). Prints one table per problem and the
+PASS/FAIL of the targets.
 """
 
 from __future__ import annotations
@@ -68,7 +71,7 @@ def ddpkit_case(label: str, build, repeat: int) -> dict:
     solver = dk.AugLagDDP(problem)
     solver.solve()  # compile
     result, cpu, wall = timed(solver.solve, repeat)
-    return dict(label=label, library="ddpkit AugLagDDP", iterations=result.iterations,
+    return dict(label=label, library="AugLagDDP", iterations=result.iterations,
                 cpu=cpu, wall=wall, cost=result.cost, violation=result.violation,
                 kkt=result.kkt, converged=result.converged, status=result.status,
                 active=active_rows(problem, result), result=result, problem=problem)
@@ -87,7 +90,8 @@ def csqp_case(label: str, build_croc, problem: dk.ShootingProblem, repeat: int,
     out, cpu, wall = timed(run, repeat)
     xs, us = np.array(out["xs"]), np.array(out["us"])
     cost = problem.calc(xs, us)  # CSQP's solution, evaluated by ddpkit
-    return dict(label=label, library=f"CSQP tol {tolerance:g}", iterations=out["iterations"],
+    return dict(label=label, library=f"mim-solvers CSQP tol {tolerance:g}",
+                iterations=out["iterations"],
                 cpu=cpu, wall=wall, cost=out["cost"], ddpkit_cost=cost,
                 violation=problem.constraint_violation(),
                 gaps=float(np.abs(problem.gaps(xs)).max()), kkt=out["kkt"],
@@ -95,11 +99,11 @@ def csqp_case(label: str, build_croc, problem: dk.ShootingProblem, repeat: int,
 
 
 def print_rows(rows: list[dict], reference: float | None) -> None:
-    print(f"  {'library':<18} {'iter':>5} {'CPU s':>7} {'wall s':>7} {'cost':>15} "
+    print(f"  {'solver':<26} {'iter':>5} {'CPU s':>7} {'wall s':>7} {'cost':>15} "
           f"{'violation':>10} {'KKT':>9}  notes")
     for r in rows:
         notes = []
-        if r["library"].startswith("ddpkit"):
+        if r["library"].startswith("AugLagDDP"):
             notes.append(f"{r['active']} rows active")
         else:
             notes.append(f"its own KKT; gaps {r['gaps']:.1e}; last QP {r['qp_iters']} ADMM "
@@ -108,7 +112,7 @@ def print_rows(rows: list[dict], reference: float | None) -> None:
             notes.append(f"vs IPOPT {abs(r['cost'] - reference) / abs(reference):.1e} rel")
         if not r["converged"]:
             notes.append("NOT converged")
-        print(f"  {r['library']:<18} {r['iterations']:>5d} {r['cpu']:>7.3f} {r['wall']:>7.3f} "
+        print(f"  {r['library']:<26} {r['iterations']:>5d} {r['cpu']:>7.3f} {r['wall']:>7.3f} "
               f"{r['cost']:>15.10g} {r['violation']:>10.2e} {r['kkt']:>9.2e}  "
               + "; ".join(notes))
 
@@ -132,49 +136,53 @@ def main(argv=None) -> int:
             print(f"mim-solvers not available ({exc}): ddpkit alone")
             csqp = False
     problems = dk.problems
-    cases = {
-        "cartpole": [("box |u| <= 20", lambda: problems.cartpole_rail(force_as="box")),
-                     ("|u| <= 20 as a constraint",
-                      lambda: problems.cartpole_rail(force_as="constraint"))],
-        "panda": [("joint limits, hand above z = 0.45", problems.panda_limits)],
-        "quadrotor": [("window at node 16, box thrusts", problems.quadrotor_window)],
-    }
-    croc = {}
-    if csqp:
-        croc = {"cartpole": cq.cartpole_rail, "panda": cq.panda_limits,
-                "quadrotor": cq.quadrotor_window}
+    # (problem, case title, ddpkit builds, Crocoddyl's build, keywords of the IPOPT reference)
+    groups = []
+    for force in (20.0, 15.0):
+        groups.append(("cartpole", f"|p| <= 0.8 m, |u| <= {force:g} N", [
+            ("box", lambda f=force: problems.cartpole_rail(force=f, force_as="box")),
+            ("as a constraint",
+             lambda f=force: problems.cartpole_rail(force=f, force_as="constraint"))],
+            "cartpole_rail", dict(force=force)))
+    groups.append(("panda", "joint limits, hand above z = 0.45",
+                   [("", problems.panda_limits)], "panda_limits", None))
+    groups.append(("quadrotor", "window at node 16, thrusts in [0.1, 5]",
+                   [("box thrusts", problems.quadrotor_window)], "quadrotor_window", None))
     failures = []
-    for name in args.problems:
+    for name, title, builds, croc_name, ipopt in groups:
+        if name not in args.problems:
+            continue
         reference = None
-        print(f"\n{name}")
-        if name == "cartpole":
+        print(f"\n{name}: {title}")
+        if ipopt is not None:
             try:
                 from benchmarks.ipopt_cartpole import cartpole_rail_ipopt
                 start = time.perf_counter()
-                reference, xs, _ = cartpole_rail_ipopt()
+                reference, xs, us = cartpole_rail_ipopt(**ipopt)
                 print(f"  IPOPT (casadi): cost {reference:.10f} in "
                       f"{time.perf_counter() - start:.2f} s, max |p| "
-                      f"{np.abs(xs[:, 0]).max():.8f}")
+                      f"{np.abs(xs[:, 0]).max():.8f}, max |u| {np.abs(us).max():.6f}")
             except ImportError:
                 print("  casadi not installed: no IPOPT reference (pip install casadi)")
         rows = []
-        for label, build in cases[name]:
+        for label, build in builds:
             row = ddpkit_case(label, build, args.repeat)
-            print(f"  [{label}]")
-            print_rows([row], reference)
+            row["library"] = f"AugLagDDP {label}".strip()
             rows.append(row)
             ok = (row["converged"] and row["violation"] <= TOL_VIOLATION
                   and row["kkt"] <= TOL_KKT)
             if reference is not None:
                 ok = ok and abs(row["cost"] - reference) <= TOL_COST * abs(reference)
             if not ok:
-                failures.append(f"{name}: {label}")
+                failures.append(f"{name} ({title}): {label}")
         if csqp:
-            print("  [mim-solvers CSQP, bounds as constraints; its termination tolerance on "
-                  "its own KKT measure: 1e-6 (its default) and 1e-4]")
-            print_rows([csqp_case(name, croc[name], rows[0]["problem"], args.repeat,
-                                  args.csqp_maxiter, tolerance) for tolerance in (1e-6, 1e-4)],
-                       reference)
+            from benchmarks import csqp_problems as cq
+            build_croc = getattr(cq, croc_name)
+            if ipopt is not None:
+                build_croc = lambda b=build_croc, kw=ipopt: b(**kw)  # noqa: E731
+            rows += [csqp_case(name, build_croc, rows[0]["problem"], args.repeat,
+                               args.csqp_maxiter, tolerance) for tolerance in (1e-6, 1e-4)]
+        print_rows(rows, reference)
     print("\ntargets: violation <= 1e-6, KKT <= 1e-4 (and cost to 1e-5 of IPOPT): "
           + ("PASS" if not failures else "FAIL " + ", ".join(failures)))
     return 1 if failures else 0

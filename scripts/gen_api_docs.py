@@ -34,7 +34,7 @@ SECTIONS = ("ddpkit.stack", "ddpkit.state", "ddpkit.policy", "ddpkit.action", "d
             "ddpkit.multibody.kinematics", "ddpkit.multibody.actuation",
             "ddpkit.multibody.free_fwd", "ddpkit.multibody.integrators", "ddpkit.costs.residual",
             "ddpkit.costs.frames", "ddpkit.costs.activation", "ddpkit.costs.cost_sum",
-            "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
+            "ddpkit.constraints", "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
             "ddpkit.plot", "ddpkit.viz")
 PACKAGES = ("ddpkit.analytic", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control")
 

@@ -17,7 +17,6 @@ from ddpkit.problem import ShootingProblem
 from ddpkit.problems.cartpole import cartpole_swingup
 from ddpkit.problems.panda import panda_reaching
 from ddpkit.problems.quadrotor import quadrotor
-from ddpkit.state import StateVector
 
 _INF = np.inf
 
