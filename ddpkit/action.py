@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ddpkit._checks import as_bounds, as_number, as_vector
+from ddpkit.constraints import PHASES as PHASES_EVALUATED
 from ddpkit.constraints import ConstraintSet, as_constraints
 from ddpkit.policy import control_law
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
@@ -107,16 +108,31 @@ class ControlledModel:
 
 def _then_constraints(method, phase: str, batch: bool):
     """``method`` (a calc or calc_diff, per node or batch) followed by the evaluation of
-    the constraints on its stack (on a node's stack of one for the per-node form); a
-    differential model's ``with_cost=False`` (RK4's inner stages) skips them."""
+    the constraints on its stack (on a node's stack of one for the per-node form), unless
+    the method evaluated them itself (a subclass of a model that runs them in its node
+    loop); a differential model's ``with_cost=False`` (RK4's inner stages) skips them.
+
+    After a batch method, constraints that read a multibody node's workspace cannot be
+    evaluated (it holds the last node only): that is a NotImplementedError saying so."""
     evaluate = "calc_constraints" if phase == "calc" else "calc_diff_constraints"
+    count = PHASES_EVALUATED.index(phase)
 
     def wrapped(self, data, x, u=None, *args, **kwargs):
-        method(self, data, x, u, *args, **kwargs)
         stack = data if batch else data.stack
-        if ("constraints" not in stack.fields
+        constrained = "constraints" in stack.fields
+        before = stack.constraints.evaluations[count] if constrained else 0
+        method(self, data, x, u, *args, **kwargs)
+        if (not constrained or stack.constraints.evaluations[count] != before
                 or not kwargs.get("with_cost", args[0] if args else True)):
             return
+        cset = stack.constraint_set
+        if batch and stack.constraints.pinocchio is not None and any(
+                cset.readers(stack.constraints, name) for name in PHASES_EVALUATED):
+            raise NotImplementedError(
+                f"constraints: {type(self).__name__} writes its own {method.__name__} but "
+                "does not evaluate its constraints, which read the node's kinematics: call "
+                "their readers in its node loop (ConstraintSet.readers, then calc_batch "
+                "with read=False), as FreeFwdDynamics does")
         if batch:
             getattr(self, evaluate)(data, x, u)
         else:

@@ -192,6 +192,7 @@ class ConstraintSet:
         shapes = dict(g=(nc,), Gx=(nc, ndx), Gu=(nc, self.nu))
         stack = Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
         stack.pinocchio, stack.version = pin_data, self.version
+        stack.evaluations = [0, 0]  # calc and calc_diff passes run (shared by its views)
         for j, item in enumerate(self._items.values()):
             rows = item.rows
             stack.add(f"residual_{j}", item.residual.create_stack(
@@ -226,6 +227,7 @@ class ConstraintSet:
     def _run(self, phase: str, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
              read: bool) -> None:
         items, readers = self._plan(stack)
+        stack.evaluations[PHASES.index(phase)] += 1
         if read:
             pin_data = stack.pinocchio
             for i in range(stack.n):

@@ -310,3 +310,39 @@ def test_problem_pads_nodes_with_fewer_constraints():
     window.set_bounds("cart", lb=[-1.0, -np.inf, -np.inf, -np.inf])
     assert problem.constraint_violation() == 0.0
     assert [g.size for g in problem.per_node_constraints(problem.g)] == [0, 4, 0, 0]
+
+
+def test_a_subclass_of_a_loop_model_keeps_its_loop_evaluation(panda, rng):
+    """A FreeFwdDynamics subclass that rewrites calc_batch around super()'s: the node loop
+    has evaluated the constraints, so the base class does not evaluate them again (on a
+    workspace that holds the last node only); one that runs no node loop at all is told
+    to."""
+    diff = panda.running_models[0].differential
+    cs = panda_sets(panda.state, 7, panda.info.frame_id)
+
+    class Logged(dk.FreeFwdDynamics):
+        def calc_batch(self, stack, xs, us=None, with_cost=True):
+            super().calc_batch(stack, xs, us, with_cost)
+
+        def calc_diff_batch(self, stack, xs, us=None, with_cost=True):
+            super().calc_diff_batch(stack, xs, us, with_cost)
+
+    class Loopless(dk.FreeFwdDynamics):
+        def calc_batch(self, stack, xs, us=None, with_cost=True):
+            stack.xout[:] = 0.0
+
+    model = dk.IntegratedSemiImplicitEuler(
+        Logged(panda.state, diff.actuation, diff.costs, constraints=cs), 0.01)
+    problem = dk.ShootingProblem(panda.x0, [model] * 5, panda.terminal_model)
+    problem.info = panda.info
+    us = np.tile(panda.info.quasi_static, (5, 1)) + rng.standard_normal((5, 7))
+    evaluations = problem.runs[0][3].differential.constraints.evaluations
+    before = evaluations[0]
+    xs = problem.rollout(us)  # node by node (no compiled pass for a rewritten calc)
+    problem.calc(xs, us)  # the run at once
+    assert evaluations[0] - before == 5 + 1  # each once: in the loop, not again after it
+    np.testing.assert_allclose(problem.g[:5, 16], hand_heights(problem, xs[:5]), atol=1e-14)
+    loopless = Loopless(panda.state, diff.actuation, diff.costs, constraints=cs)
+    stack = loopless.create_stack(3)
+    with pytest.raises(NotImplementedError, match="^constraints: Loopless.*node loop"):
+        loopless.calc_batch(stack, np.tile(panda.x0, (3, 1)), np.zeros((3, 7)))
