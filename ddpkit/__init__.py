@@ -6,17 +6,22 @@ from ddpkit.analytic import CartPoleModel, LQModel
 from ddpkit.batch import FailedSolve, solve_many
 from ddpkit.constraints import ConstraintSet
 from ddpkit.costs import (Activation, ActivationQuad, ActivationQuadBarrier,
-                          ActivationWeightedQuad, ActivationWeightedQuadBarrier, CostSum,
-                          Residual, ResidualCoMPosition, ResidualControl,
-                          ResidualFramePlacement, ResidualFrameRotation,
-                          ResidualFrameTranslation, ResidualFrameVelocity, ResidualState)
+                          ActivationWeightedQuad, ActivationWeightedQuadBarrier, CoPSupport,
+                          CostSum, FrictionCone, Residual, ResidualCoMPosition,
+                          ResidualCoMVelocity, ResidualContactCoPPosition,
+                          ResidualContactForce, ResidualContactFrictionCone,
+                          ResidualContactWrenchCone, ResidualControl, ResidualFramePlacement,
+                          ResidualFrameRotation, ResidualFrameTranslation,
+                          ResidualFrameVelocity, ResidualImpulseCoM, ResidualState,
+                          WrenchCone)
 from ddpkit.control.mpc import MPC
 from ddpkit.control.simulation import simulate_closed_loop
 from ddpkit.multibody import (ActuationFloatingBase, ActuationFull, ActuationModel,
-                              ActuationSelect, ActuationThrusters, DifferentialActionModel,
-                              FreeFwdDynamics, IntegratedActionModel, IntegratedEuler,
-                              IntegratedRK4, IntegratedSemiImplicitEuler, LinearActuation,
-                              Thruster)
+                              ActuationSelect, ActuationThrusters, Contact3D, Contact6D,
+                              ContactFwdDynamics, ContactSet, ContactWorkspace,
+                              DifferentialActionModel, FreeFwdDynamics, ImpulseFwdDynamics,
+                              IntegratedActionModel, IntegratedEuler, IntegratedRK4,
+                              IntegratedSemiImplicitEuler, LinearActuation, Thruster)
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import (DDP, FDDP, ILQR, AugLagDDP, BoxDDP, BoxFDDP, History,
                             SolverResult)
@@ -37,15 +42,19 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'ddpkit' has no attribute {name!r}")
 
 __all__ = [
-    "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad", "AugLagDDP",
+    "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad",
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",
     "ActuationFloatingBase", "ActuationFull", "ActuationModel", "ActuationSelect",
-    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "ConstraintSet", "CostSum", "DDP",
-    "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "History", "ILQR",
-    "IntegratedActionModel", "IntegratedEuler", "IntegratedRK4", "IntegratedSemiImplicitEuler",
-    "LQModel", "LinearActuation", "MPC", "NumDiff", "Residual", "ResidualCoMPosition",
-    "ResidualControl", "ResidualFramePlacement", "ResidualFrameRotation",
-    "ResidualFrameTranslation", "ResidualFrameVelocity", "ResidualState", "Row",
-    "ShootingProblem", "SolverResult", "Stack", "State", "StateMultibody", "StateVector",
-    "Thruster", "check_derivatives", "costs", "problems", "simulate_closed_loop", "solve_many",
+    "ActuationThrusters", "AugLagDDP", "BoxDDP", "BoxFDDP", "CartPoleModel", "CoPSupport",
+    "ConstraintSet", "Contact3D", "Contact6D", "ContactFwdDynamics", "ContactSet",
+    "ContactWorkspace", "CostSum", "DDP", "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "FrictionCone",
+    "History", "ILQR", "ImpulseFwdDynamics", "IntegratedActionModel", "IntegratedEuler",
+    "IntegratedRK4", "IntegratedSemiImplicitEuler", "LQModel", "LinearActuation", "MPC",
+    "NumDiff", "Residual", "ResidualCoMPosition", "ResidualCoMVelocity",
+    "ResidualContactCoPPosition", "ResidualContactForce", "ResidualContactFrictionCone",
+    "ResidualContactWrenchCone", "ResidualControl", "ResidualFramePlacement",
+    "ResidualFrameRotation", "ResidualFrameTranslation", "ResidualFrameVelocity",
+    "ResidualImpulseCoM", "ResidualState", "Row", "ShootingProblem", "SolverResult", "Stack",
+    "State", "StateMultibody", "StateVector", "Thruster", "WrenchCone", "check_derivatives",
+    "costs", "problems", "simulate_closed_loop", "solve_many",
 ]

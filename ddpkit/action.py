@@ -72,20 +72,20 @@ class ControlledModel:
         return self._constraints
 
     @property
-    def nc(self) -> int:
+    def ng(self) -> int:
         """The number of constraint rows (0 without constraints)."""
         constraints = self.constraints
-        return 0 if constraints is None else constraints.nc
+        return 0 if constraints is None else constraints.ng
 
     def add_constraint_fields(self, stack: Stack, views: dict, constraints=None,
                               pin_data=None, lay_out: bool = True) -> None:
-        """Give ``stack`` the constraint fields ``g`` (n, nc), ``Gx`` (n, nc, ndx), ``Gu``
-        (n, nc, nu) (or the caller's arrays in ``views``) and, with ``lay_out``, the
+        """Give ``stack`` the constraint fields ``g`` (n, ng), ``Gx`` (n, ng, ndx), ``Gu``
+        (n, ng, nu) (or the caller's arrays in ``views``) and, with ``lay_out``, the
         stack ``constraints`` of the set ``constraints`` (default :attr:`constraints`)
         laid out on them, reading ``pin_data``."""
         constraints = self.constraints if constraints is None else constraints
-        nc, ndx = (0 if constraints is None else constraints.nc), self.state.ndx
-        for name, shape in (("g", (nc,)), ("Gx", (nc, ndx)), ("Gu", (nc, self.nu))):
+        ng, ndx = (0 if constraints is None else constraints.ng), self.state.ndx
+        for name, shape in (("g", (ng,)), ("Gx", (ng, ndx)), ("Gu", (ng, self.nu))):
             stack.add(name, views.get(name, shape))
         stack.constraint_set = constraints
         if constraints is not None and lay_out:
@@ -201,8 +201,8 @@ class ActionModel(ControlledModel, OnePath):
 
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The results of n nodes: ``xnext`` (n, nx), ``cost`` (n,), ``Fx`` (n, ndx, ndx),
-        ``Fu`` (n, ndx, nu), ``Lx`` ... ``Luu``, the constraints' ``g`` (n, nc), ``Gx``
-        (n, nc, ndx), ``Gu`` (n, nc, nu) (:meth:`add_constraint_fields`); ``views``
+        ``Fu`` (n, ndx, nu), ``Lx`` ... ``Luu``, the constraints' ``g`` (n, ng), ``Gx``
+        (n, ng, ndx), ``Gu`` (n, ng, nu) (:meth:`add_constraint_fields`); ``views``
         replaces some by a caller's arrays (the problem's stacks). Subclasses add their
         scratch."""
         nx, ndx, nu = self.state.nx, self.state.ndx, self.nu
@@ -254,7 +254,7 @@ class ActionModel(ControlledModel, OnePath):
         Without an exact cost Hessian, both parts come from one sweep of central differences
         of the analytic gradient of ``l + lam' (f ⊖ f(x, u))``.
         """
-        if self.exact_cost_hessian:
+        if self._exact_costs():
             if u is None:
                 return np.zeros_like(data.Lxx), None, None
             return self.dynamics_hessian(data, x, u, lam)
@@ -262,6 +262,10 @@ class ActionModel(ControlledModel, OnePath):
         if u is None:
             return Hxx - data.Lxx, None, None
         return Hxx - data.Lxx, Hux - data.Lxu.T, Huu - data.Luu
+
+    def _exact_costs(self) -> bool:
+        """Whether calc_diff's cost Hessian is exact (:attr:`exact_cost_hessian`)."""
+        return self.exact_cost_hessian
 
     def _hessian_by_differences(self, data, x, u, lam, with_cost: bool):
         """Hessian at zero of (dx, du) -> [l(x ⊕ dx, u + du) if with_cost] +
@@ -392,7 +396,7 @@ class NumDiff(ActionModel):
         h = self.eps
         grad = np.zeros(nz)
         jac = np.zeros((ndx, nz))
-        G = np.zeros((self.nc, nz))
+        G = np.zeros((self.ng, nz))
         x0 = data.inner.xnext.copy()
         for i in range(nz):
             dz = np.zeros(nz)
@@ -586,7 +590,7 @@ def _model_blocks(model, x, u, hessians: bool, discrete: bool):
     model.calc_diff(data, x, u)
     analytic = {n: np.array(getattr(data, n), dtype=float) for n in DERIVATIVES + ("Gx", "Gu")}
     f0 = None if u is None else np.array(getattr(data, out), dtype=float)
-    nc = data.g.shape[0]
+    ng = data.g.shape[0]
 
     def values(dz):
         """[f ⊖ f0 (running), cost, g] at the perturbed point, and their magnitudes."""
@@ -602,14 +606,14 @@ def _model_blocks(model, x, u, hessians: bool, discrete: bool):
 
     J, E = _jacobian_by_differences(values, nz)
     blocks = {}
-    nf = J.shape[0] - 1 - nc  # the rows of f (0 on a terminal node), then cost, then g
+    nf = J.shape[0] - 1 - ng  # the rows of f (0 on a terminal node), then cost, then g
     if u is not None:
         blocks["Fx"] = (analytic["Fx"], J[:nf, :ndx], E[:nf, :ndx], False)
         blocks["Fu"] = (analytic["Fu"], J[:nf, ndx:], E[:nf, ndx:], False)
     blocks["Lx"] = (analytic["Lx"], J[nf, :ndx], E[nf, :ndx], False)
     if u is not None:
         blocks["Lu"] = (analytic["Lu"], J[nf, ndx:], E[nf, ndx:], False)
-    if nc:
+    if ng:
         blocks["Gx"] = (analytic["Gx"], J[nf + 1:, :ndx], E[nf + 1:, :ndx], False)
         if u is not None:
             blocks["Gu"] = (analytic["Gu"], J[nf + 1:, ndx:], E[nf + 1:, ndx:], False)

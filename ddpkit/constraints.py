@@ -3,11 +3,11 @@
 A :class:`ConstraintSet` is built from the residual library of the costs (a state, a
 control, a frame translation, a user's :class:`~ddpkit.costs.Residual`), each with its
 bounds (an equality where lb = ub). Like a :class:`~ddpkit.costs.CostSum`, it lays its
-residuals out in stacks (:meth:`ConstraintSet.create_stack`): the values ``g`` (n, nc),
-their Jacobians ``Gx`` (n, nc, ndx) and ``Gu`` (n, nc, nu), each residual's stack a view
+residuals out in stacks (:meth:`ConstraintSet.create_stack`): the values ``g`` (n, ng),
+their Jacobians ``Gx`` (n, ng, ndx) and ``Gu`` (n, ng, nu), each residual's stack a view
 of its rows, the Jacobians from the residuals' analytic derivatives. A model's node data
 exposes them as ``data.g``, ``data.Gx``, ``data.Gu``; the problem stacks them over the
-horizon (``problem.g`` (N+1, nc), ...), padded to the widest node with rows bounded by
+horizon (``problem.g`` (N+1, ng), ...), padded to the widest node with rows bounded by
 (-inf, inf), which no solver ever sees active.
 
 A multibody node evaluates its constraints in its node loop, with its costs (the
@@ -88,7 +88,7 @@ def as_constraint_bounds(lb, ub, nr: int) -> tuple[np.ndarray, np.ndarray]:
 class ConstraintSet:
     """Named constraints ``lb_j <= r_j(x, u) <= ub_j`` of a node on ``state`` with ``nu``
     controls (the module docstring). Rows are numbered in the order of :meth:`add`:
-    ``g = [r_1; r_2; ...]`` (size :attr:`nc`), bounded by :attr:`lb` and :attr:`ub`.
+    ``g = [r_1; r_2; ...]`` (size :attr:`ng`), bounded by :attr:`lb` and :attr:`ub`.
 
     On a terminal node (u None) a residual that needs u raises ValueError.
     """
@@ -97,7 +97,7 @@ class ConstraintSet:
         self.state = as_instance(state, State, "state", "a ddpkit State")
         self.nu = as_count(nu, "nu", 0)
         self._items: dict[str, Constraint] = {}
-        self.nc = 0
+        self.ng = 0
         self._lb, self._ub = np.zeros(0), np.zeros(0)
         #: Bumped by :meth:`add` (a new layout); stacks made before refuse to run.
         self.version = 0
@@ -107,7 +107,7 @@ class ConstraintSet:
         self.frames_in_loop = False
 
     def __repr__(self) -> str:
-        return f"ConstraintSet(nc={self.nc}, constraints={list(self._items)})"
+        return f"ConstraintSet(ng={self.ng}, constraints={list(self._items)})"
 
     @property
     def constraints(self) -> MappingProxyType:
@@ -116,12 +116,12 @@ class ConstraintSet:
 
     @property
     def lb(self) -> np.ndarray:
-        """The lower bounds of ``g`` (nc,), -inf where unbounded (read-only)."""
+        """The lower bounds of ``g`` (ng,), -inf where unbounded (read-only)."""
         return self._lb
 
     @property
     def ub(self) -> np.ndarray:
-        """The upper bounds of ``g`` (nc,), inf where unbounded (read-only)."""
+        """The upper bounds of ``g`` (ng,), inf where unbounded (read-only)."""
         return self._ub
 
     def add(self, name: str, residual: Residual, lb=None, ub=None) -> Constraint:
@@ -147,9 +147,9 @@ class ConstraintSet:
         lb, ub = as_constraint_bounds(lb, ub, residual.nr)
         for bound in (lb, ub):
             bound.setflags(write=False)
-        item = Constraint(name, residual, lb, ub, slice(self.nc, self.nc + residual.nr))
+        item = Constraint(name, residual, lb, ub, slice(self.ng, self.ng + residual.nr))
         self._items[name] = item
-        self.nc += residual.nr
+        self.ng += residual.nr
         self._bounds()
         self.needs = self.needs | residual.needs
         self.frames_in_loop = self.frames_in_loop or residual.reads_pinocchio
@@ -179,17 +179,17 @@ class ConstraintSet:
 
     def violation(self, g: np.ndarray) -> np.ndarray:
         """Each row's distance to its bounds, ``max(lb - g, g - ub, 0)``, for values ``g``
-        (..., nc)."""
+        (..., ng)."""
         return np.maximum(np.maximum(self._lb - g, g - self._ub), 0.0)
 
     # -- stacks ----------------------------------------------------------------------------
 
     def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
-        """Results of n nodes, read from ``pin_data`` (the node's workspace): ``g`` (n, nc),
-        ``Gx`` (n, nc, ndx), ``Gu`` (n, nc, nu), each allocated or one of ``views``, and
+        """Results of n nodes, read from ``pin_data`` (the node's workspace): ``g`` (n, ng),
+        ``Gx`` (n, ng, ndx), ``Gu`` (n, ng, nu), each allocated or one of ``views``, and
         each constraint's residual stack (``residual_0``, ...) as views of its rows."""
-        nc, ndx = self.nc, self.state.ndx
-        shapes = dict(g=(nc,), Gx=(nc, ndx), Gu=(nc, self.nu))
+        ng, ndx = self.ng, self.state.ndx
+        shapes = dict(g=(ng,), Gx=(ng, ndx), Gu=(ng, self.nu))
         stack = Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
         stack.pinocchio, stack.version = pin_data, self.version
         stack.evaluations = [0, 0]  # calc and calc_diff passes run (shared by its views)
@@ -204,7 +204,7 @@ class ConstraintSet:
         """(items with their residual stacks, readers by phase) of ``stack``, made once per
         stack (a view made by ``Stack.rows`` gets its own, on its own rows)."""
         if stack.version != self.version:
-            raise ValueError(f"constraints: the set changed ({self.nc} rows now) since this "
+            raise ValueError(f"constraints: the set changed ({self.ng} rows now) since this "
                              "stack was made: build the model's data (or the problem) again")
         index = stack.index
         if index is None or index[0] is not stack:

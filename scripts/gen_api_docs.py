@@ -32,9 +32,12 @@ SOURCES = ("ddpkit", "ddpkit.costs", "ddpkit.multibody", "ddpkit.solvers", "ddpk
 #: defines it, or under the package for the modules of these packages.
 SECTIONS = ("ddpkit.stack", "ddpkit.state", "ddpkit.policy", "ddpkit.action", "ddpkit.analytic",
             "ddpkit.multibody.kinematics", "ddpkit.multibody.actuation",
-            "ddpkit.multibody.free_fwd", "ddpkit.multibody.integrators", "ddpkit.costs.residual",
+            "ddpkit.multibody.free_fwd", "ddpkit.multibody.contacts",
+            "ddpkit.multibody.contact_fwd", "ddpkit.multibody.impulse",
+            "ddpkit.multibody.integrators", "ddpkit.costs.residual",
             "ddpkit.costs.frames", "ddpkit.costs.activation", "ddpkit.costs.cost_sum",
-            "ddpkit.constraints", "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
+            "ddpkit.costs.contact", "ddpkit.constraints",
+            "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
             "ddpkit.plot", "ddpkit.viz")
 PACKAGES = ("ddpkit.analytic", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control")
 

@@ -73,7 +73,7 @@ def dense_qp(problem):
     rows = []
     lb, ub = problem.constraint_bounds()
     for k in range(N + 1):
-        for i in range(problem.ncs[k]):
+        for i in range(problem.ngs[k]):
             a, b = np.zeros(nz), 0.0
             model = problem.running_models[k] if k < N else problem.terminal_model
             residual_rows = _residual_map(model.constraints, i)
@@ -143,7 +143,7 @@ def scipy_qp_solution(problem):
                    jac=lambda z: H @ z + h, method="SLSQP", constraints=eq + ineq,
                    options=dict(ftol=1e-15, maxiter=1000))
     assert res.success, res.message
-    nu = np.zeros((N + 1, problem.nc))
+    nu = np.zeros((N + 1, problem.ng))
     # SLSQP's multipliers: the equalities' first (the dynamics' rows, then ours), then the
     # inequalities', each >= 0 with grad f = sum mult grad c.
     multipliers = np.concatenate([np.atleast_1d(m) for m in res.multipliers])[E.shape[0]:]
@@ -153,7 +153,7 @@ def scipy_qp_solution(problem):
 
 
 def padded(problem, multipliers):
-    nu = np.zeros((problem.N + 1, problem.nc))
+    nu = np.zeros((problem.N + 1, problem.ng))
     for k, m in enumerate(multipliers):
         nu[k, :m.size] = m
     return nu

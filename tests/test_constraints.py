@@ -39,7 +39,7 @@ def panda_sets(state, nu, frame, height=0.3):
 
 def test_set_lays_rows_out_in_order_of_add():
     cs = cart_limits()
-    assert cs.nc == 5 and list(cs.constraints) == ["cart", "force"]
+    assert cs.ng == 5 and list(cs.constraints) == ["cart", "force"]
     assert cs.constraints["force"].rows == slice(4, 5)
     np.testing.assert_array_equal(cs.lb, [-0.8, -np.inf, -np.inf, -np.inf, -20.0])
     np.testing.assert_array_equal(cs.ub, [0.8, np.inf, np.inf, np.inf, 20.0])
@@ -62,7 +62,7 @@ def test_bad_bounds_name_the_argument(kwargs, argument):
     cs = dk.ConstraintSet(state, 1)
     with pytest.raises(ValueError, match=f"^{argument}:"):
         cs.add("x", dk.ResidualState(state, np.zeros(4), 1), **kwargs)
-    assert cs.nc == 0 and cs.version == 0  # nothing added
+    assert cs.ng == 0 and cs.version == 0  # nothing added
 
 
 def test_bad_constraint_input_names_the_argument():
@@ -234,7 +234,7 @@ def test_multibody_constraints_in_the_node_loop(panda, rng, integrator, on_integ
     problem = constrained_panda(panda, integrator, on_integrator)
     problem.info = panda.info
     N, nq = problem.N, problem.state.nq
-    assert list(problem.ncs) == [17] * (N + 1)
+    assert list(problem.ngs) == [17] * (N + 1)
     us = np.tile(panda.info.quasi_static, (N, 1)) + rng.standard_normal((N, 7))
     xs = problem.rollout(us)  # the forward pass evaluates them too
     g_rollout = problem.g.copy()
@@ -289,7 +289,7 @@ def test_a_per_node_user_residual_reads_the_workspace_in_the_loop(panda, rng):
     us = np.tile(panda.info.quasi_static, (5, 1)) + rng.standard_normal((5, 7))
     xs = problem.rollout(us)
     np.testing.assert_allclose(problem.g[:5, 0], hand_heights(problem, xs[:5]), atol=1e-14)
-    assert problem.g[5].size == 1 and problem.ncs[-1] == 0
+    assert problem.g[5].size == 1 and problem.ngs[-1] == 0
     dk.check_derivatives(running, xs[1], us[1], hessians=False, rng=rng)
 
 
@@ -299,7 +299,7 @@ def test_problem_pads_nodes_with_fewer_constraints():
                lb=[0.1, -np.inf, -np.inf, -np.inf])
     plain, constrained = dk.CartPoleModel(), dk.CartPoleModel(constraints=window)
     problem = dk.ShootingProblem(np.zeros(4), [plain, constrained, plain], dk.CartPoleModel())
-    assert list(problem.ncs) == [0, 4, 0, 0] and problem.nc == 4
+    assert list(problem.ngs) == [0, 4, 0, 0] and problem.ng == 4
     lb, ub = problem.constraint_bounds()
     assert np.isneginf(lb[[0, 2, 3]]).all() and np.isposinf(ub).all()
     assert lb[1, 0] == 0.1

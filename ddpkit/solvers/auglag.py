@@ -100,13 +100,13 @@ class AugLagDDP(SolverDDPFamily):
         self.tau = as_number(tau, "tau")
         if self.tau >= 1.0:
             raise ValueError(f"tau: expected a factor in (0, 1), got {tau!r}")
-        N, nc = problem.N, problem.nc
-        #: The multipliers lambda (N+1, nc) of the current augmented Lagrangian.
-        self.multipliers = np.zeros((N + 1, nc))
+        N, ng = problem.N, problem.ng
+        #: The multipliers lambda (N+1, ng) of the current augmented Lagrangian.
+        self.multipliers = np.zeros((N + 1, ng))
         #: The current penalty.
         self.rho = self.rho0
-        self._nu = np.zeros((N + 1, nc))  # the estimate at the linearised point
-        self._active = np.zeros((N + 1, nc), dtype=bool)
+        self._nu = np.zeros((N + 1, ng))  # the estimate at the linearised point
+        self._active = np.zeros((N + 1, ng), dtype=bool)
         self._pure = {name: np.zeros_like(getattr(problem, name))
                       for name in _COST_DERIVATIVES}
         self._lb, self._ub = problem.constraint_bounds()
@@ -193,7 +193,7 @@ class AugLagDDP(SolverDDPFamily):
               verbose: bool | None = None, callback=None, time_limit: float | None = None,
               init_multipliers=None) -> SolverResult:
         """Solve from the initial guess (:meth:`initial_guess`) and the multipliers
-        ``init_multipliers`` (N+1 arrays of each node's nc_k, default zeros) at the
+        ``init_multipliers`` (N+1 arrays of each node's ng_k, default zeros) at the
         penalty ``rho0``, or, with ``init_multipliers="current"``, from the solver's
         current :attr:`multipliers` and penalty (a receding horizon's warm start);
         ``maxiter`` bounds the iterations (a backward pass and a line search), the other
@@ -345,10 +345,10 @@ class AugLagDDP(SolverDDPFamily):
         return True
 
     def _check_multipliers(self, multipliers) -> np.ndarray:
-        """``multipliers`` (N+1 arrays of each node's size, or (N+1, nc)) padded, or
+        """``multipliers`` (N+1 arrays of each node's size, or (N+1, ng)) padded, or
         zeros for None; ValueError naming the argument otherwise."""
         problem = self.problem
-        lam = np.zeros((problem.N + 1, problem.nc))
+        lam = np.zeros((problem.N + 1, problem.ng))
         if multipliers is None:
             return lam
         if isinstance(multipliers, str):
@@ -364,7 +364,7 @@ class AugLagDDP(SolverDDPFamily):
             if count != problem.N + 1:
                 raise ValueError(f"init_multipliers: expected {problem.N + 1} arrays (one "
                                  f"per node), got {count}")
-            for k, (m, c) in enumerate(zip(multipliers, problem.ncs)):
+            for k, (m, c) in enumerate(zip(multipliers, problem.ngs)):
                 m = np.asarray(m, dtype=float).reshape(-1)
                 if m.size != c:
                     raise ValueError(f"init_multipliers[{k}]: expected {c} values, "

@@ -56,25 +56,25 @@ class KKTResidual:
 def adjoint_gradient(Fx, Fu, Lx, Lu, Gx, Gu, nu, lam, r):
     """The adjoint recursion of the module docstring: lam (N+1, ndx), the dynamics
     multipliers, and r (N, nu), the gradient of the Lagrangian in the controls, from the
-    stacked derivatives and the constraint multipliers nu (N+1, nc); written in place."""
+    stacked derivatives and the constraint multipliers nu (N+1, ng); written in place."""
     N, ndx, nu_size = Fx.shape[0], Fx.shape[1], Fu.shape[2]
-    nc = Gx.shape[1]
+    ng = Gx.shape[1]
     for i in range(ndx):
         s = Lx[N, i]
-        for c in range(nc):
+        for c in range(ng):
             s += Gx[N, c, i] * nu[N, c]
         lam[N, i] = s
     for k in range(N - 1, -1, -1):
         for j in range(nu_size):
             s = Lu[k, j]
-            for c in range(nc):
+            for c in range(ng):
                 s += Gu[k, c, j] * nu[k, c]
             for i in range(ndx):
                 s += Fu[k, i, j] * lam[k + 1, i]
             r[k, j] = s
         for j in range(ndx):
             s = Lx[k, j]
-            for c in range(nc):
+            for c in range(ng):
                 s += Gx[k, c, j] * nu[k, c]
             for i in range(ndx):
                 s += Fx[k, i, j] * lam[k + 1, i]
@@ -84,7 +84,7 @@ def adjoint_gradient(Fx, Fu, Lx, Lu, Gx, Gu, nu, lam, r):
 def complementarity(g: np.ndarray, lb: np.ndarray, ub: np.ndarray,
                     nu: np.ndarray) -> tuple[float, float]:
     """(complementarity, sign) residuals of multipliers ``nu`` at constraint values ``g``
-    with bounds ``lb``, ``ub`` (all (N+1, nc)): per row min(|nu|, |g - bound|) with the
+    with bounds ``lb``, ``ub`` (all (N+1, ng)): per row min(|nu|, |g - bound|) with the
     bound on nu's side, and how far nu points inwards (nu > 0 with no upper bound,
     nu < 0 with no lower bound)."""
     if g.size == 0:
@@ -124,19 +124,19 @@ def kkt_from_derivatives(Fx, Fu, Lx, Lu, Gx, Gu, g, lb, ub, nu, us, u_lb=None,
 def kkt_residual(problem, xs: np.ndarray, us: np.ndarray, multipliers,
                  box: bool | None = None) -> KKTResidual:
     """The KKT residual of ``problem`` at (xs, us) with the constraint ``multipliers``
-    (N+1 arrays of each node's nc_k, or an (N+1, nc) array), computed from scratch: it
+    (N+1 arrays of each node's ng_k, or an (N+1, ng) array), computed from scratch: it
     evaluates the problem and its derivatives there (overwriting its stacks) and runs the
     adjoint recursion of the module docstring. ``box`` (default: whether the problem has
     control bounds) projects the gradient on the control box."""
     xs, us = problem.check_xs(xs), problem.check_us(us)
-    nu = np.zeros((problem.N + 1, problem.nc))
+    nu = np.zeros((problem.N + 1, problem.ng))
     if isinstance(multipliers, np.ndarray) and multipliers.shape == nu.shape:
         nu[:] = multipliers
     else:
         if len(multipliers) != problem.N + 1:
             raise ValueError(f"multipliers: expected {problem.N + 1} arrays (one per node), "
                              f"got {len(multipliers)}")
-        for k, (m, c) in enumerate(zip(multipliers, problem.ncs)):
+        for k, (m, c) in enumerate(zip(multipliers, problem.ngs)):
             m = np.asarray(m, dtype=float).reshape(-1)
             if m.size != c:
                 raise ValueError(f"multipliers[{k}]: expected {c} values, got {m.size}")
@@ -154,7 +154,7 @@ def kkt_residual(problem, xs: np.ndarray, us: np.ndarray, multipliers,
 def warm_up() -> None:
     """Compile (or load from numba's cache) :func:`adjoint_gradient` on tiny arrays of
     the production types."""
-    N, ndx, nu, nc = 2, 2, 1, 1
+    N, ndx, nu, ng = 2, 2, 1, 1
     adjoint_gradient(np.zeros((N, ndx, ndx)), np.zeros((N, ndx, nu)), np.zeros((N + 1, ndx)),
-                     np.zeros((N, nu)), np.zeros((N + 1, nc, ndx)), np.zeros((N, nc, nu)),
-                     np.zeros((N + 1, nc)), np.zeros((N + 1, ndx)), np.zeros((N, nu)))
+                     np.zeros((N, nu)), np.zeros((N + 1, ng, ndx)), np.zeros((N, ng, nu)),
+                     np.zeros((N + 1, ng)), np.zeros((N + 1, ndx)), np.zeros((N, nu)))
