@@ -18,7 +18,8 @@ to 1e-5 relative.
 - panda: ``panda_limits()``, joint position and velocity limits at every node, the hand
   above z = 0.45 along the whole path (the target lies below it).
 - quadrotor: ``quadrotor_window()``, thrusts in [0.1, 5] (box), through a window at the
-  middle node (x = 0.25 exactly, |y - 0.15| <= 0.1, |z - 0.4| <= 0.1).
+  middle node (x = 0.25 exactly, |y - 0.15| <= 0.1, |z - 0.4| <= 0.1); from zero thrust
+  (the guess of CSQP's build) and from the builder's guess, hover thrust.
 
 Each solve runs once to compile, then ``--repeat`` rounds, ddpkit and CSQP interleaved;
 times are medians of CPU time (process time: the machine may be shared) and of wall time.
@@ -66,11 +67,14 @@ def active_rows(problem: dk.ShootingProblem, result, tol: float = 1e-5) -> int:
     return count
 
 
-def ddpkit_case(label: str, build, repeat: int) -> dict:
+def ddpkit_case(label: str, build, repeat: int, guess=None) -> dict:
+    """AugLagDDP on ``build()`` from the builder's guess, or from the controls of
+    ``guess(problem)``."""
     problem = build()
     solver = dk.AugLagDDP(problem)
-    solver.solve()  # compile
-    result, cpu, wall = timed(solver.solve, repeat)
+    init_us = None if guess is None else guess(problem)
+    solver.solve(init_us=init_us)  # compile
+    result, cpu, wall = timed(lambda: solver.solve(init_us=init_us), repeat)
     return dict(label=label, library="AugLagDDP", iterations=result.iterations,
                 cpu=cpu, wall=wall, cost=result.cost, violation=result.violation,
                 kkt=result.kkt, converged=result.converged, status=result.status,
@@ -146,8 +150,11 @@ def main(argv=None) -> int:
             "cartpole_rail", dict(force=force)))
     groups.append(("panda", "joint limits, hand above z = 0.45",
                    [("", problems.panda_limits)], "panda_limits", None))
-    groups.append(("quadrotor", "window at node 16, thrusts in [0.1, 5]",
-                   [("box thrusts", problems.quadrotor_window)], "quadrotor_window", None))
+    zero_thrust = lambda problem: np.zeros((problem.N, problem.nu))  # noqa: E731
+    groups.append(("quadrotor", "window at node 16, thrusts in [0.1, 5] (box)",
+                   [("from zero thrust", problems.quadrotor_window, zero_thrust),
+                    ("from hover", problems.quadrotor_window, None)],
+                   "quadrotor_window", None))
     failures = []
     for name, title, builds, croc_name, ipopt in groups:
         if name not in args.problems:
@@ -165,8 +172,8 @@ def main(argv=None) -> int:
             except ImportError:
                 print("  casadi not installed: no IPOPT reference (pip install casadi)")
         rows = []
-        for label, build in builds:
-            row = ddpkit_case(label, build, args.repeat)
+        for label, build, *guess in builds:
+            row = ddpkit_case(label, build, args.repeat, *guess)
             row["library"] = f"AugLagDDP {label}".strip()
             rows.append(row)
             ok = (row["converged"] and row["violation"] <= TOL_VIOLATION

@@ -351,6 +351,9 @@ def test_warm_start_from_the_multipliers_and_the_solution(tmp_path):
         np.testing.assert_array_equal(a, b)
     assert isinstance(loaded.history, dk.solvers.ConstrainedHistory)
     assert loaded.history.violation == first.history.violation
+    columns = first.history.as_arrays()
+    assert {len(c) for c in columns.values()} == {len(first.history)}  # one entry a row
+    assert columns["kkt"][-1] == pytest.approx(first.kkt, rel=1e-6)
 
 
 # -- robots and MPC ----------------------------------------------------------------------------

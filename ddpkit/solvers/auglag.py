@@ -57,7 +57,8 @@ class AugLagDDP(SolverDDPFamily):
     :class:`~ddpkit.ConstraintSet` s.
 
     Keyword options, besides those of the DDP family (``tol_gap``, ``mu0``, ``alphas``,
-    ``regularisation`` ...; ``tol_grad`` and ``tol_stop`` are not used):
+    ``regularisation`` ...; ``tol_grad`` and ``tol_stop`` are not used, and ``tol_kkt``
+    is absolute here):
 
     - ``multiple_shooting`` (True): the inner solver is FDDP (False: iLQR's single
       shooting, from the rollout of the controls);
@@ -76,9 +77,10 @@ class AugLagDDP(SolverDDPFamily):
     ``multipliers`` of the constraints, the ``violation`` and ``kkt`` of the returned
     iterate and a :class:`~ddpkit.solvers.result.ConstrainedHistory`. The public steps of
     the family work on the augmented problem: :meth:`linearize` adds the penalty's
-    derivatives at the current multipliers, :meth:`try_step` returns the merit, and
-    :meth:`update_multipliers` takes the first-order estimate (a real-time iteration's
-    dual step).
+    derivatives at the current multipliers, :meth:`try_step` and :meth:`merit` give the
+    merit, :meth:`update_multipliers` takes the first-order estimate (an outer update by
+    hand), :meth:`set_penalty` and :meth:`shift_multipliers` (which ``MPC`` calls at each
+    shift) serve a receding horizon.
     """
 
     handles_constraints = True

@@ -71,11 +71,10 @@ class History:
         return "\n".join([self.header()] + [self.row(i) for i in range(len(self))])
 
 
-#: The columns a constrained solve adds: the largest constraint violation, the KKT
-#: residual of the iterate, the penalty and the number of multiplier updates so far.
+#: The columns a constrained solve adds: the largest constraint violation, the penalty
+#: and the number of multiplier updates so far.
 CONSTRAINED_COLUMNS = (
     ("violation", "|viol|", "{:>9.2e}"),
-    ("kkt", "KKT", "{:>9.2e}"),
     ("rho", "rho", "{:>9.2e}"),
     ("outer", "outer", "{:>5d}"),
 )
@@ -83,16 +82,16 @@ CONSTRAINED_COLUMNS = (
 
 @dataclass
 class ConstrainedHistory(History):
-    """A :class:`History` with, per row, the iterate's largest constraint ``violation``
-    (inf-norm), its ``kkt`` residual (the inf-norm of the gradient of the Lagrangian and
-    of the complementarity, :func:`ddpkit.solvers.kkt.kkt_residual`), the penalty ``rho``
-    of the augmented Lagrangian and the number of ``outer`` (multiplier or penalty)
-    updates made before it."""
+    """A :class:`History` whose ``kkt`` column is the whole KKT residual of the
+    constrained problem (the gradient of the Lagrangian with the constraints'
+    multipliers, and the complementarity: :mod:`ddpkit.solvers.kkt`), with, per row,
+    the iterate's largest constraint ``violation`` (inf-norm), the penalty ``rho`` of the
+    augmented Lagrangian and the number of ``outer`` (multiplier or penalty) updates
+    made before it."""
 
     COLUMNS = COLUMNS + CONSTRAINED_COLUMNS
 
     violation: list = field(default_factory=list)
-    kkt: list = field(default_factory=list)
     rho: list = field(default_factory=list)
     outer: list = field(default_factory=list)
 
