@@ -4,6 +4,7 @@ from ddpkit import costs, problems
 from ddpkit.action import ActionBatch, ActionData, ActionModel, NumDiff, check_derivatives
 from ddpkit.analytic import CartPoleModel, LQModel
 from ddpkit.batch import FailedSolve, solve_many
+from ddpkit.constraints import ConstraintSet
 from ddpkit.costs import (Activation, ActivationQuad, ActivationQuadBarrier,
                           ActivationWeightedQuad, ActivationWeightedQuadBarrier, CoPSupport,
                           CostSum, FrictionCone, Residual, ResidualCoMPosition,
@@ -22,7 +23,8 @@ from ddpkit.multibody import (ActuationFloatingBase, ActuationFull, ActuationMod
                               IntegratedActionModel, IntegratedEuler, IntegratedRK4,
                               IntegratedSemiImplicitEuler, LinearActuation, Thruster)
 from ddpkit.problem import ShootingProblem
-from ddpkit.solvers import DDP, FDDP, ILQR, BoxDDP, BoxFDDP, History, SolverResult
+from ddpkit.solvers import (DDP, FDDP, ILQR, AugLagDDP, BoxDDP, BoxFDDP, History,
+                            SolverResult)
 from ddpkit.stack import Row, Stack
 from ddpkit.state import State, StateMultibody, StateVector
 
@@ -43,9 +45,9 @@ __all__ = [
     "ActionBatch", "ActionData", "ActionModel", "Activation", "ActivationQuad",
     "ActivationQuadBarrier", "ActivationWeightedQuad", "ActivationWeightedQuadBarrier",
     "ActuationFloatingBase", "ActuationFull", "ActuationModel", "ActuationSelect",
-    "ActuationThrusters", "BoxDDP", "BoxFDDP", "CartPoleModel", "CoPSupport", "Contact3D",
-    "Contact6D", "ContactFwdDynamics", "ContactSet", "ContactWorkspace", "CostSum", "DDP",
-    "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "FrictionCone",
+    "ActuationThrusters", "AugLagDDP", "BoxDDP", "BoxFDDP", "CartPoleModel", "CoPSupport",
+    "ConstraintSet", "Contact3D", "Contact6D", "ContactFwdDynamics", "ContactSet",
+    "ContactWorkspace", "CostSum", "DDP", "DifferentialActionModel", "FDDP", "FailedSolve", "FreeFwdDynamics", "FrictionCone",
     "History", "ILQR", "ImpulseFwdDynamics", "IntegratedActionModel", "IntegratedEuler",
     "IntegratedRK4", "IntegratedSemiImplicitEuler", "LQModel", "LinearActuation", "MPC",
     "NumDiff", "Residual", "ResidualCoMPosition", "ResidualCoMVelocity",

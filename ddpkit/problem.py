@@ -11,6 +11,11 @@ rest is padding that no model writes: zero controls, zero derivatives, and a uni
 that the backward pass's Quu stays positive definite with k = 0 and K = 0 there. Such a
 problem takes and gives Crocoddyl-style lists of controls (a node's own size, an empty
 vector at an impulse node) as well as padded (N, nu) arrays.
+
+The nodes' constraints ``lb_k <= g_k(x_k, u_k) <= ub_k`` (each model's
+:class:`~ddpkit.ConstraintSet`) are stacked the same way: ``g`` (N+1, ng), ``Gx``
+(N+1, ng, ndx), ``Gu`` (N, ng, nu) and their bounds ``g_lb``, ``g_ub`` with
+``ng = max_k ng_k``; a node's padding rows are bounded by (-inf, inf), so they never bind.
 """
 
 from __future__ import annotations
@@ -46,6 +51,10 @@ class ShootingProblem:
         self.nx, self.ndx, self.nu = self.state.nx, self.state.ndx, int(self.nus.max())
         #: True when every node has ``nu`` controls (controls are then plain (N, nu) arrays).
         self.uniform_nu = bool((self.nus == self.nu).all())
+        #: Each node's number of constraint rows (N+1, the terminal last); ``ng`` the largest.
+        self.ngs = np.array([m.ng for m in self.running_models + [self.terminal_model]],
+                            dtype=int)
+        self.ng = int(self.ngs.max())
         self._x0 = self.state.check(x0, "x0")
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
@@ -75,6 +84,12 @@ class ShootingProblem:
         self.Luu = np.zeros((N, nu, nu))
         self.u_lb = np.full((N, nu), -np.inf)
         self.u_ub = np.full((N, nu), np.inf)
+        ng = self.ng
+        self.g = np.zeros((N + 1, ng))
+        self.Gx = np.zeros((N + 1, ng, ndx))
+        self.Gu = np.zeros((N, ng, nu))
+        self.g_lb = np.full((N + 1, ng), -np.inf)
+        self.g_ub = np.full((N + 1, ng), np.inf)
         #: (model, start, stop, stack) for each run of nodes sharing one model object.
         self.runs: list[tuple[ActionModel, int, int, Stack]] = []
         for model, a, b in _runs(self.running_models):
@@ -82,14 +97,20 @@ class ShootingProblem:
             self.u_lb[s, :m], self.u_ub[s, :m] = model.u_lb, model.u_ub
             padding = np.arange(m, nu)
             self.Luu[s, padding, padding] = 1.0  # k = 0, K = 0 on controls the node lacks
+            c = model.ng
             stack = model.create_stack(
                 b - a, xnext=self.xnext[s], cost=self.costs[s], Fx=self.Fx[s],
                 Fu=self.Fu[s, :, :m], Lx=self.Lx[s], Lu=self.Lu[s, :m], Lxx=self.Lxx[s],
-                Lxu=self.Lxu[s, :, :m], Luu=self.Luu[s, :m, :m])
+                Lxu=self.Lxu[s, :, :m], Luu=self.Luu[s, :m, :m], g=self.g[s, :c],
+                Gx=self.Gx[s, :c], Gu=self.Gu[s, :c, :m])
             self.runs.append((model, a, b, stack))
+        c = self.terminal_model.ng
         self.terminal_stack = self.terminal_model.create_stack(
-            1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:])
+            1, cost=self.costs[N:], Lx=self.Lx[N:], Lxx=self.Lxx[N:], g=self.g[N:, :c],
+            Gx=self.Gx[N:, :c])
         self.terminal_data = self.terminal_stack.row(0)
+        self._constraint_versions = self._versions()
+        self.constraint_bounds()
 
     @functools.cached_property
     def running_datas(self) -> list[Row]:
@@ -109,6 +130,46 @@ class ShootingProblem:
     def has_bounds(self) -> bool:
         """True when some running node bounds its controls."""
         return bool(np.isfinite(self.u_lb).any() or np.isfinite(self.u_ub).any())
+
+    @property
+    def has_constraints(self) -> bool:
+        """True when some node has constraints (a :class:`~ddpkit.ConstraintSet`)."""
+        return self.ng > 0
+
+    def _versions(self) -> list:
+        """(set, version) of each run's constraint set (None without), the terminal last."""
+        sets = [model.constraints for model, _, _, _ in self.runs]
+        sets.append(self.terminal_model.constraints)
+        return [None if c is None else (id(c), c.version) for c in sets]
+
+    def constraint_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(g_lb, g_ub) (N+1, ng), refreshed from the nodes' constraint sets (whose
+        bounds ``set_bounds`` may have moved). Raises ValueError if a set gained rows
+        since the problem was built: its stacks no longer fit."""
+        if self._versions() != self._constraint_versions:
+            raise ValueError("constraints: a node's constraint set changed (added rows) "
+                             "after the problem was built: build the ShootingProblem again")
+        N = self.N
+        for model, a, b in [(m, a, b) for m, a, b, _ in self.runs] + [
+                (self.terminal_model, N, N + 1)]:
+            constraints = model.constraints
+            if constraints is not None:
+                self.g_lb[a:b, :constraints.ng] = constraints.lb
+                self.g_ub[a:b, :constraints.ng] = constraints.ub
+        return self.g_lb, self.g_ub
+
+    def constraint_violation(self) -> float:
+        """The largest constraint violation ``max(g_lb - g, g - g_ub, 0)`` over the nodes
+        at the last :meth:`calc` (0 without constraints)."""
+        if not self.ng:
+            return 0.0
+        lb, ub = self.constraint_bounds()
+        return float(np.maximum(np.maximum(lb - self.g, self.g - ub), 0.0).max())
+
+    def per_node_constraints(self, a: np.ndarray) -> list:
+        """A padded per-node constraint array (N+1, ng, ...) such as ``g`` or the
+        multipliers, as each node's rows ``a[k, :ng_k]`` (copies)."""
+        return [np.array(a[k, :c]) for k, c in enumerate(self.ngs)]
 
     def check_xs(self, xs, name: str = "xs") -> np.ndarray:
         """``xs`` as an (N+1, nx) array of states on the manifold, or raise ValueError."""

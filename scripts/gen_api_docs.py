@@ -36,7 +36,7 @@ SECTIONS = ("ddpkit.stack", "ddpkit.state", "ddpkit.policy", "ddpkit.action", "d
             "ddpkit.multibody.contact_fwd", "ddpkit.multibody.impulse",
             "ddpkit.multibody.integrators", "ddpkit.costs.residual",
             "ddpkit.costs.frames", "ddpkit.costs.activation", "ddpkit.costs.cost_sum",
-            "ddpkit.costs.contact",
+            "ddpkit.costs.contact", "ddpkit.constraints",
             "ddpkit.problem", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control",
             "ddpkit.plot", "ddpkit.viz")
 PACKAGES = ("ddpkit.analytic", "ddpkit.solvers", "ddpkit.problems", "ddpkit.control")

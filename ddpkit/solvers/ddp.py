@@ -87,6 +87,9 @@ class SolverDDPFamily:
     exact_hessian = False
     multiple_shooting = False
     box = False
+    #: Whether the solver meets the nodes' constraints (``AugLagDDP``); the others
+    #: ignore them, with a warning when the solver is made.
+    handles_constraints = False
 
     def __init__(self, problem: ShootingProblem, *, tol_grad: float = 1e-6,
                  tol_kkt: float = 1e-4, tol_cost: float = 1e-12, tol_stop: float = 1e-9, tol_gap: float = 1e-9,
@@ -98,6 +101,10 @@ class SolverDDPFamily:
         if not isinstance(problem, ShootingProblem):
             raise ValueError(f"problem: expected a ShootingProblem, got {type(problem).__name__}")
         self.problem = problem
+        if problem.has_constraints and not self.handles_constraints:
+            warnings.warn(f"constraints ignored: use ddpkit.AugLagDDP to meet them, "
+                          f"{type(self).__name__} solves the problem without its nodes' "
+                          "ConstraintSets", stacklevel=2)
         self.tol_grad = as_number(tol_grad, "tol_grad", strict=False)
         self.tol_kkt = as_number(tol_kkt, "tol_kkt", strict=False)
         self.tol_cost = as_number(tol_cost, "tol_cost", strict=False)
@@ -214,6 +221,11 @@ class SolverDDPFamily:
         d1, d2 = kernels.expected_terms(p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu, bp.k,
                                         bp.K, gaps)
         return float(d1), float(d2)
+
+    def merit(self) -> float:
+        """What :meth:`line_search` compares trial costs with, at the problem's last
+        evaluation: its total cost (a constrained solver adds its penalty)."""
+        return float(self.problem.costs.sum())
 
     def expected_change(self, alpha: float) -> float:
         """Model prediction of cost(alpha) - cost: alpha d1 + alpha^2 d2 / 2."""
