@@ -11,6 +11,10 @@ rest is padding that no model writes: zero controls, zero derivatives, and a uni
 that the backward pass's Quu stays positive definite with k = 0 and K = 0 there. Such a
 problem takes and gives Crocoddyl-style lists of controls (a node's own size, an empty
 vector at an impulse node) as well as padded (N, nu) arrays.
+
+Nodes that differ only in their costs' references (a moving target) may share one model,
+so one stack: :meth:`ShootingProblem.set_reference` gives a node its own reference, kept
+in its row of the residual's stack (the model's own ``create_data`` has the model's).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import numpy as np
 
 from ddpkit._checks import as_trajectory, as_vector
 from ddpkit.action import ActionModel
+from ddpkit.costs.cost_sum import CostSum
 from ddpkit.stack import Row, Stack
 
 
@@ -52,6 +57,8 @@ class ShootingProblem:
         #: Default states of a multiple-shooting guess: "rollout" (of the controls), "x0"
         #: (x0 at every node) or an (N+1, nx) array.
         self.default_xs: str | np.ndarray = "rollout"
+        #: The references set per node, {(node, term name): value} (see set_reference).
+        self._references: dict[tuple[int, str], object] = {}
         self._allocate()
 
     def __reduce__(self):
@@ -60,7 +67,8 @@ class ShootingProblem:
         models."""
         extra = {key: value for key, value in self.__dict__.items()
                  if key in ("default_us", "default_xs", "info")}
-        return (_rebuild, (self._x0, self.running_models, self.terminal_model, extra))
+        return (_rebuild, (self._x0, self.running_models, self.terminal_model, extra,
+                           self._references))
 
     def _allocate(self) -> None:
         N, nx, ndx, nu = self.N, self.nx, self.ndx, self.nu
@@ -95,6 +103,43 @@ class ShootingProblem:
     def running_datas(self) -> list[Row]:
         """Every running node's data (rows of the runs' stacks, made when first asked)."""
         return [row for _, _, _, stack in self.runs for row in stack.nodes]
+
+    def set_reference(self, k: int, term: str, value) -> None:
+        """Set node k's (0..N, N the terminal node) reference of its cost term ``term``, in
+        the form its residual's reference takes (``p_ref``, ``c_ref``, ``M_ref``: see
+        :attr:`ddpkit.costs.Residual.reference_attribute`), for this node alone. Nodes
+        that differ only in such references may so share one model, and one stack."""
+        residual, rstack, i = self._reference_row(k, term)
+        rstack.reference[i] = residual.check_reference(value, "value")
+        self._references[(int(k), term)] = value
+
+    def reference(self, k: int, term: str):
+        """Node k's reference of its cost term ``term`` (see :meth:`set_reference`)."""
+        residual, rstack, i = self._reference_row(k, term)
+        return residual.reference_of(rstack.reference[i])
+
+    def _reference_row(self, k: int, term: str) -> tuple:
+        """(residual, residual stack, row) of node k's cost term ``term``."""
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) \
+                or not 0 <= k <= self.N:
+            raise ValueError(f"k: expected a node in 0..{self.N}, got {k!r}")
+        if k == self.N:
+            model, stack, i = self.terminal_model, self.terminal_stack, 0
+        else:
+            model, a, _, stack = next(run for run in self.runs if run[1] <= k < run[2])
+            i = k - a
+        costs, cstack = _cost_sum(model, stack)
+        if costs is None:
+            raise ValueError(f"k: node {k}'s model has no cost sum")
+        if term not in costs.terms or not costs.terms[term].active:
+            raise ValueError(f"term: node {k} has no active cost term named {term!r} "
+                             f"(active: {[t.name for t in costs.terms.values() if t.active]})")
+        costs.readers(cstack, "calc")  # laid out at the current terms
+        residual = costs.terms[term].residual
+        if residual.reference_attribute is None:
+            raise ValueError(f"term: the residual of {term!r}, {type(residual).__name__}, "
+                             "keeps no reference per node")
+        return residual, cstack.terms.by_name[term].residual, i
 
     @property
     def x0(self) -> np.ndarray:
@@ -240,11 +285,25 @@ class ShootingProblem:
         return gaps
 
 
-def _rebuild(x0, running_models, terminal_model, extra: dict) -> ShootingProblem:
-    """A pickled problem, built anew."""
+def _rebuild(x0, running_models, terminal_model, extra: dict,
+             references: dict) -> ShootingProblem:
+    """A pickled problem, built anew (with its nodes' references)."""
     problem = ShootingProblem(x0, running_models, terminal_model)
     problem.__dict__.update(extra)
+    for (k, term), value in references.items():
+        problem.set_reference(k, term, value)
     return problem
+
+
+def _cost_sum(model: ActionModel, stack: Stack) -> tuple:
+    """(cost sum, its stack) of a node's model and stack, its own or its differential
+    model's; (None, None) when it has none."""
+    for owner, owned in ((model, stack), (getattr(model, "differential", None),
+                                          getattr(stack, "differential", None))):
+        costs = getattr(owner, "costs", None)
+        if isinstance(costs, CostSum):
+            return costs, owned.costs
+    return None, None
 
 
 def _check_models(running_models, terminal_model) -> tuple[list[ActionModel], ActionModel]:

@@ -198,10 +198,10 @@ def contact_forces(problem: ShootingProblem, xs, us) -> list[dict[str, tuple]]:
 
 
 def foot_targets(problem: ShootingProblem) -> list[FootTarget]:
-    """The targets of the swinging feet of a legged ``problem``: the references of the
-    active frame-translation and frame-placement costs of its contact nodes on frames
-    that are not in contact there (a swing), and of its impulse nodes (a touch-down when
-    the frame lands there). Nodes without contacts give none (a Panda's hand target is
+    """The targets of the swinging feet of a legged ``problem``: the nodes' references
+    (:meth:`ShootingProblem.reference`) of the active frame-translation and
+    frame-placement costs of its contact nodes on frames that are not in contact there (a
+    swing), and of its impulse nodes (a touch-down when the frame lands there). Nodes without contacts give none (a Panda's hand target is
     not a foot's). The terminal node is node N."""
     targets = []
     models = list(problem.running_models) + [problem.terminal_model]
@@ -215,12 +215,11 @@ def foot_targets(problem: ShootingProblem) -> list[FootTarget]:
         in_contact = {frame_id for frame_id, _, _ in _contact_frames(contacts)}
         for term in (t for t in costs.terms.values() if t.active):
             r = term.residual
-            if isinstance(r, ResidualFramePlacement):
-                position = np.array(r.M_ref.translation)
-            elif isinstance(r, ResidualFrameTranslation):
-                position = np.array(r.p_ref)
-            else:
+            if not isinstance(r, (ResidualFramePlacement, ResidualFrameTranslation)):
                 continue
+            reference = problem.reference(k, term.name)  # the node's own
+            position = np.array(reference.translation if isinstance(r, ResidualFramePlacement)
+                                else reference)
             touchdown = impulse and r.frame_id in in_contact
             if touchdown or r.frame_id not in in_contact:
                 targets.append(FootTarget(k, r.frame_name, position, touchdown))

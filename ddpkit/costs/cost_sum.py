@@ -237,16 +237,20 @@ class CostSum(OnePath):
         stack.add("a", (len(active),))
         stack.add("term_cost", (len(active),))
         by_name, start = {}, 0
+        kept = _node_references(stack)
         for j, term in enumerate(active):
             rows = slice(start, start + term.residual.nr)
             start = rows.stop
             rstack = term.residual.create_stack(n, stack.pinocchio, r=stack.r[:, rows],
                                                 Rx=stack.Rx[:, rows], Ru=stack.Ru[:, rows])
+            if kept.get(term.name, (None,))[0] is term.residual:
+                rstack.reference[:] = kept[term.name][1]
             astack = term.activation.create_stack(n, a=stack.a[:, j], Ar=stack.Ar[:, rows],
                                                   Arr=stack.Arr[:, rows, rows])
             by_name[term.name] = Stack(n, cost=stack.term_cost[:, j], residual=rstack,
                                        activation=astack)
         stack.add("terms", _Terms(n, by_name))
+        stack.residuals = {term.name: term.residual for term in active}
         stack.layout, stack.version = active, self.version
         stack.diagonal = all(term.activation.diagonal_hessian for term in active)
         stack.nr_terms = np.array([term.residual.nr for term in active], dtype=int)
@@ -358,6 +362,17 @@ class CostSum(OnePath):
                 forms.pop(node, None)
                 setattr(cls, node, _node_form(cls.__dict__[batch]))
         cls._node_forms = forms
+
+
+def _node_references(stack: Stack) -> dict:
+    """{term name: (residual, its nodes' references)} of the terms of ``stack``'s last
+    layout whose residuals keep references per node: a new layout keeps them for the
+    terms that keep their residual (set per node, they are not the residual's own)."""
+    if "terms" not in stack.__dict__:
+        return {}
+    return {name: (residual, stack.terms.by_name[name].residual.reference)
+            for name, residual in stack.residuals.items()
+            if residual.reference_attribute is not None}
 
 
 def _require_hessian(residual: Residual) -> None:

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector, checked_property
-from ddpkit.costs.residual import Residual, default_nu, done_by_readers
+from ddpkit.costs.residual import Residual, default_nu, done_by_readers, reference_property
 from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
 
@@ -72,19 +72,24 @@ class ResidualFramePlacement(_FrameResidual):
     """r = log6(M_ref⁻¹ oMf) (6); Rx = [Jlog6(M_ref⁻¹ oMf) J_local, 0] (Crocoddyl's convention)."""
 
     needs = frozenset({"frames", "jacobians"})
+    reference_attribute = "M_ref"  # a node's row: its homogeneous matrix (4, 4)
 
     def __init__(self, state: StateMultibody, frame, M_ref: pin.SE3,
                  nu: int | None = None) -> None:
         super().__init__(state, frame, 6, nu)
         self.M_ref = M_ref
 
-    M_ref = checked_property("M_ref", lambda self, value: pin.SE3(
-        as_instance(value, pin.SE3, "M_ref", "a pinocchio.SE3")),
-        "The reference placement of the frame in the world.")
+    M_ref = reference_property("M_ref", "The reference placement of the frame in the world.")
+
+    def check_reference(self, value, name: str = "value") -> np.ndarray:
+        return as_instance(value, pin.SE3, name, "a pinocchio.SE3").homogeneous
+
+    def reference_of(self, row: np.ndarray) -> pin.SE3:
+        return pin.SE3(row)
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.error = M_ref⁻¹ oMf."""
-        rdata.error = self._M_ref.actInv(self.placement(pin_data))
+        """rdata.error = M_ref⁻¹ oMf, with the node's M_ref."""
+        rdata.error = pin.SE3(rdata.reference).actInv(self.placement(pin_data))
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         self._log_batch(stack, lambda M: pin.log6(M).vector)
@@ -98,20 +103,24 @@ class ResidualFrameTranslation(_FrameResidual):
 
     needs = frozenset({"frames", "jacobians"})
     _JACOBIAN = pin.LOCAL_WORLD_ALIGNED
+    reference_attribute = "p_ref"
 
     def __init__(self, state: StateMultibody, frame, p_ref, nu: int | None = None) -> None:
         super().__init__(state, frame, 3, nu)
         self.p_ref = p_ref
 
-    p_ref = checked_property("p_ref", lambda self, value: as_vector(value, 3, "p_ref"),
-                             "The reference position of the frame in the world.")
+    p_ref = reference_property("p_ref", "The reference position of the frame in the world.")
+
+    def check_reference(self, value, name: str = "value") -> np.ndarray:
+        return as_vector(value, 3, name)
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.p, the frame's position in the world."""
         rdata.p = self.placement(pin_data).translation
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        np.subtract(np.array([rdata.p for rdata in stack.nodes]), self._p_ref, out=stack.r)
+        np.subtract(np.array([rdata.p for rdata in stack.nodes]), stack.reference,
+                    out=stack.r)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         stack.Rx[:, :, :self.state.nv] = np.array([rdata.J[:3] for rdata in stack.nodes])
@@ -203,17 +212,21 @@ class ResidualCoMPosition(_MultibodyResidual):
     """r = c(q) - c_ref (3, world frame); Rx = [Jcom, 0]."""
 
     needs = frozenset({"com"})
+    reference_attribute = "c_ref"
 
     def __init__(self, state: StateMultibody, c_ref, nu: int | None = None) -> None:
         super().__init__(state, 3, nu)
         self.c_ref = c_ref
 
-    c_ref = checked_property("c_ref", lambda self, value: as_vector(value, 3, "c_ref"),
-                             "The reference position of the centre of mass in the world.")
+    c_ref = reference_property("c_ref",
+                               "The reference position of the centre of mass in the world.")
+
+    def check_reference(self, value, name: str = "value") -> np.ndarray:
+        return as_vector(value, 3, name)
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """r = c - c_ref itself (a view of the stack's row)."""
-        np.subtract(pin_data.com[0], self._c_ref, out=rdata.r)
+        """r = c - c_ref itself (a view of the stack's row), with the node's c_ref."""
+        np.subtract(pin_data.com[0], rdata.reference, out=rdata.r)
 
     def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """Rx = [Jcom, 0] itself."""

@@ -24,6 +24,9 @@ Jacobian blocks that never change are written once by ``create_stack``.
 
 from __future__ import annotations
 
+import weakref
+from operator import attrgetter
+
 import numpy as np
 import pinocchio as pin
 
@@ -89,6 +92,10 @@ class Residual(OnePath):
     reads_pinocchio = False
     #: True when the class writes :meth:`calc_hessian_batch` (set when it is defined).
     has_hessian = False
+    #: The attribute holding the residual's reference (such as ``"p_ref"``) when its
+    #: stacks keep one per node, in the field ``reference`` (see
+    #: :func:`reference_property`); None when it has no such reference.
+    reference_attribute: str | None = None
 
     def __init__(self, state: State, nr: int, nu: int) -> None:
         self.state = as_instance(state, State, "state", "a ddpkit State")
@@ -101,7 +108,26 @@ class Residual(OnePath):
         shapes = dict(r=(self.nr,), Rx=(self.nr, self.state.ndx), Ru=(self.nr, self.nu))
         stack = Stack(n, **{**shapes, **views})
         stack.pinocchio = pin_data
+        if self.reference_attribute is not None:
+            row = self.check_reference(getattr(self, self.reference_attribute))
+            stack.add("reference", np.array([row] * n))
+            self.__dict__.setdefault("_stacks", weakref.WeakSet()).add(stack)
         return stack
+
+    def check_reference(self, value, name: str = "value") -> np.ndarray:
+        """``value``, a reference as :attr:`reference_attribute` takes it, as one node's
+        row of ``stack.reference``; raises ValueError naming ``name`` if it is not one."""
+        raise ValueError(f"{name}: {type(self).__name__} has no reference")
+
+    def reference_of(self, row: np.ndarray):
+        """The reference a row of ``stack.reference`` holds, as the attribute gives it."""
+        return row.copy()
+
+    def __getstate__(self) -> dict:
+        """Pickled without the registry of its stacks (a stack is made anew)."""
+        state = self.__dict__.copy()
+        state.pop("_stacks", None)
+        return state
 
     def create_data(self, pin_data: pin.Data | None = None) -> Row:
         """One node's data: a row of a stack of one, reading kinematics from ``pin_data``."""
@@ -165,6 +191,21 @@ class Residual(OnePath):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(nr={self.nr}, nu={self.nu})"
+
+
+def reference_property(name: str, doc: str) -> property:
+    """A residual's reference ``name`` (its :attr:`Residual.reference_attribute`), kept as
+    ``_name``: setting it checks the value (``check_reference``) and sets it at every node
+    of the residual's stacks made so far; a node's own may then be set again
+    (:meth:`ddpkit.ShootingProblem.set_reference`)."""
+    attr = "_" + name
+
+    def put(self, value) -> None:
+        row = self.check_reference(value, name)
+        setattr(self, attr, self.reference_of(row))
+        for stack in self.__dict__.get("_stacks", ()):
+            stack.reference[:] = row
+    return property(attrgetter(attr), put, doc=doc)
 
 
 def require_u(residual: Residual, u: np.ndarray | None) -> None:

@@ -206,6 +206,10 @@ class _Legs(ABC):
     def foot_task(self, foot: str, target: np.ndarray, nu: int):
         """The residual of the foot's task: reach ``target`` (3,)."""
 
+    @abstractmethod
+    def foot_reference(self, target: np.ndarray):
+        """The foot task's reference for ``target`` (3,), as its residual takes it."""
+
     def state_bounds(self, nu: int) -> tuple | None:
         """(residual, activation) of the state bounds, or None (no bounds)."""
         return None
@@ -235,6 +239,9 @@ class _Quadruped(_Legs):
 
     def foot_task(self, foot: str, target: np.ndarray, nu: int):
         return ResidualFrameTranslation(self.state, self.frames[foot], target, nu)
+
+    def foot_reference(self, target: np.ndarray) -> np.ndarray:
+        return target
 
     def state_bounds(self, nu: int) -> tuple:
         """r = x ⊖ zero within Crocoddyl's state limits: none on the base (Crocoddyl's NaN
@@ -268,7 +275,10 @@ class _Biped(_Legs):
 
     def foot_task(self, foot: str, target: np.ndarray, nu: int):
         return ResidualFramePlacement(self.state, self.frames[foot],
-                                      pin.SE3(np.eye(3), target), nu)
+                                      self.foot_reference(target), nu)
+
+    def foot_reference(self, target: np.ndarray) -> pin.SE3:
+        return pin.SE3(np.eye(3), target)
 
 
 def _contacts(legs: _Legs, feet: tuple, impulse: bool) -> ContactSet:
@@ -307,6 +317,19 @@ def _contact_node(legs: _Legs, knot: Knot, dt: float, integrator, terminal: bool
     else:
         dynamics = FreeFwdDynamics(state, legs.actuation, costs)
     return integrator(dynamics, dt)
+
+
+def _phase(knot: Knot) -> tuple:
+    """What a knot's node is made of, its targets aside: knots of one phase share a model."""
+    return knot.kind, knot.support, knot.com is None, tuple(foot for foot, _ in knot.swing)
+
+
+def _targets(legs: _Legs, knot: Knot) -> list[tuple[str, object]]:
+    """(cost term, reference) of each of a knot's targets: the CoM's and the swing feet's
+    (as their foot tasks take them)."""
+    targets = [] if knot.com is None else [("com", knot.com)]
+    return targets + [(f"{legs.frame(foot)}_foot", legs.foot_reference(target))
+                      for foot, target in knot.swing]
 
 
 def _impulse_node(legs: _Legs, knot: Knot):
@@ -422,19 +445,22 @@ def _gait(kind: str, robot: str, gait: str, x0, given: dict, integrator: str,
 
     plan = gait_plan(kind, gait, model, ids, x0[:model.nq], p)
 
-    # One model per knot (a knot repeated in the plan is one model: one stack).
-    dt, made = p["time_step"], {}
-
-    def node(knot: Knot):
-        if id(knot) not in made:
-            made[id(knot)] = (_impulse_node(legs, knot) if knot.kind == "impulse"
-                              else _contact_node(legs, knot, dt, Integrator))
-        return made[id(knot)]
-
+    # One model per phase: consecutive knots that differ only in their targets share one
+    # model (one stack), each node's targets set as its references.
+    dt, models = p["time_step"], []
+    for k, knot in enumerate(plan[:-1]):
+        if k == 0 or _phase(knot) != _phase(plan[k - 1]):
+            models.append(_impulse_node(legs, knot) if knot.kind == "impulse"
+                          else _contact_node(legs, knot, dt, Integrator))
+        else:
+            models.append(models[-1])
     last = plan[-1]
     terminal = (_impulse_node(legs, last) if last.kind == "impulse"
                 else _contact_node(legs, last, dt, Integrator, terminal=True))
-    problem = ShootingProblem(x0, [node(knot) for knot in plan[:-1]], terminal)
+    problem = ShootingProblem(x0, models, terminal)
+    for k, knot in enumerate(plan[:-1]):
+        for term, value in _targets(legs, knot):
+            problem.set_reference(k, term, value)
 
     problem.default_xs = "x0"
     problem.default_us = [model_k.quasi_static(x0) if model_k.nu else np.zeros(0)
