@@ -355,7 +355,8 @@ class _ConeResidual(_ContactResidual):
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         if not self._terminal(stack, us, "r"):
-            np.matmul(stack.force, self._cone.A.T, out=stack.r)
+            # Node by node (a 1-row product each): the same rounding at any stack size.
+            np.matmul(stack.force[:, None], self._cone.A.T, out=stack.r[:, None])
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         if not self._terminal(stack, us, "Rx", "Ru"):

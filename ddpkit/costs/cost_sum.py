@@ -398,10 +398,11 @@ def _gauss_newton_diagonal(Z, weights, nr_terms, Ar, Arr_diag, H, g):
     """The Gauss-Newton sums of n nodes with diagonal activation Hessians: H[i] = Zᵀ W Z
     and g[i] = Zᵀ w Ar[i] with Z = Z[i] = [Rx, Ru] (nr, nz), W = diag(w Arr_diag[i]) and w
     the term weights repeated over their ``nr_terms`` rows. Each residual row adds only
-    the products of its non-zero entries (a state or control residual row has one), and
-    H's upper triangle is mirrored from the lower one."""
+    the products of its non-zero entries a to the row a of H's lower triangle (a state or
+    control residual row has one; the row's sum runs over contiguous columns, so it
+    vectorises); a row of zero weight (a barrier's inactive row) adds nothing. H's upper
+    triangle is mirrored from the lower one."""
     n, nr, nz = Z.shape
-    nonzero = np.empty(nz, np.int64)
     for i in range(n):
         for a in range(nz):
             g[i, a] = 0.0
@@ -411,20 +412,17 @@ def _gauss_newton_diagonal(Z, weights, nr_terms, Ar, Arr_diag, H, g):
         for t in range(weights.shape[0]):
             w = weights[t]
             for _ in range(nr_terms[t]):
-                m = 0
-                for a in range(nz):
-                    if Z[i, r, a] != 0.0:
-                        nonzero[m] = a
-                        m += 1
                 wa, wd = w * Ar[i, r], w * Arr_diag[i, r]
-                for p in range(m):
-                    a = nonzero[p]
+                if wa == 0.0 and wd == 0.0:  # adds nothing (a barrier's inactive row)
+                    r += 1
+                    continue
+                for a in range(nz):
                     za = Z[i, r, a]
-                    g[i, a] += za * wa
-                    zd = za * wd
-                    for q in range(p + 1):
-                        b = nonzero[q]
-                        H[i, a, b] += zd * Z[i, r, b]
+                    if za != 0.0:
+                        g[i, a] += za * wa
+                        zd = za * wd
+                        for b in range(a + 1):  # zero entries add zeros
+                            H[i, a, b] += zd * Z[i, r, b]
                 r += 1
         for a in range(nz):
             for b in range(a):

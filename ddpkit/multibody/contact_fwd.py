@@ -110,17 +110,46 @@ def rotate_wrenches(model: pin.Model, pdata: pin.Data, rotated: list, f: np.ndar
     axes: ``f_w = diag(R, R) f``, ``df_w = diag(R, R) df - [[f_w_lin]x; [f_w_ang]x] Jw dq``
     with R = oRf and Jw the frame's world angular Jacobian (dR = [Jw dq]x R). Needs the
     node's oMi (and data.J for the derivatives)."""
-    nv = model.nv
     for fid, rows in rotated:
         R = pin.updateFramePlacement(model, pdata, fid).rotation
-        if df_dx is not None:
+        if df_dx is None:
+            _rotate_wrench(R, rows.start, f)
+        else:
             Jw = pin.getFrameJacobian(model, pdata, fid, pin.LOCAL_WORLD_ALIGNED)[3:]
-        for part in (slice(rows.start, rows.start + 3), slice(rows.start + 3, rows.stop)):
-            f[part] = R @ f[part]
-            if df_dx is not None:
-                df_dx[part] = R @ df_dx[part]
-                df_dx[part, :nv] -= pin.skew(f[part]) @ Jw
-                df_du[part] = R @ df_du[part]
+            _rotate_wrench_diff(R, Jw, rows.start, f, df_dx, df_du)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rotate_rows(R, a, start):
+    """a[p] = R a[p] for the 3-row parts p = start..start+3 and start+3..start+6 of a
+    (n, m): each column of each part rotated."""
+    for p in (start, start + 3):
+        for c in range(a.shape[1]):
+            a0, a1, a2 = a[p, c], a[p + 1, c], a[p + 2, c]
+            for r in range(3):
+                a[p + r, c] = R[r, 0] * a0 + R[r, 1] * a1 + R[r, 2] * a2
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rotate_wrench(R, start, f):
+    """f_w = diag(R, R) f of the wrench f[start:start + 6]."""
+    _rotate_rows(R, f.reshape(f.shape[0], 1), start)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rotate_wrench_diff(R, Jw, start, f, df_dx, df_du):
+    """f_w = diag(R, R) f, df_w/dx = diag(R, R) df/dx - [[f_w_lin]x; [f_w_ang]x] [Jw, 0]
+    and df_w/du = diag(R, R) df/du of the wrench rows start..start + 6."""
+    _rotate_wrench(R, start, f)
+    _rotate_rows(R, df_dx, start)
+    _rotate_rows(R, df_du, start)
+    for p in (start, start + 3):
+        a0, a1, a2 = f[p], f[p + 1], f[p + 2]
+        for c in range(Jw.shape[1]):  # [a]x Jw, column by column
+            j0, j1, j2 = Jw[0, c], Jw[1, c], Jw[2, c]
+            df_dx[p, c] -= a1 * j2 - a2 * j1
+            df_dx[p + 1, c] -= a2 * j0 - a0 * j2
+            df_dx[p + 2, c] -= a0 * j1 - a1 * j0
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

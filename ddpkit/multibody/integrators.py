@@ -425,16 +425,21 @@ def _configuration_chain(Jq, Jdq, Dx, Du, Fx, Fu):
     ndx, nu = Dx.shape[2], Du.shape[2]
     for i in range(n):
         for r in range(nv):
+            # Row r of Jdq Dx and Jdq Du, summed over k in order; Jdq is mostly zeros
+            # (a free-flyer's is diag(6x6, I)), whose terms are skipped.
             for c in range(ndx):
-                s = 0.0
-                for k in range(nv):
-                    s += Jdq[i, r, k] * Dx[i, k, c]
-                Fx[i, r, c] = s + Jq[i, r, c] if c < nv else s
+                Fx[i, r, c] = 0.0
             for c in range(nu):
-                s = 0.0
-                for k in range(nv):
-                    s += Jdq[i, r, k] * Du[i, k, c]
-                Fu[i, r, c] = s
+                Fu[i, r, c] = 0.0
+            for k in range(nv):
+                a = Jdq[i, r, k]
+                if a != 0.0:
+                    for c in range(ndx):
+                        Fx[i, r, c] += a * Dx[i, k, c]
+                    for c in range(nu):
+                        Fu[i, r, c] += a * Du[i, k, c]
+            for c in range(nv):
+                Fx[i, r, c] += Jq[i, r, c]
         for r in range(nv, ndx):
             for c in range(ndx):
                 Fx[i, r, c] = Dx[i, r, c] + 1.0 if c == r else Dx[i, r, c]
