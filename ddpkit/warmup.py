@@ -37,7 +37,8 @@ SECONDS_PER_KERNEL = 0.75
 TINY_PROBLEMS = (("cartpole_swingup", {"N": 5}), ("panda_reaching", {"N": 3}),
                  ("quadrotor", {"N": 3}),
                  ("quadruped_gait", {"gait": "trotting", "step_knots": 2,
-                                     "support_knots": 1}))
+                                     "support_knots": 1}),
+                 ("biped_gait", {"step_knots": 2, "support_knots": 1}))  # 6D contacts
 #: The keyword of each builder that gives the bounded variant the box solvers solve (the
 #: gaits have no bounds: FDDP alone).
 BOUNDED = {"cartpole_swingup": {"u_bound": 10.0}, "panda_reaching": {"bounded": True},
