@@ -203,13 +203,15 @@ class ActionModel(ControlledModel, OnePath):
         """The results of n nodes: ``xnext`` (n, nx), ``cost`` (n,), ``Fx`` (n, ndx, ndx),
         ``Fu`` (n, ndx, nu), ``Lx`` ... ``Luu``, the constraints' ``g`` (n, ng), ``Gx``
         (n, ng, ndx), ``Gu`` (n, ng, nu) (:meth:`add_constraint_fields`); ``views``
-        replaces some by a caller's arrays (the problem's stacks). Subclasses add their
-        scratch."""
+        replaces some by a caller's arrays (the problem's stacks), and may give
+        ``pin_data`` (the workspace the constraints' residuals read: a multibody node's).
+        Subclasses add their scratch."""
         nx, ndx, nu = self.state.nx, self.state.ndx, self.nu
         shapes = dict(xnext=(nx,), cost=(), Fx=(ndx, ndx), Fu=(ndx, nu), Lx=(ndx,), Lu=(nu,),
                       Lxx=(ndx, ndx), Lxu=(ndx, nu), Luu=(nu, nu))
         stack = Stack(n, **{name: views.get(name, shape) for name, shape in shapes.items()})
-        self.add_constraint_fields(stack, views, lay_out=not self.constraints_wrapped)
+        self.add_constraint_fields(stack, views, pin_data=views.get("pin_data"),
+                                   lay_out=not self.constraints_wrapped)
         return stack
 
     #: True when a wrapped model (an integrator's differential model, NumDiff's model)

@@ -17,7 +17,8 @@ Mansard 2018, analytical derivatives of rigid body dynamics), chained with the a
 The node loop is FreeFwdDynamics' (:mod:`ddpkit.multibody.free_fwd`): one workspace
 ``pinocchio.Data`` per stack; node by node the Pinocchio calls, the contact forces into
 ``pin_data.contacts`` (a :class:`~ddpkit.multibody.contacts.ContactWorkspace`) and the
-costs' readers; the costs' batch phase after the loop. The workspace holds one node at a
+readers of the costs and of the constraints (a friction cone as a hard constraint reads
+the forces there too); their batch phase after the loop. The workspace holds one node at a
 time, so calc_diff solves node i's dynamics again before their derivatives.
 """
 
@@ -31,13 +32,10 @@ from ddpkit._checks import as_vector
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
 from ddpkit.multibody.free_fwd import (DifferentialActionModel, FreeFwdDynamics, _check_costs,
-                                       check_actuation, with_costs)
+                                       _merged_readers, check_actuation, with_costs)
 from ddpkit.multibody.kinematics import calc_calls, contact_calls, diff_calls
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
-
-_NO_READERS: list = []
-
 
 def proximal_settings(damping: float = 0.0) -> pin.ProximalSettings:
     """One proximal iteration from zero forces: the KKT solve with ``J M^-1 J^T`` damped
@@ -190,8 +188,9 @@ class ContactPlan:
     """The forward pass's view of a stack's nodes (see ``_Euler.rollout``): the actuation
     is the constant ``tau = S u`` (the dynamics are affine in tau, solved by Pinocchio), so
     the integrator computes ``u`` and ``tau[i]`` compiled and calls :meth:`dynamics` for
-    node i's acceleration, then the costs' ``readers``; :meth:`finish` runs the costs'
-    batch phase. A stack keeps its plan while its costs' readers stay the same."""
+    node i's acceleration, then the ``readers`` of the costs and the constraints;
+    :meth:`finish` runs their batch phase. A stack keeps its plan while those readers stay
+    the same."""
 
     def __init__(self, model: "ContactFwdDynamics", stack: Stack) -> None:
         self.model, self.stack = model, stack
@@ -218,7 +217,8 @@ class ContactPlan:
         return True
 
     def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
-        """After the rollout through ``xs`` (n, nx) under ``us`` (n, nu): the costs."""
+        """After the rollout through ``xs`` (n, nx) under ``us`` (n, nu): the costs and
+        the constraints."""
         self.model._costs(self.stack, xs, us, "calc_batch")
 
 
@@ -237,17 +237,23 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
     armature: nv non-negative rotor inertias added to the diagonal of M (None: zero), on
         top of the Pinocchio model's own ``armature``, as Crocoddyl's ``armature``.
     u_lb, u_ub: optional control bounds (default unbounded).
+    constraints: a :class:`~ddpkit.ConstraintSet` on the same state and nu (None: none),
+        evaluated in the node loop with the costs; its residuals read the forces from
+        ``pin_data.contacts`` too (a friction cone as a hard constraint).
 
     Besides the base fields, a stack has ``f`` (n, nc), ``df_dx`` (n, nc, ndx) and
-    ``df_du`` (n, nc, nu). On a terminal node (u None) only the kinematics the costs need
-    and the costs are computed; the forces are zero there.
+    ``df_du`` (n, nc, nu). On a terminal node (u None) only the kinematics the costs and
+    constraints need, the costs and the constraints are computed; the forces are zero
+    there.
     """
+
+    evaluates_constraints = True  # in the node loop, with the costs
 
     def __init__(self, state: StateMultibody, actuation: ActuationModel,
                  contacts: ContactSet, costs=None, armature=None, u_lb=None,
-                 u_ub=None) -> None:
+                 u_ub=None, constraints=None) -> None:
         check_actuation(state, actuation)
-        super().__init__(state, actuation.nu, u_lb, u_ub)
+        super().__init__(state, actuation.nu, u_lb, u_ub, constraints)
         self.pin_model = state.pin_model
         self.actuation = actuation
         self.contacts = check_contacts(contacts, state)
@@ -258,13 +264,15 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The base fields (the cost derivatives those of the cost sum's stack ``costs``),
         ``f``, ``df_dx``, ``df_du``, the actuation's stack ``actuation``, and the
-        workspace ``pinocchio`` with its ``contacts`` workspace and the constraints."""
+        workspace ``pinocchio`` with its ``contacts`` workspace (Pinocchio's contact
+        constraints), and the constraint set's stack ``constraints`` (when there are
+        constraints) reading it."""
         nc, ndx, nu = self.contacts.nc, self.state.ndx, self.nu
         pdata = self.pin_model.createData()
         layout = ContactLayout(self.contacts, impulse=False)
         pin.initConstraintDynamics(self._dynamics_model, pdata, layout.models, layout.datas)
         pdata.contacts = ContactWorkspace(self.contacts, nu)  # before the costs' stacks
-        stack = with_costs(self.costs, n, pdata, views, super().create_stack)
+        stack = with_costs(self.costs, n, pdata, views, super().create_stack, pin_data=pdata)
         stack.contact_layout = layout
         stack.add("f", (nc,))
         stack.add("df_dx", (nc, ndx))
@@ -275,12 +283,16 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
     def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
         """(calls, readers) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls after
         its dynamics (on a terminal node all of them; see
-        :mod:`ddpkit.multibody.kinematics`), then the costs' ``readers``."""
-        costs = self.costs if with_cost else None
-        if costs is None:
-            return None, _NO_READERS
-        needs, frames = costs.needs, costs.frames_in_loop
-        readers = costs.readers(stack.costs, phase)
+        :mod:`ddpkit.multibody.kinematics`), then each reader ``fn(rows[i], i, xs, us,
+        data)`` of the costs' and the constraints' ``readers``; (None, []) when there is
+        neither."""
+        parts = self._parts(stack, with_cost)
+        if not parts:
+            return None, _merged_readers(stack, phase, [])
+        needs = frozenset().union(*(part.needs for part, _ in parts))
+        frames = any(part.frames_in_loop for part, _ in parts)
+        readers = _merged_readers(stack, phase, [part.readers(pstack, phase)
+                                                 for part, pstack in parts])
         loops = stack.__dict__.setdefault("loops", {})
         key = (phase, running, needs, frames)
         calls = loops.get(key)
@@ -293,11 +305,14 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
             calls = loops[key] = calls
         return calls, readers
 
-    _costs = FreeFwdDynamics._costs  # the costs' batch phase, as on a free node
+    # What the node loop evaluates besides the dynamics, and its batch phase, as on a free
+    # node: the costs and the constraints.
+    _parts = FreeFwdDynamics._parts
+    _costs = FreeFwdDynamics._costs
 
     def _terminal(self, stack: Stack, xs: np.ndarray, phase: str, with_cost: bool) -> None:
-        """A terminal pass: no dynamics and no forces (zero), the kinematics the costs need
-        node by node, then the costs' batch phase."""
+        """A terminal pass: no dynamics and no forces (zero), the kinematics the costs and
+        constraints need node by node, then their batch phase."""
         pdata = stack.pinocchio
         workspace = pdata.contacts
         workspace.zero()
@@ -305,7 +320,7 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
         if phase == "calc_diff":
             stack.df_dx[:], stack.df_du[:] = 0.0, 0.0
         calls, readers = self._loop(stack, phase, False, with_cost)
-        if readers or (calls is not None and self.costs.needs):
+        if readers or any(part.needs for part, _ in self._parts(stack, with_cost)):
             nq = self.state.nq
             for i, x in enumerate(xs):
                 if calls is not None:
@@ -317,8 +332,8 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
                    with_cost: bool = True) -> None:
         """Node by node: ``pin.constraintDynamics`` (a into ``xout``, f into ``f`` and the
-        contacts workspace), the costs' kinematics and readers; then the costs' batch
-        phase."""
+        contacts workspace), the kinematics and readers of the costs and constraints;
+        then their batch phase."""
         layout = stack.contact_layout
         layout.check(self.contacts)
         if us is None:
@@ -349,8 +364,8 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
                         with_cost: bool = True) -> None:
         """Node by node: ``pin.constraintDynamics`` again (the workspace holds one node),
         ``pin.computeConstraintDynamicsDerivatives`` chained with the actuation into
-        ``Fx``, ``Fu``, ``df_dx``, ``df_du`` (and the contacts workspace), the costs'
-        kinematics and readers; then the costs' batch phase."""
+        ``Fx``, ``Fu``, ``df_dx``, ``df_du`` (and the contacts workspace), the kinematics
+        and readers of the costs and constraints; then their batch phase."""
         layout = stack.contact_layout
         layout.check(self.contacts)
         if us is None:
@@ -418,7 +433,6 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
             return None
         plan = stack.__dict__.get("plan")  # a view of the stack has its own plan
         if plan is None or plan.stack is not stack or (
-                self.costs is not None
-                and plan.readers is not self.costs.readers(stack.costs, "calc")):
+                plan.readers is not self._loop(stack, "calc", running=True)[1]):
             plan = stack.plan = ContactPlan(self, stack)
         return plan

@@ -17,7 +17,7 @@ l(x), not scaled by any time step.
 The node loop is ContactFwdDynamics' (:mod:`ddpkit.multibody.contact_fwd`): one
 workspace ``pinocchio.Data``, its ``contacts`` workspace holding node i's impulses
 (``f``), their derivatives (``df_dx``), the velocity jump ``dv = v+ - v`` and
-``ddv_dx``, and the costs' readers right after node i's Pinocchio calls. The impulses
+``ddv_dx``, and the readers of the costs and of the constraints right after node i's Pinocchio calls. The impulses
 depend on x alone, so a node without control (u None) is evaluated the same way.
 """
 
@@ -32,12 +32,11 @@ from ddpkit.action import ActionModel
 from ddpkit.multibody.contact_fwd import (ConstrainedNode, ContactLayout, check_contacts,
                                           proximal_settings, rotate_wrenches)
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
-from ddpkit.multibody.free_fwd import _check_costs, with_costs
+from ddpkit.multibody.free_fwd import _check_costs, _merged_readers, with_costs
 from ddpkit.multibody.kinematics import contact_calls
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
 
-_NO_READERS: list = []
 #: The damping of J M^-1 J^T, Crocoddyl's JMinvJt_damping for impulses.
 JMINVJT_DAMPING = 1e-12
 
@@ -75,18 +74,22 @@ class ImpulseFwdDynamics(ConstrainedNode, ActionModel):
     armature: nv non-negative rotor inertias added to M's diagonal (None: zero), as
         Crocoddyl's ``armature``: a gait whose contact nodes have armature has it at its
         impulses too.
+    constraints: a :class:`~ddpkit.ConstraintSet` on the same state with nu = 0 (None:
+        none), evaluated in the node loop with the costs; its residuals read the impulses
+        from ``pin_data.contacts``.
 
-    A stack has the action fields (Fu, Lu, Lxu, Luu with nu = 0), ``f`` (n, nc) the
-    impulses and ``df_dx`` (n, nc, ndx).
+    A stack has the action fields (Fu, Lu, Lxu, Luu with nu = 0, the constraints' g, Gx,
+    Gu), ``f`` (n, nc) the impulses and ``df_dx`` (n, nc, ndx).
     """
 
     damping = JMINVJT_DAMPING
+    evaluates_constraints = True  # in the node loop, with the costs
 
     def __init__(self, state: StateMultibody, contacts: ContactSet, costs=None,
-                 r_coeff: float = 0.0, armature=None) -> None:
+                 r_coeff: float = 0.0, armature=None, constraints=None) -> None:
         if not isinstance(state, StateMultibody):
             raise ValueError(f"state: expected a StateMultibody, got {type(state).__name__}")
-        super().__init__(state, 0)
+        super().__init__(state, 0, constraints=constraints)
         self.nv = state.nv
         self.pin_model = state.pin_model
         self.contacts = check_contacts(contacts, state)
@@ -104,26 +107,38 @@ class ImpulseFwdDynamics(ConstrainedNode, ActionModel):
     def create_stack(self, n: int, **views: np.ndarray) -> Stack:
         """The action fields (the cost derivatives those of the cost sum's stack
         ``costs``), ``f`` and ``df_dx``, and the workspace ``pinocchio`` with its
-        ``contacts`` workspace (impulse=True) and the constraints."""
+        ``contacts`` workspace (impulse=True), and the constraints' stack ``constraints``
+        (when there are constraints) reading it."""
         nc, ndx = self.contacts.nc, self.state.ndx
         pdata = self.pin_model.createData()
         layout = ContactLayout(self.contacts, impulse=True)
         pin.initConstraintDynamics(self._dynamics_model, pdata, layout.models, layout.datas)
         pdata.contacts = ContactWorkspace(self.contacts, 0, impulse=True)
-        stack = with_costs(self.costs, n, pdata, views, super().create_stack)
+        stack = with_costs(self.costs, n, pdata, views, super().create_stack, pin_data=pdata)
         stack.contact_layout = layout
         stack.add("f", (nc,))
         stack.add("df_dx", (nc, ndx))
         return stack
 
+    def _parts(self, stack: Stack) -> list:
+        """(model, its stack) of what the node loop evaluates besides the dynamics: the
+        cost sum and the constraint set, those that exist."""
+        parts = [] if self.costs is None else [(self.costs, stack.costs)]
+        if "constraints" in stack.fields:
+            parts.append((self.constraints, stack.constraints))
+        return parts
+
     def _loop(self, stack: Stack, phase: str):
         """(calls, readers): node i's Pinocchio calls after its impulse dynamics (see
-        :mod:`ddpkit.multibody.kinematics`), then the costs' readers."""
-        if self.costs is None:
-            return None, _NO_READERS
-        costs = self.costs
-        needs, frames = costs.needs, costs.frames_in_loop
-        readers = costs.readers(stack.costs, phase)
+        :mod:`ddpkit.multibody.kinematics`), then the readers of the costs and the
+        constraints; (None, []) when there is neither."""
+        parts = self._parts(stack)
+        if not parts:
+            return None, _merged_readers(stack, phase, [])
+        needs = frozenset().union(*(part.needs for part, _ in parts))
+        frames = any(part.frames_in_loop for part, _ in parts)
+        readers = _merged_readers(stack, phase, [part.readers(pstack, phase)
+                                                 for part, pstack in parts])
         loops = stack.__dict__.setdefault("loops", {})
         key = (phase, needs, frames)
         calls = loops.get(key)
@@ -134,9 +149,11 @@ class ImpulseFwdDynamics(ConstrainedNode, ActionModel):
 
     def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
                method: str) -> None:
-        """The costs' batch phase, copied into the stack's own cost fields when a caller
-        (the problem) gave them as views: this node is the action model itself, with no
-        integrator in between to scale them."""
+        """The batch phase of the costs, copied into the stack's own cost fields when a
+        caller (the problem) gave them as views (this node is the action model itself, with
+        no integrator in between to scale them), and of the constraints."""
+        if "constraints" in stack.fields:
+            getattr(self.constraints, method)(stack.constraints, xs, us, read=False)
         if self.costs is None:
             if method == "calc_batch":
                 stack.cost[:] = 0.0
@@ -150,8 +167,8 @@ class ImpulseFwdDynamics(ConstrainedNode, ActionModel):
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None) -> None:
         """Node by node: ``pin.impulseDynamics`` (x+ into ``xnext``, the impulses into
-        ``f`` and the contacts workspace, with dv), the costs' kinematics and readers;
-        then the costs' batch phase."""
+        ``f`` and the contacts workspace, with dv), the kinematics and readers of the
+        costs and constraints; then their batch phase."""
         layout = stack.contact_layout
         layout.check(self.contacts)
         nq, pdata = self.state.nq, stack.pinocchio
@@ -179,8 +196,8 @@ class ImpulseFwdDynamics(ConstrainedNode, ActionModel):
                         us: np.ndarray | None = None) -> None:
         """Node by node: ``pin.impulseDynamics`` again and
         ``pin.computeImpulseDynamicsDerivatives`` into ``Fx`` and ``df_dx`` (and the
-        contacts workspace), the costs' kinematics and readers; then the costs' batch
-        phase."""
+        contacts workspace), the kinematics and readers of the costs and constraints;
+        then their batch phase."""
         layout = stack.contact_layout
         layout.check(self.contacts)
         nq, pdata = self.state.nq, stack.pinocchio
