@@ -2,7 +2,8 @@
 """Hard constraints: AugLagDDP on the constrained reference problems, against IPOPT
 (casadi) and mim-solvers' CSQP where they are installed.
 
-    python scripts/bench_constraints.py [--repeat 3] [--problems cartpole panda quadrotor]
+    python scripts/bench_constraints.py [--repeat 3]
+                                        [--problems cartpole panda quadrotor solo12]
                                         [--no-csqp] [--csqp-maxiter 500]
 
 Targets (issue 15): on every problem a constraint violation (inf-norm) <= 1e-6 and a KKT
@@ -20,6 +21,10 @@ to 1e-5 relative.
 - quadrotor: ``quadrotor_window()``, thrusts in [0.1, 5] (box), through a window at the
   middle node (x = 0.25 exactly, |y - 0.15| <= 0.1, |z - 0.4| <= 0.1); from zero thrust
   (the guess of CSQP's build) and from the builder's guess, hover thrust.
+- solo12: ``solo12_com_circle()``, the CoM once around a circle of 0.05 m in 1 s on four
+  contacts (N = 50, dt = 0.02) with the feet's friction cones as hard constraints, at
+  mu = 0.1 (the cones bind) and mu = 0.8; target also a solve under 2 s (wall) at
+  mu = 0.1; at most 200 iterations; ddpkit alone (no Crocoddyl build of it here).
 
 Each solve runs once to compile, then ``--repeat`` rounds, ddpkit and CSQP interleaved;
 times are medians of CPU time (process time: the machine may be shared) and of wall time.
@@ -42,6 +47,7 @@ import numpy as np
 import ddpkit as dk
 
 TOL_VIOLATION, TOL_KKT, TOL_COST = 1e-6, 1e-4, 1e-5
+TOL_SOLO12_SECONDS = 2.0
 
 
 def timed(run, repeat: int):
@@ -67,14 +73,14 @@ def active_rows(problem: dk.ShootingProblem, result, tol: float = 1e-5) -> int:
     return count
 
 
-def ddpkit_case(label: str, build, repeat: int, guess=None) -> dict:
+def ddpkit_case(label: str, build, repeat: int, guess=None, maxiter: int = 500) -> dict:
     """AugLagDDP on ``build()`` from the builder's guess, or from the controls of
-    ``guess(problem)``."""
+    ``guess(problem)``, at most ``maxiter`` iterations."""
     problem = build()
     solver = dk.AugLagDDP(problem)
     init_us = None if guess is None else guess(problem)
-    solver.solve(init_us=init_us)  # compile
-    result, cpu, wall = timed(lambda: solver.solve(init_us=init_us), repeat)
+    solver.solve(init_us=init_us, maxiter=maxiter)  # compile
+    result, cpu, wall = timed(lambda: solver.solve(init_us=init_us, maxiter=maxiter), repeat)
     return dict(label=label, library="AugLagDDP", iterations=result.iterations,
                 cpu=cpu, wall=wall, cost=result.cost, violation=result.violation,
                 kkt=result.kkt, converged=result.converged, status=result.status,
@@ -124,8 +130,8 @@ def print_rows(rows: list[dict], reference: float | None) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="timed rounds (3)")
-    parser.add_argument("--problems", nargs="+", default=["cartpole", "panda", "quadrotor"],
-                        choices=["cartpole", "panda", "quadrotor"])
+    names = ["cartpole", "panda", "quadrotor", "solo12"]
+    parser.add_argument("--problems", nargs="+", default=names, choices=names)
     parser.add_argument("--no-csqp", action="store_true", help="skip mim-solvers' CSQP")
     parser.add_argument("--csqp-maxiter", type=int, default=500)
     args = parser.parse_args(argv)
@@ -155,6 +161,9 @@ def main(argv=None) -> int:
                    [("from zero thrust", problems.quadrotor_window, zero_thrust),
                     ("from hover", problems.quadrotor_window, None)],
                    "quadrotor_window", None))
+    groups.append(("solo12", "CoM on a circle, friction cones (N = 50, dt = 0.02)",
+                   [(f"mu = {mu:g}", lambda mu=mu: problems.solo12_com_circle(mu=mu), None,
+                     200) for mu in (0.1, 0.8)], None, None))
     failures = []
     for name, title, builds, croc_name, ipopt in groups:
         if name not in args.problems:
@@ -178,11 +187,13 @@ def main(argv=None) -> int:
             rows.append(row)
             ok = (row["converged"] and row["violation"] <= TOL_VIOLATION
                   and row["kkt"] <= TOL_KKT)
+            if name == "solo12" and label == "mu = 0.1":
+                ok = ok and row["wall"] <= TOL_SOLO12_SECONDS
             if reference is not None:
                 ok = ok and abs(row["cost"] - reference) <= TOL_COST * abs(reference)
             if not ok:
                 failures.append(f"{name} ({title}): {label}")
-        if csqp:
+        if csqp and croc_name is not None:
             from benchmarks import csqp_problems as cq
             build_croc = getattr(cq, croc_name)
             if ipopt is not None:

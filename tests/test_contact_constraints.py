@@ -178,3 +178,35 @@ def test_bad_constraints_are_refused_by_name(robot):
     for make, name in cases:
         with pytest.raises(ValueError, match=f"^{name}"):
             make()
+
+
+# -- the target problem -----------------------------------------------------------------------
+
+def test_solo12_com_circle_meets_its_friction_cones():
+    """A shorter solo12_com_circle (10 nodes, a fifth of a turn at the speed of the full
+    problem): AugLagDDP meets the cones that FDDP's unconstrained optimum
+    violates, to the targets of issue 15 (violation <= 1e-6, KKT <= 1e-4)."""
+    import warnings
+
+    problem = dk.problems.solo12_com_circle(mu=0.8, N=10, turns=0.2)
+    assert problem.N == 10 and problem.running_models[0].ng == 20
+    assert problem.terminal_model.ng == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # FDDP's "constraints ignored"
+        free = dk.FDDP(problem).solve(maxiter=50)
+    problem.calc(free.xs, free.us)
+    assert problem.constraint_violation() > 1e-2
+    result = dk.AugLagDDP(problem).solve(maxiter=100)
+    assert result.converged, result.status
+    assert result.violation <= 1e-6 and result.kkt <= 1e-4
+    problem.calc(result.xs, result.us)
+    assert problem.constraint_violation() <= 1e-6
+
+
+def test_solo12_com_circle_refuses_bad_input():
+    build = dk.problems.solo12_com_circle
+    for kwargs, name in (({"mu": 0.0}, "mu"), ({"mu": np.nan}, "mu"), ({"N": 0}, "N"),
+                         ({"radius": -1.0}, "radius"), ({"weights": {"foot": 1.0}}, "weights"),
+                         ({"integrator": "rk2"}, "integrator"), ({"dt": 0.0}, "dt")):
+        with pytest.raises(ValueError, match=f"^{name}"):
+            build(**kwargs)

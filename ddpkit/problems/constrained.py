@@ -1,22 +1,32 @@
 """The reference problems with hard constraints (``ddpkit.AugLagDDP`` meets them): the
 cart-pole on a short rail, the Panda within its joint limits above a table, the quadrotor
-through a window."""
+through a window, solo12 moving its centre of mass on a circle within its feet's friction
+cones."""
 
 from __future__ import annotations
 
 from typing import Sequence
 
 import numpy as np
+import pinocchio as pin
 
-from ddpkit._checks import as_count, as_number, as_vector
+from ddpkit._checks import as_choice, as_count, as_dt, as_number, as_vector
 from ddpkit.analytic import CartPoleModel
 from ddpkit.constraints import ConstraintSet
-from ddpkit.costs import ResidualControl, ResidualFrameTranslation, ResidualState
+from ddpkit.costs import (ActivationWeightedQuad, CostSum, ResidualCoMPosition,
+                          ResidualControl, ResidualFrameTranslation, ResidualState)
+from ddpkit.costs.contact import FrictionCone, ResidualContactFrictionCone
+from ddpkit.multibody.actuation import ActuationFloatingBase
+from ddpkit.multibody.contact_fwd import ContactFwdDynamics
+from ddpkit.multibody.contacts import Contact3D, ContactSet
 from ddpkit.multibody.free_fwd import FreeFwdDynamics
 from ddpkit.problem import ShootingProblem
+from ddpkit.problems._common import INTEGRATORS, load_robot, merge_weights
 from ddpkit.problems.cartpole import cartpole_swingup
+from ddpkit.problems.info import ProblemInfo
 from ddpkit.problems.panda import panda_reaching
 from ddpkit.problems.quadrotor import quadrotor
+from ddpkit.state import StateMultibody
 
 _INF = np.inf
 
@@ -144,3 +154,103 @@ def _with_constraints(base: ShootingProblem, make, name: str) -> ShootingProblem
     problem.info = base.info
     problem.info.name = name
     return problem
+
+
+SOLO12_FEET = ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")
+#: The state regularisation's weights (squared in the activation) on the base position,
+#: orientation, leg joints, base and joint velocities, as in mim-solvers' solo12 example,
+#: and the cost weights (that example's, but the CoM's 1e5 there).
+_SOLO12_STATE_WEIGHTS = (0.0, 500.0, 0.01, 10.0, 1.0)
+_SOLO12_WEIGHTS = dict(state=1e-1, control=1e-3, com=1e3)
+
+
+def solo12_com_circle(mu: float = 0.1, N: int = 50, dt: float = 0.02, radius: float = 0.05,
+                      turns: float = 1.0, gains: Sequence[float] = (0.0, 50.0),
+                      weights: dict | None = None, integrator: str = "semi-implicit"
+                      ) -> ShootingProblem:
+    """solo12 standing on its four feet (example-robot-data's "standing" configuration,
+    at rest) and moving its centre of mass on a horizontal circle, with the friction cone
+    of each foot as a hard constraint on every running node.
+
+    The CoM reference of node k is ``c_k = c_0 + radius (sin(w t_k), cos(w t_k) - 1, 0)``,
+    ``t_k = k dt``, ``w = 2 pi turns / (N dt)``: a circle through the initial CoM c_0 (as in
+    mim-solvers' solo12 example), ``turns`` times over the horizon. Costs as there but
+    for the CoM's weight: the CoM tracking (weight 1e3 on every node, 1e5 there: AugLagDDP
+    then stalls, see docs/constraints.md), the state's regularisation towards x0
+    (weight 1e-1, 1e-1 dt on the terminal node; its weights squared, 0 on the base
+    position, 500 on its orientation, 0.01 on the legs' joints, 10 on the base's and 1 on
+    the joints' velocities) and the controls' (1e-3); ``weights`` overrides some of
+    ``{"com": 1e3, "state": 1e-1, "control": 1e-3}``. The contacts are 3D,
+    LOCAL_WORLD_ALIGNED, at the feet's initial positions, with Baumgarte ``gains``
+    (Kp, Kd). The cones: ``FrictionCone(I, mu, 4, inner_appr=False)`` on each foot's force,
+    ``lb <= A f <= ub`` (4 facets ``|f_x|, |f_y| <= mu f_z`` and ``f_z >= 0``).
+
+    With mu = 0.1 the cone binds: one turn in 1 s asks for a horizontal acceleration of
+    radius w^2 = 1.97 m/s^2, 0.2 g, beyond what a friction of 0.1 g allows.
+    """
+    mu = as_number(mu, "mu")
+    N, dt = as_count(N, "N", 1), as_dt(dt)
+    radius = as_number(radius, "radius", 0.0, strict=False)
+    turns = as_number(turns, "turns", 0.0, strict=False)
+    Integrator = INTEGRATORS[as_choice(integrator, INTEGRATORS, "integrator")]
+    weights = merge_weights(_SOLO12_WEIGHTS, weights)
+    robot = load_robot("solo12", reference="standing")
+    state = StateMultibody(robot.model)
+    actuation = ActuationFloatingBase(state)
+    nu = actuation.nu
+    x0 = np.concatenate([robot.q_ref, np.zeros(state.nv)])
+    contacts = _feet_contacts(state, robot.q_ref, gains)
+    cones = _friction_cones(state, nu, FrictionCone(np.eye(3), mu, 4, False))
+    c0 = pin.centerOfMass(robot.model, robot.model.createData(), robot.q_ref)
+    w = 2.0 * np.pi * turns / (N * dt)
+    t = dt * np.arange(N + 1)
+    com = c0 + radius * np.column_stack([np.sin(w * t), np.cos(w * t) - 1.0, 0.0 * t])
+
+    def node(k: int, terminal: bool):
+        costs = _solo12_costs(state, x0, com[k], nu, weights, terminal, dt)
+        dynamics = ContactFwdDynamics(state, actuation, contacts, costs,
+                                      constraints=None if terminal else cones)
+        return Integrator(dynamics, dt)
+
+    problem = ShootingProblem(x0, [node(k, False) for k in range(N)], node(N, True))
+    problem.default_xs = np.tile(x0, (N + 1, 1))
+    problem.default_us = np.tile(problem.quasi_static()[0], (N, 1))
+    problem.info = ProblemInfo(name="solo12_com_circle", robot_model=robot.model.copy(),
+                               robot=robot.source, target=com, weights=weights, dt=dt,
+                               quasi_static=problem.default_us[0].copy(), q0=robot.q_ref)
+    return problem
+
+
+def _feet_contacts(state: StateMultibody, q: np.ndarray, gains) -> ContactSet:
+    """solo12's four feet held at their positions at ``q`` (3D, LOCAL_WORLD_ALIGNED)."""
+    model, data = state.pin_model, state.pin_model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    contacts = ContactSet(state)
+    for foot in SOLO12_FEET:
+        ref = data.oMf[model.getFrameId(foot)].translation.copy()
+        contacts.add(foot, Contact3D(state, foot, ref, pin.LOCAL_WORLD_ALIGNED, gains))
+    return contacts
+
+
+def _friction_cones(state: StateMultibody, nu: int, cone: FrictionCone) -> ConstraintSet:
+    """``cone.lb <= A f <= cone.ub`` on each foot's contact force."""
+    cones = ConstraintSet(state, nu)
+    for foot in SOLO12_FEET:
+        cones.add(foot, ResidualContactFrictionCone(state, foot, cone, nu), cone.lb, cone.ub)
+    return cones
+
+
+def _solo12_costs(state: StateMultibody, x0: np.ndarray, c_ref: np.ndarray, nu: int,
+                  weights: dict, terminal: bool, dt: float) -> CostSum:
+    """The CoM tracking, the state's and (running nodes) the controls' regularisation."""
+    base_q, base_r, legs_q, base_v, legs_v = _SOLO12_STATE_WEIGHTS
+    legs = state.nv - 6
+    w = np.r_[[base_q] * 3, [base_r] * 3, [legs_q] * legs, [base_v] * 6, [legs_v] * legs]
+    costs = CostSum(state, nu)
+    costs.add("com", ResidualCoMPosition(state, c_ref, nu), weights["com"])
+    costs.add("state", ResidualState(state, x0, nu),
+              weights["state"] * (dt if terminal else 1.0),
+              ActivationWeightedQuad(w ** 2))
+    if not terminal:
+        costs.add("control", ResidualControl(state, nu), weights["control"])
+    return costs
