@@ -88,8 +88,12 @@ class ResidualFramePlacement(_FrameResidual):
         return pin.SE3(row)
 
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.error = M_ref⁻¹ oMf, with the node's M_ref."""
-        rdata.error = pin.SE3(rdata.reference).actInv(self.placement(pin_data))
+        """rdata.error = M_ref⁻¹ oMf, with the node's M_ref (as a pin.SE3 kept in the row
+        while the row's reference stays the same: made anew it costs more than the rest)."""
+        key = rdata.reference.tobytes()
+        if rdata.__dict__.get("M_ref_key") != key:
+            rdata.M_ref_key, rdata.M_ref_se3 = key, pin.SE3(rdata.reference)
+        rdata.error = rdata.M_ref_se3.actInv(self.placement(pin_data))
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         self._log_batch(stack, lambda M: pin.log6(M).vector)
