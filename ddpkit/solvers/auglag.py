@@ -282,14 +282,9 @@ class AugLagDDP(SolverDDPFamily):
             if status:
                 break
             if alpha > 0:
-                xs, self._xs_try = self._xs_try, xs
-                us, self._us_try = self._us_try, us
+                xs, us = self._take_step(xs, us, alpha)
                 fresh = True
                 stuck = abs(new_merit - merit) < self.tol_cost * max(1.0, abs(merit))
-                if alpha <= self.alpha_small:
-                    self.increase_mu()
-                else:
-                    self.decrease_mu()
                 if callback is not None:
                     callback(iterations, _read_only(xs), _read_only(us))
             else:

@@ -471,15 +471,10 @@ class SolverDDPFamily:
             if status:
                 break
             if alpha > 0:
-                xs, self._xs_try = self._xs_try, xs
-                us, self._us_try = self._us_try, us
+                xs, us = self._take_step(xs, us, alpha)
                 stalled = abs(cost - new_cost) < self.tol_cost * max(1.0, abs(cost))
                 kkt_before = row["kkt"]
                 cost, fresh = new_cost, True
-                if alpha <= self.alpha_small:  # a poor model: regularise more
-                    self.increase_mu()
-                else:
-                    self.decrease_mu()
                 if callback is not None:
                     callback(iterations, _read_only(xs), _read_only(us))
             else:
@@ -499,6 +494,18 @@ class SolverDDPFamily:
                             status=status, history=history,
                             solve_time=time.perf_counter() - start,
                             gaps=float(np.abs(problem.gaps(xs)).max()))
+
+    def _take_step(self, xs: np.ndarray, us: np.ndarray,
+                   alpha: float) -> tuple[np.ndarray, np.ndarray]:
+        """After an accepted step of ``alpha``: the trial becomes the iterate (the buffers
+        swap) and mu follows the schedule, raised after a small step (a poor model)."""
+        xs, self._xs_try = self._xs_try, xs
+        us, self._us_try = self._us_try, us
+        if alpha <= self.alpha_small:
+            self.increase_mu()
+        else:
+            self.decrease_mu()
+        return xs, us
 
     def _run_backward(self, us, mu, gaps, hessian, bounds) -> bool:
         """One backward pass; with "active" box bounds, repeated (at most nu N times) with
