@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ddpkit.solvers import kernels
+from ddpkit.solvers import kernels, kkt
 from reference_sweep import NumpyBackwardPass as BackwardPass
 from reference_sweep import box_qp
 from reference_sweep import expected_terms as reference_expected_terms
@@ -176,7 +176,7 @@ def test_warm_up_runs():
 
 
 @pytest.mark.parametrize("N, ndx, nu", [(1, 2, 1), (7, 6, 3), (20, 12, 12)])
-def test_lagrangian_gradient_matches_numpy(N, ndx, nu):
+def test_adjoint_gradient_without_constraints_matches_numpy(N, ndx, nu):
     rng = np.random.default_rng(N)
     Fx, Fu = rng.normal(size=(N, ndx, ndx)), rng.normal(size=(N, ndx, nu))
     Lx, Lu = rng.normal(size=(N + 1, ndx)), rng.normal(size=(N, nu))
@@ -184,6 +184,8 @@ def test_lagrangian_gradient_matches_numpy(N, ndx, nu):
     for t in range(N - 1, -1, -1):  # the adjoint recursion, written plainly
         expected[t] = Lu[t] + Fu[t].T @ lam
         lam = Lx[t] + Fx[t].T @ lam
-    out = np.empty((N, nu))
-    kernels.lagrangian_gradient(Fx, Fu, Lx, Lu, out)
+    out, lams = np.empty((N, nu)), np.empty((N + 1, ndx))
+    no_rows = np.zeros((N + 1, 0, ndx)), np.zeros((N, 0, nu)), np.zeros((N + 1, 0))
+    kkt.adjoint_gradient(Fx, Fu, Lx, Lu, *no_rows, lams, out)  # as the DDP family calls it
     np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lams[0], lam, rtol=1e-12, atol=1e-12)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ddpkit._checks import as_count, as_number
 from ddpkit.problem import ShootingProblem
-from ddpkit.solvers import kernels
+from ddpkit.solvers import kernels, kkt
 from ddpkit.solvers.backward import BackwardPass
 from ddpkit.solvers.forward import forward_pass
 from ddpkit.solvers.result import History, SolverResult
@@ -134,7 +134,11 @@ class SolverDDPFamily:
         self.backward = BackwardPass(problem.N, problem.ndx, problem.nu, regularisation)
         self._xs_try = np.zeros((problem.N + 1, problem.nx))
         self._us_try = np.zeros((problem.N, problem.nu))
-        self._grad_L = np.zeros((problem.N, problem.nu))
+        # The adjoint recursion's multipliers and control gradient, and no constraint rows:
+        # the family's KKT residual ignores the nodes' constraints, as its solvers do.
+        N, ndx, nu = problem.N, problem.ndx, problem.nu
+        self._lam, self._grad_L = np.zeros((N + 1, ndx)), np.zeros((N, nu))
+        self._no_rows = (np.zeros((N + 1, 0, ndx)), np.zeros((N, 0, nu)), np.zeros((N + 1, 0)))
         self._scale = 1.0
         self._d1 = self._d2 = 0.0
         self._k, self._K = _read_only(self.backward.k), _read_only(self.backward.K)
@@ -257,8 +261,8 @@ class SolverDDPFamily:
         residual of the discretised problem."""
         self._require("linearize")
         p = self.problem
-        self._scale = max(1.0, kernels.lagrangian_gradient(p.Fx, p.Fu, p.Lx, p.Lu,
-                                                           self._grad_L))
+        kkt.adjoint_gradient(p.Fx, p.Fu, p.Lx, p.Lu, *self._no_rows, self._lam, self._grad_L)
+        self._scale = max(1.0, float(np.abs(self._lam).max()))
         return self._projected_norm(self._grad_L, us)
 
     @property

@@ -461,38 +461,6 @@ def expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps):
 
 
 @njit(**_JIT)
-def lagrangian_gradient(Fx, Fu, Lx, Lu, out):
-    """The control gradient of the OCP's Lagrangian, out[t] = Lu_t + Fu_t' lam_{t+1}, with
-    the multipliers of the dynamics from the adjoint recursion lam_N = Lx_N,
-    lam_t = Lx_t + Fx_t' lam_{t+1} (which make the Lagrangian stationary in every x_t).
-    Unlike Qu, it does not see the feedback gains: the first-order optimality of the
-    nonlinear program itself, whatever the gaps (they are its other residual). Returns
-    max |lam|, the multipliers' scale."""
-    N, ndx, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
-    lam = np.empty(ndx)
-    lam_prev = np.empty(ndx)
-    scale = 0.0
-    for i in range(ndx):
-        lam[i] = Lx[N, i]
-        scale = max(scale, abs(lam[i]))
-    for t in range(N - 1, -1, -1):
-        for j in range(nu):
-            s = Lu[t, j]
-            for i in range(ndx):
-                s += Fu[t, i, j] * lam[i]
-            out[t, j] = s
-        for j in range(ndx):
-            s = Lx[t, j]
-            for i in range(ndx):
-                s += Fx[t, i, j] * lam[i]
-            lam_prev[j] = s
-        for j in range(ndx):
-            lam[j] = lam_prev[j]
-            scale = max(scale, abs(lam[j]))
-    return scale
-
-
-@njit(**_JIT)
 def predicted_violations(Fx, Fu, k, K, gaps, use_gaps, us, u_lb, u_ub, lower, out):
     """Mark in ``out`` (N, nu) the controls not yet bounded (``lower`` infinite) whose
     value along the linearised closed-loop rollout, u + k + K dx with
@@ -553,6 +521,5 @@ def warm_up() -> None:
     backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, 0.0, False, gaps, True, lower, upper,
                    True, k, K, Vx, Vxx, Qu, Quu)
     expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps)
-    lagrangian_gradient(Fx, Fu, Lx, Lu, Qu)
     predicted_violations(Fx, Fu, k, K, gaps, True, k, lower, upper, lower,
                          np.zeros((N, nu), dtype=np.bool_))
