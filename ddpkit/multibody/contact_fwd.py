@@ -31,8 +31,8 @@ from numba import njit
 from ddpkit._checks import as_vector
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
-from ddpkit.multibody.free_fwd import (DifferentialActionModel, FreeFwdDynamics, _check_costs,
-                                       _merged_readers, check_actuation, with_costs)
+from ddpkit.multibody.free_fwd import (_NO_READERS, DifferentialActionModel, FreeFwdDynamics,
+                                       _check_costs, check_actuation, node_loop, with_costs)
 from ddpkit.multibody.kinematics import calc_calls, contact_calls, diff_calls
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
@@ -317,22 +317,14 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
         neither."""
         parts = self._parts(stack, with_cost)
         if not parts:
-            return None, _merged_readers(stack, phase, [])
-        needs = frozenset().union(*(part.needs for part, _ in parts))
-        frames = any(part.frames_in_loop for part, _ in parts)
-        readers = _merged_readers(stack, phase, [part.readers(pstack, phase)
-                                                 for part, pstack in parts])
-        loops = stack.__dict__.setdefault("loops", {})
-        key = (phase, running, needs, frames)
-        calls = loops.get(key)
-        if calls is None:
-            if running:
-                calls = contact_calls(self.pin_model, needs, frames, phase, impulse=False)
-            else:
-                make = calc_calls if phase == "calc" else diff_calls
-                calls = make(self.pin_model, needs, frames, False)
-            calls = loops[key] = calls
-        return calls, readers
+            return None, _NO_READERS
+        model, terminal = self.pin_model, calc_calls if phase == "calc" else diff_calls
+
+        def make(needs: frozenset, frames: bool):
+            if running:  # the kinematics the contact dynamics leave out
+                return contact_calls(model, needs, frames, phase, impulse=False)
+            return terminal(model, needs, frames, False)  # a terminal node: all of them
+        return node_loop(stack, phase, parts, (phase, running), make)
 
     # What the node loop evaluates besides the dynamics, and its batch phase, as on a free
     # node: the costs and the constraints.

@@ -240,19 +240,9 @@ class FreeFwdDynamics(DifferentialActionModel):
         ``phase`` ("calc" or "calc_diff", see :mod:`ddpkit.multibody.kinematics`), then
         each reader ``fn(rows[i], i, xs, us, data)`` of the costs' and the constraints'
         ``readers``."""
-        parts = self._parts(stack, with_cost)
-        needs = frozenset().union(*(part.needs for part, _ in parts))
-        frames = any(part.frames_in_loop for part, _ in parts)
-        readers = _merged_readers(stack, phase, [part.readers(pstack, phase)
-                                                 for part, pstack in parts])
-        # Keyed by all that the calls depend on, so a stack's views may share the cache.
-        loops = stack.__dict__.setdefault("loops", {})
-        key = (phase, running, needs, frames)
-        calls = loops.get(key)
-        if calls is None:
-            make = calc_calls if phase == "calc" else diff_calls
-            calls = loops[key] = make(self.pin_model, needs, frames, running)
-        return calls, readers
+        make = calc_calls if phase == "calc" else diff_calls
+        return node_loop(stack, phase, self._parts(stack, with_cost), (phase, running),
+                         lambda needs, frames: make(self.pin_model, needs, frames, running))
 
     def _parts(self, stack: Stack, with_cost: bool) -> list:
         """(model, its stack) of what the node loop evaluates besides the dynamics: the
@@ -381,6 +371,24 @@ class FreeFwdDynamics(DifferentialActionModel):
             plan = stack.plan = AffinePlan(self, stack)
         plan.armature = self.armature  # it may have been reassigned since
         return plan
+
+
+def node_loop(stack: Stack, phase: str, parts: list, key: tuple, make) -> tuple:
+    """(calls, readers) of a node loop's pass ``phase``: the readers of ``parts`` ((model,
+    its stack) pairs: the costs, the constraints) merged, and the Pinocchio calls
+    ``make(needs, frames)`` for the union of their needs, made once per stack under
+    ``key + (needs, frames)`` (all the calls depend on, so a stack's views may share the
+    cache)."""
+    needs = frozenset().union(*(part.needs for part, _ in parts))
+    frames = any(part.frames_in_loop for part, _ in parts)
+    readers = _merged_readers(stack, phase, [part.readers(pstack, phase)
+                                             for part, pstack in parts])
+    loops = stack.__dict__.setdefault("loops", {})
+    full_key = key + (needs, frames)
+    calls = loops.get(full_key)
+    if calls is None:
+        calls = loops[full_key] = make(needs, frames)
+    return calls, readers
 
 
 def _merged_readers(stack: Stack, phase: str, lists: list) -> list:

@@ -32,7 +32,7 @@ from ddpkit.action import ActionModel
 from ddpkit.multibody.contact_fwd import (ConstrainedNode, ContactLayout, check_contacts,
                                           proximal_settings, rotate_wrenches)
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
-from ddpkit.multibody.free_fwd import _check_costs, _merged_readers, with_costs
+from ddpkit.multibody.free_fwd import _NO_READERS, _check_costs, node_loop, with_costs
 from ddpkit.multibody.kinematics import contact_calls
 from ddpkit.stack import Stack
 from ddpkit.state import StateMultibody
@@ -134,18 +134,9 @@ class ImpulseFwdDynamics(ConstrainedNode, ActionModel):
         constraints; (None, []) when there is neither."""
         parts = self._parts(stack)
         if not parts:
-            return None, _merged_readers(stack, phase, [])
-        needs = frozenset().union(*(part.needs for part, _ in parts))
-        frames = any(part.frames_in_loop for part, _ in parts)
-        readers = _merged_readers(stack, phase, [part.readers(pstack, phase)
-                                                 for part, pstack in parts])
-        loops = stack.__dict__.setdefault("loops", {})
-        key = (phase, needs, frames)
-        calls = loops.get(key)
-        if calls is None:
-            calls = loops[key] = contact_calls(self.pin_model, needs, frames, phase,
-                                               impulse=True)
-        return calls, readers
+            return None, _NO_READERS
+        return node_loop(stack, phase, parts, (phase,), lambda needs, frames: contact_calls(
+            self.pin_model, needs, frames, phase, impulse=True))
 
     def _costs(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
                method: str) -> None:
