@@ -35,22 +35,9 @@ import ddpkit as dk
 from ddpkit.control.mpc import MPC
 from ddpkit.problems import frame_position
 
-CENTRE, RADIUS = np.array([0.45, 0.0, 0.45]), 0.15
+from mpc_panda import CENTRE, RADIUS, circle, set_target  # the same moving target
+
 PERIOD_MS = 10.0
-
-
-def circle(t: float, period: float) -> np.ndarray:
-    """The target at time t: on the circle of RADIUS around CENTRE in the y-z plane."""
-    phase = 2 * np.pi * t / period
-    return CENTRE + RADIUS * np.array([0.0, np.cos(phase), np.sin(phase)])
-
-
-def set_target(problem: dk.ShootingProblem, target: np.ndarray) -> None:
-    """Move the reference of the "hand" cost terms of the problem's models to target."""
-    models = {id(m): m for m in [*problem.running_models, problem.terminal_model]}
-    for model in models.values():
-        model.differential.costs.terms["hand"].residual.p_ref = target
-    problem.info.target = target
 
 
 def closed_loop(mpc: MPC, problem: dk.ShootingProblem, steps: int, period: float):

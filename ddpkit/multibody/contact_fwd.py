@@ -340,15 +340,7 @@ class ContactFwdDynamics(ConstrainedNode, DifferentialActionModel):
         stack.f[:] = 0.0
         if phase == "calc_diff":
             stack.df_dx[:], stack.df_du[:] = 0.0, 0.0
-        calls, readers = self._loop(stack, phase, False, with_cost)
-        if readers or any(part.needs for part, _ in self._parts(stack, with_cost)):
-            nq = self.state.nq
-            for i, x in enumerate(xs):
-                if calls is not None:
-                    calls(pdata, x[:nq], x[nq:])
-                for fn, rows in readers:
-                    fn(rows[i], i, xs, None, pdata)
-        self._costs(stack, xs, None, phase + "_batch", with_cost)
+        FreeFwdDynamics._terminal(self, stack, xs, phase, with_cost)
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None = None,
                    with_cost: bool = True) -> None:
