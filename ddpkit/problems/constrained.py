@@ -206,13 +206,16 @@ def solo12_com_circle(mu: float = 0.1, N: int = 50, dt: float = 0.02, radius: fl
     t = dt * np.arange(N + 1)
     com = c0 + radius * np.column_stack([np.sin(w * t), np.cos(w * t) - 1.0, 0.0 * t])
 
-    def node(k: int, terminal: bool):
-        costs = _solo12_costs(state, x0, com[k], nu, weights, terminal, dt)
+    def node(terminal: bool):
+        costs = _solo12_costs(state, x0, com[0], nu, weights, terminal, dt)
         dynamics = ContactFwdDynamics(state, actuation, contacts, costs,
                                       constraints=None if terminal else cones)
         return Integrator(dynamics, dt)
 
-    problem = ShootingProblem(x0, [node(k, False) for k in range(N)], node(N, True))
+    # One running model for every node (one stack), each node's CoM its own reference.
+    problem = ShootingProblem(x0, [node(False)] * N, node(True))
+    for k in range(N + 1):
+        problem.set_reference(k, "com", com[k])
     problem.default_xs = np.tile(x0, (N + 1, 1))
     problem.default_us = np.tile(problem.quasi_static()[0], (N, 1))
     problem.info = ProblemInfo(name="solo12_com_circle", robot_model=robot.model.copy(),
