@@ -23,7 +23,7 @@ from ddpkit.multibody import (ActuationFloatingBase, ActuationFull, ActuationMod
                               IntegratedActionModel, IntegratedEuler, IntegratedRK4,
                               IntegratedSemiImplicitEuler, LinearActuation, Thruster)
 from ddpkit.problem import ShootingProblem
-from ddpkit.solvers import (DDP, FDDP, ILQR, AugLagDDP, BoxDDP, BoxFDDP, History,
+from ddpkit.solvers import (DDP, FDDP, ILQR, SQP, AugLagDDP, BoxDDP, BoxFDDP, History,
                             SolverResult)
 from ddpkit.stack import Row, Stack
 from ddpkit.state import State, StateMultibody, StateVector
@@ -54,7 +54,7 @@ __all__ = [
     "ResidualContactCoPPosition", "ResidualContactForce", "ResidualContactFrictionCone",
     "ResidualContactWrenchCone", "ResidualControl", "ResidualFramePlacement",
     "ResidualFrameRotation", "ResidualFrameTranslation", "ResidualFrameVelocity",
-    "ResidualImpulseCoM", "ResidualState", "Row", "ShootingProblem", "SolverResult", "Stack",
+    "ResidualImpulseCoM", "ResidualState", "Row", "SQP", "ShootingProblem", "SolverResult", "Stack",
     "State", "StateMultibody", "StateVector", "Thruster", "WrenchCone", "check_derivatives",
     "costs", "problems", "simulate_closed_loop", "solve_many",
 ]

@@ -55,15 +55,20 @@ def value(g: np.ndarray, lam: np.ndarray, rho: float, lb: np.ndarray,
 def add_derivatives(problem, nu: np.ndarray, active: np.ndarray, rho: float) -> None:
     """Add the penalty's Gauss-Newton derivatives (the module docstring) to the problem's
     stacked cost derivatives, running nodes and terminal node, from its Gx, Gu."""
+    add_rows(problem, problem.Gx, problem.Gu, nu, rho * active)
+
+
+def add_rows(problem, Gx: np.ndarray, Gu: np.ndarray, v: np.ndarray, D: np.ndarray) -> None:
+    """Add the terms v' G d + 1/2 d' G' diag(D) G d of rows G = [Gx Gu] (Gx (N+1, m, ndx),
+    Gu (N, m, nu)) to the problem's stacked cost derivatives:
+    Lx += Gx' v, Lu += Gu' v, Lxx += Gx' D Gx, Lxu += Gx' D Gu, Luu += Gu' D Gu."""
     N = problem.N
-    Gx, Gu = problem.Gx, problem.Gu
-    D = rho * active
     GxT = Gx.transpose(0, 2, 1)
-    problem.Lx += np.matmul(GxT, nu[:, :, None])[:, :, 0]
+    problem.Lx += np.matmul(GxT, v[:, :, None])[:, :, 0]
     DGx = D[:, :, None] * Gx
     problem.Lxx += np.matmul(GxT, DGx)
     if N and Gu.shape[2]:
         GuT = Gu.transpose(0, 2, 1)
-        problem.Lu += np.matmul(GuT, nu[:N, :, None])[:, :, 0]
+        problem.Lu += np.matmul(GuT, v[:N, :, None])[:, :, 0]
         problem.Lxu += np.matmul(GxT[:N], D[:N, :, None] * Gu)
         problem.Luu += np.matmul(GuT, D[:N, :, None] * Gu)

@@ -58,7 +58,7 @@ class History:
     @classmethod
     def header(cls) -> str:
         """The header line of :meth:`table`."""
-        widths = {"cost": 16, "active": 6, "outer": 5}
+        widths = {"cost": 16, "active": 6, "outer": 5, "qp_iters": 5}
         return "iter " + " ".join(f"{h:>{widths.get(n, 9)}}" for n, h, _ in cls.COLUMNS)
 
     def row(self, i: int) -> str:
@@ -94,6 +94,29 @@ class ConstrainedHistory(History):
     violation: list = field(default_factory=list)
     rho: list = field(default_factory=list)
     outer: list = field(default_factory=list)
+
+
+#: The columns an SQP solve adds: the largest constraint violation, the penalty of its
+#: l1 merit and the interior point's Newton steps on the iterate's QP.
+SQP_COLUMNS = (
+    ("violation", "|viol|", "{:>9.2e}"),
+    ("penalty", "penalty", "{:>9.2e}"),
+    ("qp_iters", "QP", "{:>5d}"),
+)
+
+
+@dataclass
+class SQPHistory(History):
+    """A :class:`History` of :class:`~ddpkit.solvers.sqp.SQP`: its ``kkt`` column is the
+    whole KKT residual, as :class:`ConstrainedHistory`'s; per row also the iterate's
+    largest constraint ``violation`` (inf-norm), the ``penalty`` of the l1 merit its line
+    search used and the Newton steps ``qp_iters`` of its QP."""
+
+    COLUMNS = COLUMNS + SQP_COLUMNS
+
+    violation: list = field(default_factory=list)
+    penalty: list = field(default_factory=list)
+    qp_iters: list = field(default_factory=list)
 
 
 @dataclass

@@ -1,0 +1,344 @@
+"""SQP with interior-point Riccati QPs: the constraints lb <= g_k(x_k, u_k) <= ub_k of every
+node (and the control box) met by sequential quadratic programming in multiple shooting.
+
+At each iterate (xs, us) the problem is linearised once (the DDP family's
+:meth:`~ddpkit.solvers.ddp.SolverDDPFamily.linearize`: Fx, Fu, the gaps, the costs'
+Gauss-Newton Lxx ... Luu, the constraints' g, Gx, Gu) and the QP of
+:mod:`ddpkit.solvers.qp` (every constraint row linearised, active or not; the box as
+rows du in [u_lb - u, u_ub - u]) is solved by a primal-dual interior point whose Newton
+steps are the family's backward pass plus a linear rollout. Every row, at a bound or
+not, is in each QP, so that a step cannot jump across rows its model did not see: the
+failure of an augmented Lagrangian whose model holds only the rows active at the
+linearisation, when the friction cones switch along a step (solo12 at mu = 0.1).
+
+The step x_k ⊕ alpha dx_k, u_k + alpha du_k (the gaps closed at alpha = 1, as in
+mim-solvers' SQP) is chosen by backtracking on the l1 merit
+
+    phi = cost + penalty (sum |gaps| + sum dist(g, [lb, ub])),
+
+(Nocedal and Wright 2006, section 18.3) with Armijo's test on its directional derivative
+grad(cost)' d - penalty h, h the current infeasibility; the penalty is kept above 1.1 times
+the largest multiplier of the QP (its constraints' and its dynamics' adjoints), so that
+the QP step descends on phi. The constraint multipliers are the QP's.
+
+A solve converges when, with the gaps closed (``tol_gap``), the violation (inf-norm) is
+at most ``tol_constraint`` and the KKT residual (:mod:`ddpkit.solvers.kkt`, from the
+derivatives of costs and constraints with the QP's multipliers) at most ``tol_kkt``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ddpkit._checks import as_count, as_number
+from ddpkit.problem import ShootingProblem
+from ddpkit.solvers import penalty
+from ddpkit.solvers.ddp import SolverDDPFamily, _read_only
+from ddpkit.solvers.forward import forward_pass
+from ddpkit.solvers.kkt import adjoint_gradient, kkt_from_derivatives, kkt_residual
+from ddpkit.solvers.qp import QPRows, linear_rollout, solve_qp
+from ddpkit.solvers.result import SolverResult, SQPHistory
+
+_COST_DERIVATIVES = ("Lx", "Lu", "Lxx", "Lxu", "Luu")
+#: Armijo's fraction of the merit's predicted decrease.
+ARMIJO = 1e-4
+
+
+class SQP(SolverDDPFamily):
+    """SQP with interior-point Riccati QPs (the module docstring) on ``problem``, whose
+    nodes may carry :class:`~ddpkit.ConstraintSet` s and a control box.
+
+    Keyword options, besides those of the DDP family (``tol_gap``, ``mu0``, ``mu_min``,
+    ``regularisation``, ``alphas`` ...; the others are not used):
+
+    - ``tol_constraint`` (1e-6): the largest violation (inf-norm) of a converged solve;
+    - ``tol_kkt`` (1e-4): the largest KKT residual (absolute) of a converged solve;
+    - ``qp_maxiter`` (60): the interior point's Newton steps per QP at most;
+    - ``qp_tol`` (1e-9): its primal tolerance, the complementarity's (mean s z) being qp_tol / 10
+      and the dual one 10 qp_tol.
+
+    :meth:`solve` returns a :class:`~ddpkit.solvers.result.SolverResult` with the
+    ``multipliers`` of the constraints, the ``violation`` and ``kkt`` of the returned
+    iterate and an :class:`~ddpkit.solvers.result.SQPHistory`.
+    """
+
+    handles_constraints = True
+    multiple_shooting = True
+    box = False  # the box is rows of the QP, not the backward pass's
+
+    def __init__(self, problem: ShootingProblem, *, tol_constraint: float = 1e-6,
+                 tol_kkt: float = 1e-4, qp_maxiter: int = 60, qp_tol: float = 1e-9,
+                 **options) -> None:
+        super().__init__(problem, tol_kkt=tol_kkt, **options)
+        self.tol_constraint = as_number(tol_constraint, "tol_constraint")
+        self.qp_maxiter = as_count(qp_maxiter, "qp_maxiter", 1)
+        self.qp_tol = as_number(qp_tol, "qp_tol")
+        N, ng = problem.N, problem.ng
+        #: The constraint multipliers (N+1, ng) of the last QP.
+        self.multipliers = np.zeros((N + 1, ng))
+        self._pure = {name: np.zeros_like(getattr(problem, name))
+                      for name in _COST_DERIVATIVES}
+        self._lb, self._ub = problem.constraint_bounds()
+        self._penalty = 0.0
+
+    # -- one iteration's pieces ---------------------------------------------------------
+
+    def linearize(self, xs: np.ndarray, us: np.ndarray, recalc: bool = True) -> None:
+        """The derivatives at (xs, us) (:meth:`SolverDDPFamily.linearize`), the constraint
+        bounds read anew, the costs' own derivatives kept aside (the QP adds its rows' to
+        the problem's stacks)."""
+        super().linearize(xs, us, recalc)
+        self._lb, self._ub = self.problem.constraint_bounds()
+        for name, pure in self._pure.items():
+            np.copyto(pure, getattr(self.problem, name))
+
+    def qp_rows(self) -> QPRows:
+        """The QP's rows at the linearised point: the constraints lb - g <= Gx dx + Gu du
+        <= ub - g and, when the problem bounds its controls, u_lb - u <= du <= u_ub - u."""
+        self._require("linearize")
+        p, us = self.problem, self._us
+        rows = QPRows(p.Gx, p.Gu, self._lb - p.g, self._ub - p.g)
+        if not p.has_bounds:
+            return rows
+        N, nu, ndx = p.N, p.nu, p.ndx
+        eye = np.broadcast_to(np.eye(nu), (N, nu, nu))
+        lo = np.full((N + 1, nu), -np.inf)
+        hi = np.full((N + 1, nu), np.inf)
+        lo[:N], hi[:N] = p.u_lb - us, p.u_ub - us
+        return QPRows(np.concatenate([rows.Gx, np.zeros((N + 1, nu, ndx))], axis=1),
+                      np.concatenate([rows.Gu, eye], axis=1),
+                      np.concatenate([rows.lo, lo], axis=1),
+                      np.concatenate([rows.hi, hi], axis=1))
+
+    def solve_qp(self, rows: QPRows):
+        """The QP at the linearised point (:func:`ddpkit.solvers.qp.solve_qp`), and the
+        dynamics' multipliers (N+1, ndx) at its solution."""
+        model = _QPModel(self, rows)
+        tol = self.qp_tol
+        qp = solve_qp(model, rows, tol_mu=0.1 * tol, tol_primal=tol,
+                      tol_dual=10.0 * tol, maxiter=self.qp_maxiter)
+        model.dual_residual(*model.gradient(qp.dxs, qp.dus), qp.multipliers)
+        model.restore()
+        return qp, model.lam
+
+    def infeasibility(self, xs: np.ndarray) -> float:
+        """sum |gaps| + sum dist(g, [lb, ub]) at the problem's last evaluation (at xs)."""
+        h = float(np.abs(self.problem.gaps(xs)).sum())
+        g = self.problem.g
+        if g.size:
+            h += float(np.maximum(np.maximum(self._lb - g, g - self._ub), 0.0).sum())
+        return h
+
+    def violation(self) -> float:
+        """The largest constraint violation at the problem's last evaluation."""
+        g = self.problem.g
+        if g.size == 0:
+            return 0.0
+        return float(np.maximum(np.maximum(self._lb - g, g - self._ub), 0.0).max())
+
+    def kkt(self, us: np.ndarray, nu: np.ndarray):
+        """The KKT residual at the linearised point with constraint multipliers nu."""
+        p, pure = self.problem, self._pure
+        box = (p.u_lb, p.u_ub) if p.has_bounds else (None, None)
+        return kkt_from_derivatives(p.Fx, p.Fu, pure["Lx"], pure["Lu"], p.Gx, p.Gu, p.g,
+                                    self._lb, self._ub, nu, us, *box)
+
+    def _trial(self, xs, us, qp, alpha: float) -> tuple[float, float]:
+        """(cost, infeasibility) of the forward pass at ``alpha`` into xs_try, us_try."""
+        p, bp = self.problem, self.backward
+        cost = forward_pass(p, xs, us, self._feedforward(qp), bp.K, alpha, self._xs_try,
+                            self._us_try, self._gaps, clamp=p.has_bounds)
+        if not np.isfinite(cost):
+            return np.inf, np.inf
+        with np.errstate(all="ignore"):
+            h = self.infeasibility(self._xs_try)
+        return (cost, h) if np.isfinite(h) else (np.inf, np.inf)
+
+    def _feedforward(self, qp) -> np.ndarray:
+        """k = du - K dx: with the feedback K of the QP's last Newton step, the policy
+        whose linearised rollout at alpha is alpha (dx, du), the QP's step scaled."""
+        K = self.backward.K
+        return qp.dus - np.matmul(K, qp.dxs[:-1, :, None])[:, :, 0]
+
+    # -- the loop -----------------------------------------------------------------------
+
+    def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
+              verbose: bool | None = None, callback=None,
+              time_limit: float | None = None) -> SolverResult:
+        """Solve from the initial guess (:meth:`initial_guess`, the controls clipped into
+        the box); ``maxiter`` bounds the QPs, the other arguments as
+        :meth:`SolverDDPFamily.solve`."""
+        maxiter = as_count(maxiter, "maxiter", 0)
+        if time_limit is not None:
+            time_limit = as_number(time_limit, "time_limit")
+        verbose = self.verbose if verbose is None else verbose
+        start = time.perf_counter()
+        problem = self.problem
+        xs, us = self.initial_guess(init_xs, init_us)
+        us = np.clip(us, problem.u_lb, problem.u_ub)
+        with np.errstate(all="ignore"):
+            cost = problem.calc(xs, us)
+        if not np.isfinite(cost):
+            raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
+        self.multipliers[:] = 0.0
+        self._penalty = 0.0
+        history = SQPHistory()
+        if verbose:
+            print(SQPHistory.header())
+        if callback is not None:
+            callback(0, _read_only(xs), _read_only(us))
+        bp = self.backward
+        good_k, good_K = np.zeros_like(bp.k), np.zeros_like(bp.K)
+        status, converged, iterations = "", False, 0
+        for it in range(maxiter + 1):
+            self.linearize(xs, us, recalc=False)  # problem.calc ran last at (xs, us)
+            cost, viol = float(problem.costs.sum()), self.violation()
+            kkt = self.kkt(us, self.multipliers).value
+            row = dict(cost=cost, stop=np.inf, qu_inf=np.inf, alpha=0.0, mu=self.mu,
+                       gaps=self._gap_norm, active=0, violation=viol, kkt=kkt,
+                       penalty=self._penalty, qp_iters=0)
+            if (self._gap_norm <= self.tol_gap and viol <= self.tol_constraint
+                    and kkt <= self.tol_kkt):
+                status, converged = (f"converged: violation {viol:.2e} <= tol_constraint, "
+                                     f"KKT residual {kkt:.2e} <= tol_kkt"), True
+            elif it == maxiter:
+                status = "maximum number of iterations reached"
+            elif time_limit is not None and time.perf_counter() - start > time_limit:
+                status = "time limit reached"
+            if status:
+                history.append(**row)
+                break
+            if not self._finite:
+                status = "non-finite derivatives at the iterate"
+                history.append(**row)
+                break
+            qp, lam = self.solve_qp(self.qp_rows())
+            row.update(qp_iters=qp.iterations, mu=self.mu, stop=self._expected(qp))
+            good_k[:], good_K[:] = bp.k, bp.K
+            alpha, xs_new, us_new = self._line_search(xs, us, cost, qp, lam)
+            row.update(alpha=alpha, penalty=self._penalty)
+            history.append(**row)
+            if verbose:
+                print(history.row(len(history) - 1))
+            if alpha == 0.0:
+                status = ("line search failed on the l1 merit"
+                          + ("" if qp.solved else f" ({qp.status})"))
+                break
+            iterations += 1
+            xs, us = xs_new, us_new
+            self.multipliers[:] = qp.multipliers[:, :problem.ng]
+            if callback is not None:
+                callback(iterations, _read_only(xs), _read_only(us))
+        if verbose:
+            print(history.row(len(history) - 1))
+            print(status)
+        return self._result(xs, us, good_k, good_K, iterations, converged, status, history,
+                            start)
+
+    def _expected(self, qp) -> float:
+        """grad(cost)' d of the QP's step (the merit's first-order cost change)."""
+        pure = self._pure
+        return float(np.sum(pure["Lx"] * qp.dxs) + np.sum(pure["Lu"] * qp.dus))
+
+    def _line_search(self, xs, us, cost, qp, lam):
+        """Backtracking over ``alphas`` on the l1 merit (the module docstring): (alpha,
+        xs, us) of the accepted step, (0, xs, us) when none passes."""
+        h0 = self.infeasibility(xs)
+        scale = max(float(np.abs(qp.multipliers).max(initial=0.0)),
+                    float(np.abs(lam[1:]).max(initial=0.0)))
+        self._penalty = max(self._penalty, 1.1 * scale)
+        merit0 = cost + self._penalty * h0
+        slope = self._expected(qp) - self._penalty * h0
+        for alpha in self.alphas:
+            trial_cost, h = self._trial(xs, us, qp, alpha)
+            merit = trial_cost + self._penalty * h
+            if merit <= merit0 + ARMIJO * alpha * min(slope, 0.0):
+                xs_new, self._xs_try = self._xs_try, xs  # the buffers swap
+                us_new, self._us_try = self._us_try, us
+                return float(alpha), xs_new, us_new
+        return 0.0, xs, us
+
+    def _result(self, xs, us, k, K, iterations, converged, status, history,
+                start) -> SolverResult:
+        """The result at (xs, us), cost, violation and KKT residual evaluated anew."""
+        problem = self.problem
+        cost = problem.calc(xs, us)
+        viol = self.violation()
+        nu = self.multipliers
+        kkt = kkt_residual(problem, xs, us, nu, box=problem.has_bounds).value
+        if converged and not (kkt <= self.tol_kkt and viol <= self.tol_constraint):
+            converged = False
+            status = (f"not converged: at the returned iterate violation {viol:.2e}, "
+                      f"KKT residual {kkt:.2e}")
+        return SolverResult(xs=xs.copy(), us=problem.per_node(us), k=problem.per_node(k),
+                            K=problem.per_node(K), cost=cost, iterations=iterations,
+                            converged=converged, status=status, history=history,
+                            solve_time=time.perf_counter() - start,
+                            gaps=float(np.abs(problem.gaps(xs)).max()),
+                            multipliers=problem.per_node_constraints(nu), violation=viol,
+                            kkt=kkt)
+
+
+class _QPModel:
+    """The QP's cost and dynamics at the solver's linearised point, as
+    :func:`ddpkit.solvers.qp.solve_qp` asks for them: the Newton steps are backward
+    passes on the problem's stacks (the costs' derivatives plus the rows' terms) and
+    linear rollouts."""
+
+    def __init__(self, solver: SQP, rows: QPRows) -> None:
+        self.solver, self.rows = solver, rows
+        self.p, self.pure = solver.problem, solver._pure
+        p = self.p
+        self.lam, self.r = np.empty((p.N + 1, p.ndx)), np.empty((p.N, p.nu))
+
+    def _backward(self, Lx, Lu, w, D, gaps):
+        """The policy of the LQ with gradient (Lx, Lu) + C' w and curvature + C' D C."""
+        p, pure, solver = self.p, self.pure, self.solver
+        for name, L in pure.items():
+            np.copyto(getattr(p, name), L)
+        np.copyto(p.Lx, Lx)
+        np.copyto(p.Lu, Lu)
+        penalty.add_rows(p, self.rows.Gx, self.rows.Gu, w, D)
+        mu = solver.mu0
+        while not solver.backward.run(p, mu, gaps):
+            mu = max(10.0 * mu, solver.mu_min)
+            if mu > solver.mu_max:
+                return None
+        return solver.backward.k, solver.backward.K
+
+    def start(self):
+        """The Gauss-Newton step of the costs alone (the rows left out), gaps closed."""
+        gaps = self.solver._gaps
+        zero = np.zeros_like(self.rows.lo)
+        policy = self._backward(self.pure["Lx"], self.pure["Lu"], zero, zero, gaps)
+        if policy is None:
+            return np.zeros((self.p.N + 1, self.p.ndx)), np.zeros((self.p.N, self.p.nu))
+        return linear_rollout(self.p.Fx, self.p.Fu, *policy, gaps)
+
+    def gradient(self, dxs, dus):
+        """H d + q of the QP's cost: (qx, qu)."""
+        pure = self.pure
+        qx = pure["Lx"] + np.matmul(pure["Lxx"], dxs[:, :, None])[:, :, 0]
+        qx[:-1] += np.matmul(pure["Lxu"], dus[:, :, None])[:, :, 0]
+        qu = (pure["Lu"] + np.matmul(pure["Luu"], dus[:, :, None])[:, :, 0]
+              + np.matmul(pure["Lxu"].transpose(0, 2, 1), dxs[:-1, :, None])[:, :, 0])
+        return qx, qu
+
+    def newton_step(self, qx, qu, w, D):
+        policy = self._backward(qx, qu, w, D, None)
+        if policy is None:
+            return None
+        return linear_rollout(self.p.Fx, self.p.Fu, *policy, None)
+
+    def dual_residual(self, qx, qu, nu) -> float:
+        p = self.p
+        adjoint_gradient(p.Fx, p.Fu, qx, qu, self.rows.Gx, self.rows.Gu, nu, self.lam,
+                         self.r)
+        return float(np.abs(self.r).max(initial=0.0))
+
+    def restore(self) -> None:
+        """The problem's stacks hold the costs' derivatives again."""
+        for name, L in self.pure.items():
+            np.copyto(getattr(self.p, name), L)
