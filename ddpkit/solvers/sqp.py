@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from ddpkit._checks import as_count, as_number
+from ddpkit._checks import as_choice, as_count, as_number
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import penalty
 from ddpkit.solvers.ddp import SolverDDPFamily, _read_only
@@ -44,6 +44,8 @@ from ddpkit.solvers.result import SolverResult, SQPHistory
 _COST_DERIVATIVES = ("Lx", "Lu", "Lxx", "Lxu", "Luu")
 #: Armijo's fraction of the merit's predicted decrease.
 ARMIJO = 1e-4
+#: The filter's margin of an acceptable pair (cost, infeasibility).
+FILTER_MARGIN = 1e-5
 
 
 class SQP(SolverDDPFamily):
@@ -70,18 +72,19 @@ class SQP(SolverDDPFamily):
 
     def __init__(self, problem: ShootingProblem, *, tol_constraint: float = 1e-6,
                  tol_kkt: float = 1e-4, qp_maxiter: int = 60, qp_tol: float = 1e-9,
-                 **options) -> None:
+                 line_search: str = "filter", **options) -> None:
         super().__init__(problem, tol_kkt=tol_kkt, **options)
         self.tol_constraint = as_number(tol_constraint, "tol_constraint")
         self.qp_maxiter = as_count(qp_maxiter, "qp_maxiter", 1)
         self.qp_tol = as_number(qp_tol, "qp_tol")
+        self.line_search_kind = as_choice(line_search, ("filter", "merit"), "line_search")
         N, ng = problem.N, problem.ng
         #: The constraint multipliers (N+1, ng) of the last QP.
         self.multipliers = np.zeros((N + 1, ng))
         self._pure = {name: np.zeros_like(getattr(problem, name))
                       for name in _COST_DERIVATIVES}
         self._lb, self._ub = problem.constraint_bounds()
-        self._penalty = 0.0
+        self._penalty, self._filter = 0.0, []
 
     # -- one iteration's pieces ---------------------------------------------------------
 
@@ -183,7 +186,7 @@ class SQP(SolverDDPFamily):
         if not np.isfinite(cost):
             raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
         self.multipliers[:] = 0.0
-        self._penalty = 0.0
+        self._penalty, self._filter = 0.0, []
         history = SQPHistory()
         if verbose:
             print(SQPHistory.header())
@@ -251,14 +254,22 @@ class SQP(SolverDDPFamily):
         self._penalty = max(self._penalty, 1.1 * scale)
         merit0 = cost + self._penalty * h0
         slope = self._expected(qp) - self._penalty * h0
+        self._filter.append((cost, h0))
         for alpha in self.alphas:
             trial_cost, h = self._trial(xs, us, qp, alpha)
             merit = trial_cost + self._penalty * h
-            if merit <= merit0 + ARMIJO * alpha * min(slope, 0.0):
+            if merit <= merit0 + ARMIJO * alpha * min(slope, 0.0) or (
+                    self.line_search_kind == "filter" and self._acceptable(trial_cost, h)):
                 xs_new, self._xs_try = self._xs_try, xs  # the buffers swap
                 us_new, self._us_try = self._us_try, us
                 return float(alpha), xs_new, us_new
         return 0.0, xs, us
+
+    def _acceptable(self, cost: float, h: float) -> bool:
+        """Whether (cost, h) improves on every pair of the filter, one or the other by a
+        margin FILTER_MARGIN h_j (Fletcher and Leyffer 2002)."""
+        return all(cost <= c - FILTER_MARGIN * hj or h <= (1.0 - FILTER_MARGIN) * hj
+                   for c, hj in self._filter)
 
     def _result(self, xs, us, k, K, iterations, converged, status, history,
                 start) -> SolverResult:
