@@ -1,6 +1,6 @@
 #!/usr/bin/env python
-"""Hard constraints: AugLagDDP on the constrained reference problems, against IPOPT
-(casadi) and mim-solvers' CSQP where they are installed.
+"""Hard constraints: SQP and AugLagDDP on the constrained reference problems, against
+IPOPT (casadi) and mim-solvers' CSQP where they are installed.
 
     python scripts/bench_constraints.py [--repeat 3]
                                         [--problems cartpole panda quadrotor solo12]
@@ -73,15 +73,16 @@ def active_rows(problem: dk.ShootingProblem, result, tol: float = 1e-5) -> int:
     return count
 
 
-def ddpkit_case(label: str, build, repeat: int, guess=None, maxiter: int = 500) -> dict:
-    """AugLagDDP on ``build()`` from the builder's guess, or from the controls of
-    ``guess(problem)``, at most ``maxiter`` iterations."""
+def ddpkit_case(Solver, label: str, build, repeat: int, guess=None,
+                maxiter: int = 500) -> dict:
+    """``Solver`` (dk.SQP or dk.AugLagDDP) on ``build()`` from the builder's guess, or from
+    the controls of ``guess(problem)``, at most ``maxiter`` iterations."""
     problem = build()
-    solver = dk.AugLagDDP(problem)
+    solver = Solver(problem)
     init_us = None if guess is None else guess(problem)
     solver.solve(init_us=init_us, maxiter=maxiter)  # compile
     result, cpu, wall = timed(lambda: solver.solve(init_us=init_us, maxiter=maxiter), repeat)
-    return dict(label=label, library="AugLagDDP", iterations=result.iterations,
+    return dict(label=label, library=Solver.__name__, iterations=result.iterations,
                 cpu=cpu, wall=wall, cost=result.cost, violation=result.violation,
                 kkt=result.kkt, converged=result.converged, status=result.status,
                 active=active_rows(problem, result), result=result, problem=problem)
@@ -113,7 +114,7 @@ def print_rows(rows: list[dict], reference: float | None) -> None:
           f"{'violation':>10} {'KKT':>9}  notes")
     for r in rows:
         notes = []
-        if r["library"].startswith("AugLagDDP"):
+        if not r["library"].startswith("mim-solvers"):
             notes.append(f"{r['active']} rows active")
         else:
             notes.append(f"its own KKT; gaps {r['gaps']:.1e}; last QP {r['qp_iters']} ADMM "
@@ -164,7 +165,7 @@ def main(argv=None) -> int:
     groups.append(("solo12", "CoM on a circle, friction cones (N = 50, dt = 0.02)",
                    [(f"mu = {mu:g}", lambda mu=mu: problems.solo12_com_circle(mu=mu), None,
                      200) for mu in (0.1, 0.8)], None, None))
-    failures = []
+    failures = {"SQP": [], "AugLagDDP": []}
     for name, title, builds, croc_name, ipopt in groups:
         if name not in args.problems:
             continue
@@ -182,17 +183,18 @@ def main(argv=None) -> int:
                 print("  casadi not installed: no IPOPT reference (pip install casadi)")
         rows = []
         for label, build, *guess in builds:
-            row = ddpkit_case(label, build, args.repeat, *guess)
-            row["library"] = f"AugLagDDP {label}".strip()
-            rows.append(row)
-            ok = (row["converged"] and row["violation"] <= TOL_VIOLATION
-                  and row["kkt"] <= TOL_KKT)
-            if name == "solo12" and label == "mu = 0.1":
-                ok = ok and row["wall"] <= TOL_SOLO12_SECONDS
-            if reference is not None:
-                ok = ok and abs(row["cost"] - reference) <= TOL_COST * abs(reference)
-            if not ok:
-                failures.append(f"{name} ({title}): {label}")
+            for Solver in (dk.SQP, dk.AugLagDDP):  # interleaved, case by case
+                row = ddpkit_case(Solver, label, build, args.repeat, *guess)
+                row["library"] = f"{Solver.__name__} {label}".strip()
+                rows.append(row)
+                ok = (row["converged"] and row["violation"] <= TOL_VIOLATION
+                      and row["kkt"] <= TOL_KKT)
+                if name == "solo12" and label == "mu = 0.1":
+                    ok = ok and row["wall"] <= TOL_SOLO12_SECONDS
+                if reference is not None:
+                    ok = ok and abs(row["cost"] - reference) <= TOL_COST * abs(reference)
+                if not ok:
+                    failures[Solver.__name__].append(f"{name} ({title}): {label}")
         if csqp and croc_name is not None:
             from benchmarks import csqp_problems as cq
             build_croc = getattr(cq, croc_name)
@@ -201,9 +203,11 @@ def main(argv=None) -> int:
             rows += [csqp_case(name, build_croc, rows[0]["problem"], args.repeat,
                                args.csqp_maxiter, tolerance) for tolerance in (1e-6, 1e-4)]
         print_rows(rows, reference)
-    print("\ntargets: violation <= 1e-6, KKT <= 1e-4 (and cost to 1e-5 of IPOPT): "
-          + ("PASS" if not failures else "FAIL " + ", ".join(failures)))
-    return 1 if failures else 0
+    for solver, failed in failures.items():
+        print(f"\n{solver}: targets violation <= 1e-6, KKT <= 1e-4 (cost to 1e-5 of IPOPT, "
+              "solo12 mu = 0.1 under 2 s): "
+              + ("PASS" if not failed else "FAIL " + ", ".join(failed)))
+    return 1 if failures["SQP"] else 0
 
 
 if __name__ == "__main__":

@@ -57,9 +57,10 @@ class SQP(SolverDDPFamily):
 
     - ``tol_constraint`` (1e-6): the largest violation (inf-norm) of a converged solve;
     - ``tol_kkt`` (1e-4): the largest KKT residual (absolute) of a converged solve;
-    - ``qp_maxiter`` (60): the interior point's Newton steps per QP at most;
-    - ``qp_tol`` (1e-9): its primal tolerance, the complementarity's (mean s z) being qp_tol / 10
-      and the dual one 10 qp_tol.
+    - ``qp_maxiter`` (60): the interior point's Newton steps per QP at most. Its QPs are
+      solved to a tenth of the solve's tolerances: primal residual tol_constraint / 10,
+      dual residual tol_kkt / 10, complementarity mean(s z) <= (tol_kkt / 10)^2 (so that
+      min(z, s) <= tol_kkt / 10 on every row).
 
     :meth:`solve` returns a :class:`~ddpkit.solvers.result.SolverResult` with the
     ``multipliers`` of the constraints, the ``violation`` and ``kkt`` of the returned
@@ -71,12 +72,12 @@ class SQP(SolverDDPFamily):
     box = False  # the box is rows of the QP, not the backward pass's
 
     def __init__(self, problem: ShootingProblem, *, tol_constraint: float = 1e-6,
-                 tol_kkt: float = 1e-4, qp_maxiter: int = 60, qp_tol: float = 1e-9,
-                 line_search: str = "filter", **options) -> None:
+                 tol_kkt: float = 1e-4, qp_maxiter: int = 60, line_search: str = "filter",
+                 **options) -> None:
         super().__init__(problem, tol_kkt=tol_kkt, **options)
         self.tol_constraint = as_number(tol_constraint, "tol_constraint")
+        self.tol_kkt = as_number(tol_kkt, "tol_kkt")  # > 0: the QPs' tolerances follow it
         self.qp_maxiter = as_count(qp_maxiter, "qp_maxiter", 1)
-        self.qp_tol = as_number(qp_tol, "qp_tol")
         self.line_search_kind = as_choice(line_search, ("filter", "merit"), "line_search")
         N, ng = problem.N, problem.ng
         #: The constraint multipliers (N+1, ng) of the last QP.
@@ -119,9 +120,10 @@ class SQP(SolverDDPFamily):
         """The QP at the linearised point (:func:`ddpkit.solvers.qp.solve_qp`), and the
         dynamics' multipliers (N+1, ndx) at its solution."""
         model = _QPModel(self, rows)
-        tol = self.qp_tol
-        qp = solve_qp(model, rows, tol_mu=0.1 * tol, tol_primal=tol,
-                      tol_dual=10.0 * tol, maxiter=self.qp_maxiter)
+        tol_dual = 0.1 * self.tol_kkt
+        qp = solve_qp(model, rows, tol_mu=tol_dual * tol_dual,
+                      tol_primal=0.1 * self.tol_constraint, tol_dual=tol_dual,
+                      maxiter=self.qp_maxiter)
         model.dual_residual(*model.gradient(qp.dxs, qp.dus), qp.multipliers)
         model.restore()
         return qp, model.lam

@@ -1,0 +1,135 @@
+"""SQP (interior-point Riccati QPs) against independent solutions: the equality- and
+inequality-constrained LQs of test_auglag against a dense KKT solve and scipy's QP, the
+cart-pole on a rail against IPOPT, solo12's friction cones at mu = 0.1, and its honesty."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_auglag import (N, TIGHT, X0, Q, _force_set, dense_equality_solution, dense_qp,
+                         lq_problem, padded, scipy_qp_solution, split, state_rows)
+
+import ddpkit as dk
+from ddpkit.solvers.qp import linear_rollout
+
+
+def test_equality_constrained_lq_matches_the_dense_kkt_solve():
+    """x_N = 0 exactly, the position 0.5 at node 7: one QP is the whole solve."""
+    mid = state_rows([0.5, -np.inf], [0.5, np.inf])
+    running = [None if k != 7 else mid for k in range(N)]
+    problem = lq_problem(running, state_rows([0.0, 0.0], [0.0, 0.0], nu=0))
+    z, y, rows = dense_equality_solution(problem)
+    xs_ref, us_ref = split(z)
+    result = dk.SQP(problem, **TIGHT).solve()
+    assert result.converged, result.status
+    assert result.iterations == 1
+    np.testing.assert_allclose(result.xs, xs_ref, atol=1e-8)
+    np.testing.assert_allclose(result.us, us_ref, atol=1e-7)
+    nu = padded(problem, result.multipliers)
+    eq_rows = [(k, i) for (k, i, _, _, lb, ub) in rows if lb == ub]
+    np.testing.assert_allclose([nu[k, i] for k, i in eq_rows], y, rtol=1e-6, atol=1e-7)
+    assert result.violation <= 1e-10 and result.kkt <= 1e-9
+
+
+@pytest.mark.parametrize("case", ["state", "control", "control-box", "mixed"])
+def test_inequality_constrained_lqs_match_an_independent_qp(case):
+    """test_auglag's four QPs: position above 0.2, force within 2 (rows or the box), both
+    with a terminal equality; solution, multipliers and cost against SLSQP's."""
+    state = dk.StateVector(2)
+    u_box = None
+    if case == "state":
+        sets, terminal = [state_rows([0.2, -np.inf], np.inf)] * N, None
+    elif case in ("control", "control-box"):
+        sets, terminal = [_force_set()] * N, None
+        if case == "control-box":
+            sets, u_box = [None] * N, 2.0
+    else:
+        cs = state_rows([0.2, -1.5], [np.inf, 1.5])
+        cs.add("u", dk.ResidualControl(state, 1), lb=-2.0, ub=2.0)
+        sets, terminal = [cs] * N, state_rows([0.3, 0.0], [0.3, 0.0], nu=0)
+    problem = lq_problem(sets, terminal, u_box)
+    result = dk.SQP(problem, **TIGHT).solve()
+    assert result.converged, result.status
+    assert result.iterations <= 2  # a QP: one step, and at most one to polish
+    if case == "control-box":
+        z, _ = scipy_qp_solution(lq_problem([_force_set()] * N))
+    else:
+        z, nu_ref = scipy_qp_solution(problem)
+        nu = padded(problem, result.multipliers)
+        nu[0, :2 if case == "mixed" else 0] = 0.0  # rows on x_0 alone: no multiplier
+        if case == "state":
+            nu[0] = 0.0
+        np.testing.assert_allclose(nu, nu_ref, atol=1e-5)
+    xs_ref, us_ref = split(z)
+    np.testing.assert_allclose(result.xs, xs_ref, atol=1e-6)
+    np.testing.assert_allclose(result.us, us_ref, atol=1e-5)
+    H, h, *_ = dense_qp(problem)
+    cost_ref = 0.5 * z @ H @ z + h @ z + 0.5 * X0 @ Q @ X0
+    assert result.cost == pytest.approx(cost_ref, rel=1e-9)
+
+
+def test_linear_rollout_follows_the_linearised_dynamics():
+    rng = np.random.default_rng(0)
+    n, m, T = 3, 2, 4
+    Fx, Fu = rng.normal(size=(T, n, n)), rng.normal(size=(T, n, m))
+    k, K, gaps = rng.normal(size=(T, m)), rng.normal(size=(T, m, n)), rng.normal(size=(T + 1, n))
+    dxs, dus = linear_rollout(Fx, Fu, k, K, gaps)
+    dx = gaps[0]
+    for t in range(T):
+        np.testing.assert_allclose(dxs[t], dx, atol=1e-12)
+        du = k[t] + K[t] @ dx
+        np.testing.assert_allclose(dus[t], du, atol=1e-12)
+        dx = Fx[t] @ dx + Fu[t] @ du + gaps[t + 1]
+    np.testing.assert_allclose(dxs[T], dx, atol=1e-12)
+    assert not linear_rollout(Fx, Fu, 0 * k, K, None)[0].any()
+
+
+def test_cartpole_rail_matches_ipopt():
+    casadi = pytest.importorskip("casadi")
+    from benchmarks.ipopt_cartpole import cartpole_rail_ipopt
+
+    cost_ref, xs_ref, us_ref = cartpole_rail_ipopt(casadi)
+    for force_as in ("box", "constraint"):
+        result = dk.SQP(dk.problems.cartpole_rail(force_as=force_as)).solve()
+        assert result.converged, result.status
+        assert result.violation <= 1e-6 and result.kkt <= 1e-4
+        assert result.cost == pytest.approx(cost_ref, rel=1e-5)
+        assert np.abs(result.xs[:, 0]).max() == pytest.approx(0.8, abs=1e-6)  # binds
+        np.testing.assert_allclose(result.us, us_ref, atol=0.05)
+
+
+def test_solo12_friction_cones_of_mu_0_1_are_met():
+    """A shorter solo12_com_circle (10 nodes, a fifth of a turn at the full problem's
+    speed) at mu = 0.1, where the cones bind: the targets of issue 15."""
+    problem = dk.problems.solo12_com_circle(mu=0.1, N=10, turns=0.2)
+    result = dk.SQP(problem).solve(maxiter=50)
+    assert result.converged, result.status
+    assert result.violation <= 1e-6 and result.kkt <= 1e-4
+    problem.calc(result.xs, result.us)
+    lb, ub = problem.constraint_bounds()
+    g = problem.g[:-1]
+    binding = (np.abs(g - ub[:-1]) < 1e-6) | (np.abs(g - lb[:-1]) < 1e-6)
+    nu = np.array(result.multipliers[:-1])
+    assert (binding & (np.abs(nu) > 1e-6)).sum() >= 4  # the cones bind
+
+
+def test_infeasible_constraints_are_not_converged_and_stay_finite():
+    """x_N = [5, 0] in 15 steps with |u| <= 0.1: out of reach."""
+    problem = lq_problem([None] * N, state_rows([5.0, 0.0], [5.0, 0.0], nu=0), u_box=0.1)
+    result = dk.SQP(problem).solve(maxiter=30)
+    assert not result.converged
+    assert result.violation > 1.0
+    for a in (result.xs, result.us, result.k, result.K, *result.multipliers):
+        assert np.isfinite(a).all()
+    assert np.isfinite(result.cost) and np.isfinite(result.kkt)
+
+
+def test_bad_solver_input_names_the_argument():
+    problem = lq_problem([state_rows([0.2, -np.inf], np.inf)] * N)
+    for kwargs, name in (({"line_search": "wolfe"}, "line_search"),
+                         ({"qp_maxiter": 0}, "qp_maxiter"), ({"tol_kkt": 0.0}, "tol_kkt"),
+                         ({"tol_constraint": -1.0}, "tol_constraint")):
+        with pytest.raises(ValueError, match=f"^{name}"):
+            dk.SQP(problem, **kwargs)
+    with pytest.raises(ValueError, match="^maxiter"):
+        dk.SQP(problem).solve(maxiter=-1)
