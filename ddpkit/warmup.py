@@ -27,7 +27,8 @@ KERNEL_MODULES = ("ddpkit._dense", "ddpkit.policy", "ddpkit.solvers.kernels",
                   "ddpkit.analytic.cartpole", "ddpkit.costs.cost_sum",
                   "ddpkit.multibody.actuation", "ddpkit.multibody.free_fwd",
                   "ddpkit.multibody.contact_fwd", "ddpkit.multibody.impulse",
-                  "ddpkit.multibody.integrators", "ddpkit.solvers.kkt")
+                  "ddpkit.multibody.integrators", "ddpkit.solvers.kkt",
+                  "ddpkit.solvers.qp")
 
 #: Seconds a cold :func:`warm_up` took per kernel it compiled, measured on a 2-core
 #: machine (21 s for the whole library's 28); the notice scales it by the cold kernels.
@@ -119,12 +120,13 @@ def warm_up(stream: TextIO | None = None) -> float:
 
     from ddpkit import problems
     from ddpkit._dense import inverse_from_factor
-    from ddpkit.solvers import BoxFDDP, FDDP, kernels as solver_kernels, kkt
+    from ddpkit.solvers import BoxFDDP, FDDP, kernels as solver_kernels, kkt, qp
 
     start = time.perf_counter()
     step = time.perf_counter()
     solver_kernels.warm_up()
     kkt.warm_up()
+    qp.warm_up()
     inverse_from_factor(np.eye(2), np.empty((2, 2)))
     if stream is not None:
         print(f"  solver kernels: {time.perf_counter() - step:.1f} s", file=stream)

@@ -1,4 +1,5 @@
-"""The reference problems with hard constraints (``ddpkit.AugLagDDP`` meets them): the
+"""The reference problems with hard constraints (``ddpkit.SQP`` and ``ddpkit.AugLagDDP``
+meet them): the
 cart-pole on a short rail, the Panda within its joint limits above a table, the quadrotor
 through a window, solo12 moving its centre of mass on a circle within its feet's friction
 cones."""
@@ -174,9 +175,11 @@ def solo12_com_circle(mu: float = 0.1, N: int = 50, dt: float = 0.02, radius: fl
 
     The CoM reference of node k is ``c_k = c_0 + radius (sin(w t_k), cos(w t_k) - 1, 0)``,
     ``t_k = k dt``, ``w = 2 pi turns / (N dt)``: a circle through the initial CoM c_0 (as in
-    mim-solvers' solo12 example), ``turns`` times over the horizon. Costs as there but
-    for the CoM's weight: the CoM tracking (weight 1e3 on every node, 1e5 there: AugLagDDP
-    then stalls, see docs/constraints.md), the state's regularisation towards x0
+    mim-solvers' solo12 example), ``turns`` times over the horizon; one running model
+    serves every node, each node's CoM its own reference (``problem.set_reference(k,
+    "com", c_k)``), so the nodes make one stack. Costs as there but for the CoM's weight:
+    the CoM tracking (weight 1e3 on every node, 1e5 there: AugLagDDP then stalls, SQP
+    does not, see docs/constraints.md), the state's regularisation towards x0
     (weight 1e-1, 1e-1 dt on the terminal node; its weights squared, 0 on the base
     position, 500 on its orientation, 0.01 on the legs' joints, 10 on the base's and 1 on
     the joints' velocities) and the controls' (1e-3); ``weights`` overrides some of

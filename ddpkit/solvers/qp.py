@@ -41,6 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 #: Fraction of the step to the boundary the interior point takes at most.
@@ -82,17 +83,39 @@ class QPRows:
 def linear_rollout(Fx: np.ndarray, Fu: np.ndarray, k: np.ndarray, K: np.ndarray,
                    gaps: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """(dxs, dus) of du_k = k_k + K_k dx_k, dx_{k+1} = Fx_k dx_k + Fu_k du_k + gap_{k+1},
-    dx_0 = gap_0 (zero gaps when ``gaps`` is None)."""
+    dx_0 = gap_0 (zero gaps when ``gaps`` is None), by the compiled :func:`_rollout`."""
     N, ndx = Fx.shape[0], Fx.shape[1]
     dxs, dus = np.zeros((N + 1, ndx)), np.zeros(k.shape)
-    if gaps is not None:
-        dxs[0] = gaps[0]
-    for t in range(N):
-        dus[t] = k[t] + K[t] @ dxs[t]
-        dxs[t + 1] = Fx[t] @ dxs[t] + Fu[t] @ dus[t]
-        if gaps is not None:
-            dxs[t + 1] += gaps[t + 1]
+    _rollout(Fx, Fu, k, K, np.zeros((N + 1, ndx)) if gaps is None else gaps, dxs, dus)
     return dxs, dus
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rollout(Fx, Fu, k, K, gaps, dxs, dus):
+    """The loop of :func:`linear_rollout`, into dxs (N+1, ndx) and dus (N, nu)."""
+    N, ndx, nu = Fx.shape[0], Fx.shape[1], Fu.shape[2]
+    for i in range(ndx):
+        dxs[0, i] = gaps[0, i]
+    for t in range(N):
+        for j in range(nu):
+            s = k[t, j]
+            for i in range(ndx):
+                s += K[t, j, i] * dxs[t, i]
+            dus[t, j] = s
+        for i in range(ndx):
+            s = gaps[t + 1, i]
+            for j in range(ndx):
+                s += Fx[t, i, j] * dxs[t, j]
+            for j in range(nu):
+                s += Fu[t, i, j] * dus[t, j]
+            dxs[t + 1, i] = s
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) :func:`_rollout` on tiny arrays of the
+    production types."""
+    linear_rollout(np.zeros((2, 2, 2)), np.zeros((2, 2, 1)), np.zeros((2, 1)),
+                   np.zeros((2, 1, 2)), None)
 
 
 def _max_step(v: np.ndarray, dv: np.ndarray, mask: np.ndarray) -> float:

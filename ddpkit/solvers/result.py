@@ -110,7 +110,9 @@ class SQPHistory(History):
     """A :class:`History` of :class:`~ddpkit.solvers.sqp.SQP`: its ``kkt`` column is the
     whole KKT residual, as :class:`ConstrainedHistory`'s; per row also the iterate's
     largest constraint ``violation`` (inf-norm), the ``penalty`` of the l1 merit its line
-    search used and the Newton steps ``qp_iters`` of its QP."""
+    search used and the Newton steps ``qp_iters`` of its QP. Its ``stop`` is the cost's
+    first-order change along the QP's step, ``mu`` the backward pass's regularisation;
+    ``qu_inf`` (no Qu here) is inf and ``active`` 0."""
 
     COLUMNS = COLUMNS + SQP_COLUMNS
 

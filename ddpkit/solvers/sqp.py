@@ -61,6 +61,10 @@ class SQP(SolverDDPFamily):
       solved to a tenth of the solve's tolerances: primal residual tol_constraint / 10,
       dual residual tol_kkt / 10, complementarity mean(s z) <= (tol_kkt / 10)^2 (so that
       min(z, s) <= tol_kkt / 10 on every row).
+    - ``line_search`` ("filter"): a trial step is taken when it passes Armijo's test on
+      the l1 merit or, with "filter", when it improves the cost or the infeasibility on
+      every (cost, infeasibility) pair of the iterates so far (Fletcher and Leyffer 2002;
+      mim-solvers' SQP); "merit": Armijo's test alone.
 
     :meth:`solve` returns a :class:`~ddpkit.solvers.result.SolverResult` with the
     ``multipliers`` of the constraints, the ``violation`` and ``kkt`` of the returned
