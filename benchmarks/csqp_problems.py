@@ -172,3 +172,60 @@ def solve_csqp(problem, init_xs, init_us, maxiter: int = 500,
             "violation": float(max(solver.constraint_norm, solver.gap_norm)),
             "qp_iters": int(solver.qp_iters), "xs": [np.array(x) for x in solver.xs],
             "us": [np.array(u) for u in solver.us]}
+
+
+def solo12_com_circle(mu: float = 0.1, N: int = 50, dt: float = 0.02, weights=None):
+    """solo12's CoM on a circle within its feet's friction cones, built in Crocoddyl from
+    ``ddpkit.problems.solo12_com_circle``'s data (its pin model, standing configuration, CoM
+    references and weights): four ``ContactModel3D`` (LOCAL_WORLD_ALIGNED, gains (0, 50))
+    in ``DifferentialActionModelContactFwdDynamics``, the CoM tracking, the state and
+    control regularisation, and ``FrictionCone(I, mu, 4, False)`` on each foot's force as
+    ``ConstraintModelResidual`` s of every running node; semi-implicit Euler."""
+    import ddpkit as dk
+    from ddpkit.problems import constrained as dc
+
+    croc, pin = cp._crocoddyl(), cp._pinocchio()
+    reference = dk.problems.solo12_com_circle(mu=mu, N=N, dt=dt, weights=weights)
+    info = reference.info
+    model = info.robot_model
+    state = croc.StateMultibody(model)
+    actuation = croc.ActuationModelFloatingBase(state)
+    nu = actuation.nu
+    x0 = reference.x0.copy()
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, info.q0)
+    contacts = croc.ContactModelMultiple(state, nu)
+    cone = croc.FrictionCone(np.eye(3), mu, 4, False)
+    cones = []
+    for foot in dc.SOLO12_FEET:
+        fid = model.getFrameId(foot)
+        contacts.addContact(foot, croc.ContactModel3D(
+            state, fid, data.oMf[fid].translation.copy(), pin.LOCAL_WORLD_ALIGNED, nu,
+            np.array([0.0, 50.0])))
+        cones.append((foot, croc.ResidualModelContactFrictionCone(state, fid, cone, nu),
+                      cone.lb, cone.ub, False))
+    base_q, base_r, legs_q, base_v, legs_v = dc._SOLO12_STATE_WEIGHTS
+    legs = state.nv - 6
+    w = np.r_[[base_q] * 3, [base_r] * 3, [legs_q] * legs, [base_v] * 6, [legs_v] * legs]
+    weight = info.weights
+
+    def node(k: int, terminal: bool):
+        costs = croc.CostModelSum(state, nu)
+        costs.addCost("com", croc.CostModelResidual(
+            state, croc.ResidualModelCoMPosition(state, info.target[k], nu)), weight["com"])
+        costs.addCost("state", croc.CostModelResidual(
+            state, croc.ActivationModelWeightedQuad(w ** 2),
+            croc.ResidualModelState(state, x0, nu)),
+            weight["state"] * (dt if terminal else 1.0))
+        if not terminal:
+            costs.addCost("control", croc.CostModelResidual(
+                state, croc.ResidualModelControl(state, nu)), weight["control"])
+        manager = (croc.ConstraintModelManager(state, nu) if terminal
+                   else _manager(croc, state, nu, cones))
+        diff = croc.DifferentialActionModelContactFwdDynamics(
+            state, actuation, contacts, costs, manager, 0.0, True)
+        return croc.IntegratedActionModelEuler(diff, dt)
+
+    problem = croc.ShootingProblem(x0, [node(k, False) for k in range(N)], node(N, True))
+    return (problem, [x.copy() for x in reference.default_xs],
+            [u.copy() for u in reference.default_us])

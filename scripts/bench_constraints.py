@@ -24,7 +24,8 @@ to 1e-5 relative.
 - solo12: ``solo12_com_circle()``, the CoM once around a circle of 0.05 m in 1 s on four
   contacts (N = 50, dt = 0.02) with the feet's friction cones as hard constraints, at
   mu = 0.1 (the cones bind) and mu = 0.8; target also a solve under 2 s (wall) at
-  mu = 0.1; at most 200 iterations; ddpkit alone (no Crocoddyl build of it here).
+  mu = 0.1; at most 200 iterations; CSQP on benchmarks/csqp_problems.py's Crocoddyl
+  build of it (the same cost, dynamics and cone values to rounding).
 
 Each solve runs once to compile, then ``--repeat`` rounds, ddpkit and CSQP interleaved;
 times are medians of CPU time (process time: the machine may be shared) and of wall time.
@@ -147,26 +148,29 @@ def main(argv=None) -> int:
             print(f"mim-solvers not available ({exc}): ddpkit alone")
             csqp = False
     problems = dk.problems
-    # (problem, case title, ddpkit builds, Crocoddyl's build, keywords of the IPOPT reference)
+    # (problem, case title, ddpkit builds, Crocoddyl's build and its keywords, keywords
+    # of the IPOPT reference)
     groups = []
     for force in (20.0, 15.0):
         groups.append(("cartpole", f"|p| <= 0.8 m, |u| <= {force:g} N", [
             ("box", lambda f=force: problems.cartpole_rail(force=f, force_as="box")),
             ("as a constraint",
              lambda f=force: problems.cartpole_rail(force=f, force_as="constraint"))],
-            "cartpole_rail", dict(force=force)))
+            "cartpole_rail", dict(force=force), dict(force=force)))
     groups.append(("panda", "joint limits, hand above z = 0.45",
-                   [("", problems.panda_limits)], "panda_limits", None))
+                   [("", problems.panda_limits)], "panda_limits", {}, None))
     zero_thrust = lambda problem: np.zeros((problem.N, problem.nu))  # noqa: E731
     groups.append(("quadrotor", "window at node 16, thrusts in [0.1, 5] (box)",
                    [("from zero thrust", problems.quadrotor_window, zero_thrust),
                     ("from hover", problems.quadrotor_window, None)],
-                   "quadrotor_window", None))
-    groups.append(("solo12", "CoM on a circle, friction cones (N = 50, dt = 0.02)",
-                   [(f"mu = {mu:g}", lambda mu=mu: problems.solo12_com_circle(mu=mu), None,
-                     200) for mu in (0.1, 0.8)], None, None))
+                   "quadrotor_window", {}, None))
+    for mu in (0.1, 0.8):
+        groups.append(("solo12", f"CoM on a circle, friction cones of mu = {mu:g} "
+                       "(N = 50, dt = 0.02)",
+                       [(f"mu = {mu:g}", lambda mu=mu: problems.solo12_com_circle(mu=mu),
+                         None, 200)], "solo12_com_circle", dict(mu=mu), None))
     failures = {"SQP": [], "AugLagDDP": []}
-    for name, title, builds, croc_name, ipopt in groups:
+    for name, title, builds, croc_name, croc_kwargs, ipopt in groups:
         if name not in args.problems:
             continue
         reference = None
@@ -197,9 +201,7 @@ def main(argv=None) -> int:
                     failures[Solver.__name__].append(f"{name} ({title}): {label}")
         if csqp and croc_name is not None:
             from benchmarks import csqp_problems as cq
-            build_croc = getattr(cq, croc_name)
-            if ipopt is not None:
-                build_croc = lambda b=build_croc, kw=ipopt: b(**kw)  # noqa: E731
+            build_croc = lambda b=getattr(cq, croc_name), kw=croc_kwargs: b(**kw)  # noqa: E731
             rows += [csqp_case(name, build_croc, rows[0]["problem"], args.repeat,
                                args.csqp_maxiter, tolerance) for tolerance in (1e-6, 1e-4)]
         print_rows(rows, reference)

@@ -89,7 +89,7 @@ class SQP(SolverDDPFamily):
         self._pure = {name: np.zeros_like(getattr(problem, name))
                       for name in _COST_DERIVATIVES}
         self._lb, self._ub = problem.constraint_bounds()
-        self._penalty, self._filter = 0.0, []
+        self._penalty, self._filter, self._h_min, self._slope_cost = 0.0, [], None, 0.0
 
     # -- one iteration's pieces ---------------------------------------------------------
 
@@ -192,7 +192,7 @@ class SQP(SolverDDPFamily):
         if not np.isfinite(cost):
             raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
         self.multipliers[:] = 0.0
-        self._penalty, self._filter = 0.0, []
+        self._penalty, self._filter, self._h_min = 0.0, [], None
         history = SQPHistory()
         if verbose:
             print(SQPHistory.header())
@@ -224,6 +224,10 @@ class SQP(SolverDDPFamily):
                 history.append(**row)
                 break
             qp, lam = self.solve_qp(self.qp_rows())
+            if not all(np.isfinite(a).all() for a in (qp.dxs, qp.dus, qp.multipliers, lam)):
+                status = f"non-finite QP step ({qp.status})"
+                history.append(**row)
+                break
             row.update(qp_iters=qp.iterations, mu=self.mu, stop=self._expected(qp))
             good_k[:], good_K[:] = bp.k, bp.K
             alpha, xs_new, us_new = self._line_search(xs, us, cost, qp, lam)
@@ -259,21 +263,31 @@ class SQP(SolverDDPFamily):
                     float(np.abs(lam[1:]).max(initial=0.0)))
         self._penalty = max(self._penalty, 1.1 * scale)
         merit0 = cost + self._penalty * h0
-        slope = self._expected(qp) - self._penalty * h0
+        self._slope_cost = self._expected(qp)
+        slope = self._slope_cost - self._penalty * h0
+        if self._h_min is None:  # the filter's feasibility level, from the first point
+            self._h_min = max(self.tol_constraint, 1e-4 * h0)
         self._filter.append((cost, h0))
         for alpha in self.alphas:
             trial_cost, h = self._trial(xs, us, qp, alpha)
             merit = trial_cost + self._penalty * h
             if merit <= merit0 + ARMIJO * alpha * min(slope, 0.0) or (
-                    self.line_search_kind == "filter" and self._acceptable(trial_cost, h)):
+                    self.line_search_kind == "filter"
+                    and self._acceptable(trial_cost, h, cost, h0, alpha)):
                 xs_new, self._xs_try = self._xs_try, xs  # the buffers swap
                 us_new, self._us_try = self._us_try, us
                 return float(alpha), xs_new, us_new
         return 0.0, xs, us
 
-    def _acceptable(self, cost: float, h: float) -> bool:
-        """Whether (cost, h) improves on every pair of the filter, one or the other by a
-        margin FILTER_MARGIN h_j (Fletcher and Leyffer 2002)."""
+    def _acceptable(self, cost: float, h: float, cost0: float, h0: float,
+                    alpha: float) -> bool:
+        """The filter's test of a trial (cost, h) from (cost0, h0) (Fletcher and Leyffer
+        2002, with the switching rule of Waechter and Biegler 2006): from a point feasible
+        to within h_min, the cost must fall by Armijo's test (else a tiny h0 would let any
+        cost through); otherwise the pair must improve on every pair of the filter, the
+        cost or h by a margin FILTER_MARGIN h_j."""
+        if h0 <= self._h_min:
+            return cost <= cost0 + ARMIJO * alpha * min(self._slope_cost, 0.0)
         return all(cost <= c - FILTER_MARGIN * hj or h <= (1.0 - FILTER_MARGIN) * hj
                    for c, hj in self._filter)
 
