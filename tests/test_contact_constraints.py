@@ -203,6 +203,17 @@ def test_solo12_com_circle_meets_its_friction_cones():
     assert problem.constraint_violation() <= 1e-6
 
 
+def test_solo12_com_circle_shares_one_model_with_per_node_references():
+    """One running model and one stack for every node; node k's CoM reference is the
+    circle's point c_k (info.target), the terminal node's c_N."""
+    problem = dk.problems.solo12_com_circle(mu=0.8, N=12, turns=0.5)
+    assert len(problem.runs) == 1 and len(set(map(id, problem.running_models))) == 1
+    target = problem.info.target
+    assert np.ptp(target[:, 0]) > 0.04  # the references differ from node to node
+    for k in range(problem.N + 1):
+        np.testing.assert_array_equal(problem.reference(k, "com"), target[k])
+
+
 def test_solo12_com_circle_refuses_bad_input():
     build = dk.problems.solo12_com_circle
     for kwargs, name in (({"mu": 0.0}, "mu"), ({"mu": np.nan}, "mu"), ({"N": 0}, "N"),
