@@ -46,6 +46,9 @@ _COST_DERIVATIVES = ("Lx", "Lu", "Lxx", "Lxu", "Luu")
 ARMIJO = 1e-4
 #: The filter's margin of an acceptable pair (cost, infeasibility).
 FILTER_MARGIN = 1e-5
+#: Far from the solution a QP is solved to this fraction of the iterate's KKT residual
+#: (an inexact SQP: Dembo, Eisenstat and Steihaug's forcing terms), near it to tol_kkt / 10.
+INEXACT_QP = 1e-3
 
 
 class SQP(SolverDDPFamily):
@@ -59,8 +62,9 @@ class SQP(SolverDDPFamily):
     - ``tol_kkt`` (1e-4): the largest KKT residual (absolute) of a converged solve;
     - ``qp_maxiter`` (60): the interior point's Newton steps per QP at most. Its QPs are
       solved to a tenth of the solve's tolerances: primal residual tol_constraint / 10,
-      dual residual tol_kkt / 10, complementarity mean(s z) <= (tol_kkt / 10)^2 (so that
-      min(z, s) <= tol_kkt / 10 on every row).
+      dual residual tol_kkt / 10 (or, when larger, a thousandth of the iterate's KKT
+      residual: inexact QPs far from the solution), complementarity mean(s z) <= the
+      dual tolerance squared (so that min(z, s) is within it on every row).
     - ``line_search`` ("filter"): a trial step is taken when it passes Armijo's test on
       the l1 merit or, with "filter", when it improves the cost or the infeasibility on
       every (cost, infeasibility) pair of the iterates so far (Fletcher and Leyffer 2002;
@@ -120,11 +124,12 @@ class SQP(SolverDDPFamily):
                       np.concatenate([rows.lo, lo], axis=1),
                       np.concatenate([rows.hi, hi], axis=1))
 
-    def solve_qp(self, rows: QPRows):
+    def solve_qp(self, rows: QPRows, kkt: float = 0.0):
         """The QP at the linearised point (:func:`ddpkit.solvers.qp.solve_qp`), and the
-        dynamics' multipliers (N+1, ndx) at its solution."""
+        dynamics' multipliers (N+1, ndx) at its solution; its dual tolerance is a tenth
+        of tol_kkt, or a thousandth of the iterate's KKT residual ``kkt`` when larger."""
         model = _QPModel(self, rows)
-        tol_dual = 0.1 * self.tol_kkt
+        tol_dual = max(0.1 * self.tol_kkt, INEXACT_QP * kkt)
         qp = solve_qp(model, rows, tol_mu=tol_dual * tol_dual,
                       tol_primal=0.1 * self.tol_constraint, tol_dual=tol_dual,
                       maxiter=self.qp_maxiter)
@@ -223,7 +228,7 @@ class SQP(SolverDDPFamily):
                 status = "non-finite derivatives at the iterate"
                 history.append(**row)
                 break
-            qp, lam = self.solve_qp(self.qp_rows())
+            qp, lam = self.solve_qp(self.qp_rows(), kkt)
             if not all(np.isfinite(a).all() for a in (qp.dxs, qp.dus, qp.multipliers, lam)):
                 status = f"non-finite QP step ({qp.status})"
                 history.append(**row)
