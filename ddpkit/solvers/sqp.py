@@ -11,15 +11,20 @@ not, is in each QP, so that a step cannot jump across rows its model did not see
 failure of an augmented Lagrangian whose model holds only the rows active at the
 linearisation, when the friction cones switch along a step (solo12 at mu = 0.1).
 
-The step x_k ⊕ alpha dx_k, u_k + alpha du_k (the gaps closed at alpha = 1, as in
-mim-solvers' SQP) is chosen by backtracking on the l1 merit
+The step is the family's forward pass u = u_bar + alpha k + K (x ⊖ x_bar), the gaps
+closed by a fraction alpha, with K the feedback of the QP's last Newton step (it holds the
+rows active at the QP's solution, whose curvature z/s is large) and k = du - K dx, so that
+the rollout's linearisation at alpha is alpha (dx, du). Backtracking from alpha = 1 takes
+the first trial that passes Armijo's test on the l1 merit
 
-    phi = cost + penalty (sum |gaps| + sum dist(g, [lb, ub])),
+    phi = cost + penalty h,   h = sum |gaps| + sum dist(g, [lb, ub]),
 
-(Nocedal and Wright 2006, section 18.3) with Armijo's test on its directional derivative
-grad(cost)' d - penalty h, h the current infeasibility; the penalty is kept above 1.1 times
-the largest multiplier of the QP (its constraints' and its dynamics' adjoints), so that
-the QP step descends on phi. The constraint multipliers are the QP's.
+(Nocedal and Wright 2006, section 18.3; its slope grad(cost)' d - penalty h, the penalty
+kept above 1.1 times the largest multiplier of the QP and of the dynamics) or, by
+default, the filter of Fletcher and Leyffer (2002) with the switching rule of Waechter and
+Biegler (2006): a trial that improves the cost or h on every (cost, h) pair of the
+iterates so far, and from a point feasible to within h_min one whose cost falls by
+Armijo's test. The constraint multipliers are the QP's.
 
 A solve converges when, with the gaps closed (``tol_gap``), the violation (inf-norm) is
 at most ``tol_constraint`` and the KKT residual (:mod:`ddpkit.solvers.kkt`, from the
@@ -221,11 +226,9 @@ class SQP(SolverDDPFamily):
                 status = "maximum number of iterations reached"
             elif time_limit is not None and time.perf_counter() - start > time_limit:
                 status = "time limit reached"
-            if status:
-                history.append(**row)
-                break
-            if not self._finite:
+            if not status and not self._finite:
                 status = "non-finite derivatives at the iterate"
+            if status:
                 history.append(**row)
                 break
             qp, lam = self.solve_qp(self.qp_rows(), kkt)
@@ -238,12 +241,12 @@ class SQP(SolverDDPFamily):
             alpha, xs_new, us_new = self._line_search(xs, us, cost, qp, lam)
             row.update(alpha=alpha, penalty=self._penalty)
             history.append(**row)
+            if alpha == 0.0:
+                status = ("line search failed (filter and l1 merit)"
+                          + ("" if qp.solved else f", {qp.status}"))
+                break
             if verbose:
                 print(history.row(len(history) - 1))
-            if alpha == 0.0:
-                status = ("line search failed on the l1 merit"
-                          + ("" if qp.solved else f" ({qp.status})"))
-                break
             iterations += 1
             xs, us = xs_new, us_new
             self.multipliers[:] = qp.multipliers[:, :problem.ng]
