@@ -133,3 +133,33 @@ def test_bad_solver_input_names_the_argument():
             dk.SQP(problem, **kwargs)
     with pytest.raises(ValueError, match="^maxiter"):
         dk.SQP(problem).solve(maxiter=-1)
+
+
+def test_mpc_keeps_the_cart_on_its_rail():
+    """SQP in MPC, budgeted solves and the real-time iteration: the multipliers shift with
+    the horizon, the controls stay finite and within the box, the cart within its rail."""
+    from ddpkit.control.mpc import MPC
+
+    problem = dk.problems.cartpole_rail(N=40, cart=0.3)
+    for real_time in (False, True):
+        mpc = MPC(problem, dk.SQP, maxiter=3)
+        first = mpc.solver.solve()
+        assert first.converged, first.status
+        mpc.reset(first.xs, first.us)
+        before = mpc.solver.multipliers.copy()
+        mpc.solver.shift_multipliers()
+        np.testing.assert_array_equal(mpc.solver.multipliers[:-2], before[1:-1])
+        x, plant = problem.x0.copy(), problem.running_models[0]
+        data = plant.create_data()
+        positions = []
+        for _ in range(40):
+            if real_time:
+                mpc.prepare(x)
+                u = mpc.feedback(x)
+            else:
+                u = mpc.step(x)
+            assert np.isfinite(u).all() and abs(u[0]) <= 20.0 + 1e-12
+            plant.calc(data, x, u)
+            x = data.xnext.copy()
+            positions.append(x[0])
+        assert np.abs(positions).max() <= 0.3 + 5e-3, real_time

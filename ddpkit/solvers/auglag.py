@@ -45,6 +45,7 @@ from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import penalty
 from ddpkit.solvers.ddp import SolverDDPFamily, _read_only
 from ddpkit.solvers.kkt import KKTResidual, kkt_from_derivatives, kkt_residual
+from ddpkit.solvers.multipliers import ConstraintMultipliers
 from ddpkit.solvers.result import ConstrainedHistory, SolverResult
 
 _COST_DERIVATIVES = ("Lx", "Lu", "Lxx", "Lxu", "Luu")
@@ -52,7 +53,7 @@ _COST_DERIVATIVES = ("Lx", "Lu", "Lxx", "Lxu", "Luu")
 MAX_UPDATES_PER_ITERATE = 20
 
 
-class AugLagDDP(SolverDDPFamily):
+class AugLagDDP(ConstraintMultipliers, SolverDDPFamily):
     """Augmented-Lagrangian DDP (the module docstring) on ``problem``, whose nodes carry
     :class:`~ddpkit.ConstraintSet` s.
 
@@ -151,13 +152,6 @@ class AugLagDDP(SolverDDPFamily):
         self._require("linearize")
         self.multipliers[:] = self._nu
         self._augment()
-
-    def shift_multipliers(self) -> None:
-        """Move the running nodes' multipliers one node earlier, the last running node
-        keeping its own (a receding horizon's shift, for nodes that share one constraint
-        layout); the terminal node's stay."""
-        lam = self.multipliers
-        lam[:-2] = lam[1:-1].copy()
 
     def set_penalty(self, rho: float) -> None:
         """A new penalty rho, the derivatives at the linearised point updated (if any)."""
@@ -340,33 +334,3 @@ class AugLagDDP(SolverDDPFamily):
                 return False
         self._omega = max(self.tol_kkt, viol)
         return True
-
-    def _check_multipliers(self, multipliers) -> np.ndarray:
-        """``multipliers`` (N+1 arrays of each node's size, or (N+1, ng)) padded, or
-        zeros for None; ValueError naming the argument otherwise."""
-        problem = self.problem
-        lam = np.zeros((problem.N + 1, problem.ng))
-        if multipliers is None:
-            return lam
-        if isinstance(multipliers, str):
-            raise ValueError(f"init_multipliers: expected N+1 arrays or 'current', got "
-                             f"{multipliers!r}")
-        if isinstance(multipliers, np.ndarray) and multipliers.shape == lam.shape:
-            lam[:] = multipliers
-        else:
-            try:
-                count = len(multipliers)
-            except TypeError:
-                raise ValueError("init_multipliers: expected N+1 arrays, one per node") from None
-            if count != problem.N + 1:
-                raise ValueError(f"init_multipliers: expected {problem.N + 1} arrays (one "
-                                 f"per node), got {count}")
-            for k, (m, c) in enumerate(zip(multipliers, problem.ngs)):
-                m = np.asarray(m, dtype=float).reshape(-1)
-                if m.size != c:
-                    raise ValueError(f"init_multipliers[{k}]: expected {c} values, "
-                                     f"got {m.size}")
-                lam[k, :c] = m
-        if not np.isfinite(lam).all():
-            raise ValueError("init_multipliers: contains NaN or infinite values")
-        return lam

@@ -46,7 +46,7 @@ from numba import njit
 
 #: Fraction of the step to the boundary the interior point takes at most.
 FRACTION_TO_BOUNDARY = 0.995
-_DEBUG = False
+NO_STEP = "interior point: no Newton step (the backward pass failed or its terms overflowed)"
 
 
 @dataclass
@@ -158,10 +158,14 @@ def solve_qp(model, rows: QPRows, tol_mu: float = 1e-11, tol_primal: float = 1e-
     inv_delta = np.where(eq, 1.0 / delta, 0.0)
 
     def newton(qx, qu, c_up, c_lo):
-        """The Newton step (dd, ds, dz, dy) for the targets c of s z."""
-        D_up, D_lo = z_up / s_up * up, z_lo / s_lo * low
-        w = ((c_up / s_up + D_up * r_up) * up - (c_lo / s_lo + D_lo * r_lo) * low
-             + (y + r_eq * inv_delta) * eq)
+        """The Newton step (dd, ds, dz, dy) for the targets c of s z; None if the backward
+        pass fails or the terms overflow (slacks that underflowed: no step is left)."""
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            D_up, D_lo = z_up / s_up * up, z_lo / s_lo * low
+            w = ((c_up / s_up + D_up * r_up) * up - (c_lo / s_lo + D_lo * r_lo) * low
+                 + (y + r_eq * inv_delta) * eq)
+        if not (np.isfinite(w).all() and np.isfinite(D_up).all() and np.isfinite(D_lo).all()):
+            return None
         step = model.newton_step(qx, qu, w, D_up + D_lo + inv_delta)
         if step is None:
             return None
@@ -189,9 +193,6 @@ def solve_qp(model, rows: QPRows, tol_mu: float = 1e-11, tol_primal: float = 1e-
                      float(np.abs(r_eq).max(initial=0.0)))
         nu = z_up - z_lo + y
         dual = model.dual_residual(qx, qu, nu)
-        if _DEBUG:
-            print(f"  ip {it:3d} mu {mu:.2e} primal {primal:.2e} dual {dual:.2e} "
-                  f"alpha {alpha:.3g}")
         if mu <= tol_mu and primal <= tol_primal and dual <= tol_dual:
             solved, status = True, "QP solved"
             break
@@ -201,7 +202,7 @@ def solve_qp(model, rows: QPRows, tol_mu: float = 1e-11, tol_primal: float = 1e-
         if count:  # Mehrotra's predictor: the centring and the second-order term
             affine = newton(qx, qu, zero, zero)
             if affine is None:
-                status = "interior point: the backward pass failed"
+                status = NO_STEP
                 break
             a = step_to_boundary(affine, 1.0)
             _, _, ds_up, ds_lo, dz_up, dz_lo, _ = affine
@@ -211,7 +212,7 @@ def solve_qp(model, rows: QPRows, tol_mu: float = 1e-11, tol_primal: float = 1e-
             cross_up, cross_lo = ds_up * dz_up, ds_lo * dz_lo
         new = newton(qx, qu, sigma_mu - cross_up, sigma_mu - cross_lo)
         if new is None:
-            status = "interior point: the backward pass failed"
+            status = NO_STEP
             break
         alpha = step_to_boundary(new, FRACTION_TO_BOUNDARY) if count else 1.0
         (ddxs, ddus), Cdd, ds_up, ds_lo, dz_up, dz_lo, dy = new

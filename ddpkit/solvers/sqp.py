@@ -43,6 +43,7 @@ from ddpkit.solvers import penalty
 from ddpkit.solvers.ddp import SolverDDPFamily, _read_only
 from ddpkit.solvers.forward import forward_pass
 from ddpkit.solvers.kkt import adjoint_gradient, kkt_from_derivatives, kkt_residual
+from ddpkit.solvers.multipliers import ConstraintMultipliers
 from ddpkit.solvers.qp import QPRows, linear_rollout, solve_qp
 from ddpkit.solvers.result import SolverResult, SQPHistory
 
@@ -56,7 +57,7 @@ FILTER_MARGIN = 1e-5
 INEXACT_QP = 1e-3
 
 
-class SQP(SolverDDPFamily):
+class SQP(ConstraintMultipliers, SolverDDPFamily):
     """SQP with interior-point Riccati QPs (the module docstring) on ``problem``, whose
     nodes may carry :class:`~ddpkit.ConstraintSet` s and a control box.
 
@@ -82,7 +83,6 @@ class SQP(SolverDDPFamily):
 
     handles_constraints = True
     multiple_shooting = True
-    box = False  # the box is rows of the QP, not the backward pass's
 
     def __init__(self, problem: ShootingProblem, *, tol_constraint: float = 1e-6,
                  tol_kkt: float = 1e-4, qp_maxiter: int = 60, line_search: str = "filter",
@@ -93,12 +93,16 @@ class SQP(SolverDDPFamily):
         self.qp_maxiter = as_count(qp_maxiter, "qp_maxiter", 1)
         self.line_search_kind = as_choice(line_search, ("filter", "merit"), "line_search")
         N, ng = problem.N, problem.ng
-        #: The constraint multipliers (N+1, ng) of the last QP.
+        #: The constraint multipliers (N+1, ng) of the last QP (shifted by MPC).
         self.multipliers = np.zeros((N + 1, ng))
         self._pure = {name: np.zeros_like(getattr(problem, name))
                       for name in _COST_DERIVATIVES}
+        #: Whether the problem bounds its controls: the box is rows of the QP, and the
+        #: forward pass (and MPC's feedback) clamps the controls into it.
+        self.box = problem.has_bounds
         self._lb, self._ub = problem.constraint_bounds()
         self._penalty, self._filter, self._h_min, self._slope_cost = 0.0, [], None, 0.0
+        self._qp = self._lam = None
 
     # -- one iteration's pieces ---------------------------------------------------------
 
@@ -164,30 +168,74 @@ class SQP(SolverDDPFamily):
         return kkt_from_derivatives(p.Fx, p.Fu, pure["Lx"], pure["Lu"], p.Gx, p.Gu, p.g,
                                     self._lb, self._ub, nu, us, *box)
 
-    def _trial(self, xs, us, qp, alpha: float) -> tuple[float, float]:
-        """(cost, infeasibility) of the forward pass at ``alpha`` into xs_try, us_try."""
-        p, bp = self.problem, self.backward
-        cost = forward_pass(p, xs, us, self._feedforward(qp), bp.K, alpha, self._xs_try,
-                            self._us_try, self._gaps, clamp=p.has_bounds)
+    def compute_direction(self, mu: float | None = None) -> bool:
+        """The QP's step at the linearised point (:meth:`solve_qp`, with the current
+        multipliers' KKT residual setting its tolerance) as the policy of the forward pass:
+        K the feedback of its last Newton step, k = du - K dx, whose linearised rollout at
+        alpha is alpha (dx, du); the expected change is the QP's model, grad' d alpha +
+        d' H d alpha^2 / 2. ``mu`` restarts the regularisation's schedule there. False if
+        the QP's step is not finite."""
+        self._require("linearize")
+        if mu is not None:
+            self.reset_mu(mu)
+        self._direction = False
+        if not self._finite:
+            return False
+        kkt = self.kkt(self._us, self.multipliers).value
+        qp, lam = self.solve_qp(self.qp_rows(), kkt if np.isfinite(kkt) else 0.0)
+        if not all(np.isfinite(a).all() for a in (qp.dxs, qp.dus, qp.multipliers, lam)):
+            return False
+        bp, pure = self.backward, self._pure
+        bp.k[:] = qp.dus - np.matmul(bp.K, qp.dxs[:-1, :, None])[:, :, 0]
+        self._qp, self._lam = qp, lam
+        self._d1 = float(np.sum(pure["Lx"] * qp.dxs) + np.sum(pure["Lu"] * qp.dus))
+        qx, qu = cost_gradient(pure, qp.dxs, qp.dus)  # d' H d from H d + q
+        self._d2 = float(np.sum((qx - pure["Lx"]) * qp.dxs)
+                         + np.sum((qu - pure["Lu"]) * qp.dus))
+        self._direction = True
+        return True
+
+    @property
+    def qp(self):
+        """The :class:`~ddpkit.solvers.qp.QPResult` of the last :meth:`compute_direction`."""
+        return self._qp
+
+    def try_step(self, alpha: float) -> float:
+        """The forward pass of the QP's policy at ``alpha`` into :attr:`xs_try`,
+        :attr:`us_try` (the controls clamped into the box); its cost, inf if it
+        diverged."""
+        self._require("compute_direction")
+        return forward_pass(self.problem, self._xs, self._us, self.backward.k,
+                            self.backward.K, alpha, self._xs_try, self._us_try,
+                            self._gaps, clamp=self.box)
+
+    def merit(self) -> float:
+        """cost + penalty sum dist(g, [lb, ub]) at the problem's last evaluation: the l1
+        merit without the gaps (which the forward pass closes), at the current penalty."""
+        g = self.problem.g
+        h = (float(np.maximum(np.maximum(self._lb - g, g - self._ub), 0.0).sum())
+             if g.size else 0.0)
+        return float(self.problem.costs.sum()) + self._penalty * h
+
+    def _trial(self, alpha: float) -> tuple[float, float]:
+        """(cost, infeasibility) of :meth:`try_step` at ``alpha``."""
+        cost = self.try_step(alpha)
         if not np.isfinite(cost):
             return np.inf, np.inf
         with np.errstate(all="ignore"):
             h = self.infeasibility(self._xs_try)
         return (cost, h) if np.isfinite(h) else (np.inf, np.inf)
 
-    def _feedforward(self, qp) -> np.ndarray:
-        """k = du - K dx: with the feedback K of the QP's last Newton step, the policy
-        whose linearised rollout at alpha is alpha (dx, du), the QP's step scaled."""
-        K = self.backward.K
-        return qp.dus - np.matmul(K, qp.dxs[:-1, :, None])[:, :, 0]
-
     # -- the loop -----------------------------------------------------------------------
 
     def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
-              verbose: bool | None = None, callback=None,
-              time_limit: float | None = None) -> SolverResult:
+              verbose: bool | None = None, callback=None, time_limit: float | None = None,
+              init_multipliers=None) -> SolverResult:
         """Solve from the initial guess (:meth:`initial_guess`, the controls clipped into
-        the box); ``maxiter`` bounds the QPs, the other arguments as
+        the box) and the multipliers ``init_multipliers`` (N+1 arrays of each node's ng_k,
+        default zeros; ``"current"``: the solver's :attr:`multipliers`, a receding
+        horizon's warm start), which only the first iterate's KKT test reads (each QP
+        gives its own); ``maxiter`` bounds the QPs, the other arguments as
         :meth:`SolverDDPFamily.solve`."""
         maxiter = as_count(maxiter, "maxiter", 0)
         if time_limit is not None:
@@ -201,7 +249,10 @@ class SQP(SolverDDPFamily):
             cost = problem.calc(xs, us)
         if not np.isfinite(cost):
             raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
-        self.multipliers[:] = 0.0
+        current = isinstance(init_multipliers, str) and init_multipliers == "current"
+        lam0 = self.multipliers.copy() if current else self._check_multipliers(
+            init_multipliers)
+        self.multipliers[:] = lam0
         self._penalty, self._filter, self._h_min = 0.0, [], None
         history = SQPHistory()
         if verbose:
@@ -231,14 +282,15 @@ class SQP(SolverDDPFamily):
             if status:
                 history.append(**row)
                 break
-            qp, lam = self.solve_qp(self.qp_rows(), kkt)
-            if not all(np.isfinite(a).all() for a in (qp.dxs, qp.dus, qp.multipliers, lam)):
-                status = f"non-finite QP step ({qp.status})"
+            if not self.compute_direction():
+                status = "non-finite QP step" + ("" if self._qp is None
+                                                 else f" ({self._qp.status})")
                 history.append(**row)
                 break
-            row.update(qp_iters=qp.iterations, mu=self.mu, stop=self._expected(qp))
+            qp = self._qp
+            row.update(qp_iters=qp.iterations, mu=self.mu, stop=self._d1)
             good_k[:], good_K[:] = bp.k, bp.K
-            alpha, xs_new, us_new = self._line_search(xs, us, cost, qp, lam)
+            alpha, xs_new, us_new = self._line_search(xs, us, cost)
             row.update(alpha=alpha, penalty=self._penalty)
             history.append(**row)
             if alpha == 0.0:
@@ -258,26 +310,21 @@ class SQP(SolverDDPFamily):
         return self._result(xs, us, good_k, good_K, iterations, converged, status, history,
                             start)
 
-    def _expected(self, qp) -> float:
-        """grad(cost)' d of the QP's step (the merit's first-order cost change)."""
-        pure = self._pure
-        return float(np.sum(pure["Lx"] * qp.dxs) + np.sum(pure["Lu"] * qp.dus))
-
-    def _line_search(self, xs, us, cost, qp, lam):
+    def _line_search(self, xs, us, cost):
         """Backtracking over ``alphas`` on the l1 merit (the module docstring): (alpha,
         xs, us) of the accepted step, (0, xs, us) when none passes."""
         h0 = self.infeasibility(xs)
-        scale = max(float(np.abs(qp.multipliers).max(initial=0.0)),
-                    float(np.abs(lam[1:]).max(initial=0.0)))
+        scale = max(float(np.abs(self._qp.multipliers).max(initial=0.0)),
+                    float(np.abs(self._lam[1:]).max(initial=0.0)))
         self._penalty = max(self._penalty, 1.1 * scale)
         merit0 = cost + self._penalty * h0
-        self._slope_cost = self._expected(qp)
+        self._slope_cost = self._d1
         slope = self._slope_cost - self._penalty * h0
         if self._h_min is None:  # the filter's feasibility level, from the first point
             self._h_min = max(self.tol_constraint, 1e-4 * h0)
         self._filter.append((cost, h0))
         for alpha in self.alphas:
-            trial_cost, h = self._trial(xs, us, qp, alpha)
+            trial_cost, h = self._trial(alpha)
             merit = trial_cost + self._penalty * h
             if merit <= merit0 + ARMIJO * alpha * min(slope, 0.0) or (
                     self.line_search_kind == "filter"
@@ -320,6 +367,16 @@ class SQP(SolverDDPFamily):
                             kkt=kkt)
 
 
+def cost_gradient(L: dict, dxs: np.ndarray, dus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """H d + q of the quadratic model of stacked cost derivatives ``L`` (Lx, Lu, Lxx, Lxu,
+    Luu) at the step d = (dxs, dus): (qx (N+1, ndx), qu (N, nu))."""
+    qx = L["Lx"] + np.matmul(L["Lxx"], dxs[:, :, None])[:, :, 0]
+    qx[:-1] += np.matmul(L["Lxu"], dus[:, :, None])[:, :, 0]
+    qu = (L["Lu"] + np.matmul(L["Luu"], dus[:, :, None])[:, :, 0]
+          + np.matmul(L["Lxu"].transpose(0, 2, 1), dxs[:-1, :, None])[:, :, 0])
+    return qx, qu
+
+
 class _QPModel:
     """The QP's cost and dynamics at the solver's linearised point, as
     :func:`ddpkit.solvers.qp.solve_qp` asks for them: the Newton steps are backward
@@ -357,13 +414,7 @@ class _QPModel:
         return linear_rollout(self.p.Fx, self.p.Fu, *policy, gaps)
 
     def gradient(self, dxs, dus):
-        """H d + q of the QP's cost: (qx, qu)."""
-        pure = self.pure
-        qx = pure["Lx"] + np.matmul(pure["Lxx"], dxs[:, :, None])[:, :, 0]
-        qx[:-1] += np.matmul(pure["Lxu"], dus[:, :, None])[:, :, 0]
-        qu = (pure["Lu"] + np.matmul(pure["Luu"], dus[:, :, None])[:, :, 0]
-              + np.matmul(pure["Lxu"].transpose(0, 2, 1), dxs[:-1, :, None])[:, :, 0])
-        return qx, qu
+        return cost_gradient(self.pure, dxs, dus)
 
     def newton_step(self, qx, qu, w, D):
         policy = self._backward(qx, qu, w, D, None)
