@@ -62,13 +62,24 @@ def add_rows(problem, Gx: np.ndarray, Gu: np.ndarray, v: np.ndarray, D: np.ndarr
     """Add the terms v' G d + 1/2 d' G' diag(D) G d of rows G = [Gx Gu] (Gx (N+1, m, ndx),
     Gu (N, m, nu)) to the problem's stacked cost derivatives:
     Lx += Gx' v, Lu += Gu' v, Lxx += Gx' D Gx, Lxu += Gx' D Gu, Luu += Gu' D Gu."""
+    add_gradient_rows(problem, Gx, Gu, v)
+    add_curvature_rows(problem, Gx, Gu, D)
+
+
+def add_gradient_rows(problem, Gx: np.ndarray, Gu: np.ndarray, v: np.ndarray) -> None:
+    """The first-order part of :func:`add_rows`: Lx += Gx' v, Lu += Gu' v."""
+    N = problem.N
+    problem.Lx += np.matmul(Gx.transpose(0, 2, 1), v[:, :, None])[:, :, 0]
+    if N and Gu.shape[2]:
+        problem.Lu += np.matmul(Gu.transpose(0, 2, 1), v[:N, :, None])[:, :, 0]
+
+
+def add_curvature_rows(problem, Gx: np.ndarray, Gu: np.ndarray, D: np.ndarray) -> None:
+    """The second-order part of :func:`add_rows`: Lxx += Gx' D Gx, Lxu += Gx' D Gu,
+    Luu += Gu' D Gu."""
     N = problem.N
     GxT = Gx.transpose(0, 2, 1)
-    problem.Lx += np.matmul(GxT, v[:, :, None])[:, :, 0]
-    DGx = D[:, :, None] * Gx
-    problem.Lxx += np.matmul(GxT, DGx)
+    problem.Lxx += np.matmul(GxT, D[:, :, None] * Gx)
     if N and Gu.shape[2]:
-        GuT = Gu.transpose(0, 2, 1)
-        problem.Lu += np.matmul(GuT, v[:N, :, None])[:, :, 0]
         problem.Lxu += np.matmul(GxT[:N], D[:N, :, None] * Gu)
-        problem.Luu += np.matmul(GuT, D[:N, :, None] * Gu)
+        problem.Luu += np.matmul(Gu.transpose(0, 2, 1), D[:N, :, None] * Gu)

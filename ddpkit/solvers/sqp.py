@@ -388,15 +388,21 @@ class _QPModel:
         self.p, self.pure = solver.problem, solver._pure
         p = self.p
         self.lam, self.r = np.empty((p.N + 1, p.ndx)), np.empty((p.N, p.nu))
+        self._D = None  # the curvature in the problem's stacks (None: the costs' own)
 
     def _backward(self, Lx, Lu, w, D, gaps):
-        """The policy of the LQ with gradient (Lx, Lu) + C' w and curvature + C' D C."""
-        p, pure, solver = self.p, self.pure, self.solver
-        for name, L in pure.items():
-            np.copyto(getattr(p, name), L)
+        """The policy of the LQ with gradient (Lx, Lu) + C' w and curvature + C' D C; the
+        stacks' curvature is kept when D is the last call's (Mehrotra's corrector after
+        its predictor: the backward pass only reads them)."""
+        p, pure, solver, rows = self.p, self.pure, self.solver, self.rows
         np.copyto(p.Lx, Lx)
         np.copyto(p.Lu, Lu)
-        penalty.add_rows(p, self.rows.Gx, self.rows.Gu, w, D)
+        penalty.add_gradient_rows(p, rows.Gx, rows.Gu, w)
+        if self._D is None or not np.array_equal(D, self._D):
+            for name in ("Lxx", "Lxu", "Luu"):
+                np.copyto(getattr(p, name), pure[name])
+            penalty.add_curvature_rows(p, rows.Gx, rows.Gu, D)
+            self._D = D.copy()
         mu = solver.mu0
         while not solver.backward.run(p, mu, gaps):
             mu = max(10.0 * mu, solver.mu_min)
@@ -432,3 +438,4 @@ class _QPModel:
         """The problem's stacks hold the costs' derivatives again."""
         for name, L in self.pure.items():
             np.copyto(getattr(self.p, name), L)
+        self._D = None
