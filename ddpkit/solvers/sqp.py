@@ -52,6 +52,9 @@ _COST_DERIVATIVES = ("Lx", "Lu", "Lxx", "Lxu", "Luu")
 ARMIJO = 1e-4
 #: The filter's margin of an acceptable pair (cost, infeasibility).
 FILTER_MARGIN = 1e-5
+#: Waechter and Biegler's switching rule: the exponents of the cost's slope and of the
+#: infeasibility, and their factor (IPOPT's s_phi, s_theta, delta).
+SWITCH_COST, SWITCH_INFEASIBILITY, SWITCH_DELTA = 2.3, 1.1, 1.0
 #: Far from the solution a QP is solved to this fraction of the iterate's KKT residual
 #: (an inexact SQP: Dembo, Eisenstat and Steihaug's forcing terms), near it to tol_kkt / 10.
 INEXACT_QP = 1e-3
@@ -294,7 +297,7 @@ class SQP(ConstraintMultipliers, SolverDDPFamily):
             row.update(alpha=alpha, penalty=self._penalty)
             history.append(**row)
             if alpha == 0.0:
-                status = ("line search failed (filter and l1 merit)"
+                status = (f"line search failed ({self.line_search_kind})"
                           + ("" if qp.solved else f", {qp.status}"))
                 break
             if verbose:
@@ -337,12 +340,15 @@ class SQP(ConstraintMultipliers, SolverDDPFamily):
     def _acceptable(self, cost: float, h: float, cost0: float, h0: float,
                     alpha: float) -> bool:
         """The filter's test of a trial (cost, h) from (cost0, h0) (Fletcher and Leyffer
-        2002, with the switching rule of Waechter and Biegler 2006): from a point feasible
-        to within h_min, the cost must fall by Armijo's test (else a tiny h0 would let any
-        cost through); otherwise the pair must improve on every pair of the filter, the
-        cost or h by a margin FILTER_MARGIN h_j."""
-        if h0 <= self._h_min:
-            return cost <= cost0 + ARMIJO * alpha * min(self._slope_cost, 0.0)
+        2002, with the switching rule of Waechter and Biegler 2006): where the model
+        promises a cost decrease that outweighs the infeasibility, alpha (-slope)^2.3 >
+        h0^1.1, or from a point feasible to within h_min, the cost must fall by Armijo's
+        test (else a small h0 would let any cost through); otherwise the pair must improve
+        on every pair of the filter, the cost or h by a margin FILTER_MARGIN h_j."""
+        slope = self._slope_cost
+        if h0 <= self._h_min or (slope < 0.0 and alpha * (-slope) ** SWITCH_COST
+                                 > SWITCH_DELTA * h0 ** SWITCH_INFEASIBILITY):
+            return cost <= cost0 + ARMIJO * alpha * min(slope, 0.0)
         return all(cost <= c - FILTER_MARGIN * hj or h <= (1.0 - FILTER_MARGIN) * hj
                    for c, hj in self._filter)
 
