@@ -163,3 +163,38 @@ def test_mpc_keeps_the_cart_on_its_rail():
             x = data.xnext.copy()
             positions.append(x[0])
         assert np.abs(positions).max() <= 0.3 + 5e-3, real_time
+
+
+@pytest.mark.parametrize("guess", ["zero thrust", "hover"])
+def test_quadrotor_flies_through_the_window(guess):
+    """The window's plane (an equality) and its sides at the middle node, the thrusts'
+    box as the QP's rows; from both guesses to AugLagDDP's optimum (0.0066610329, KKT
+    <= 1e-6 there) within the tolerance's reach."""
+    from ddpkit.problems import frame_position
+
+    problem = dk.problems.quadrotor_window()
+    init_us = np.zeros((problem.N, problem.nu)) if guess == "zero thrust" else None
+    result = dk.SQP(problem).solve(init_us=init_us)
+    assert result.converged, result.status
+    assert result.violation <= 1e-6 and result.kkt <= 1e-4
+    assert result.cost == pytest.approx(0.0066610329, rel=1e-5)
+    p = frame_position(problem, result.xs[16])
+    assert p[0] == pytest.approx(0.25, abs=1e-6)
+    assert 0.05 - 1e-6 <= p[1] <= 0.25 + 1e-6 and 0.3 - 1e-6 <= p[2] <= 0.5 + 1e-6
+    us = np.asarray(result.us)
+    assert us.min() >= 0.1 - 1e-12 and us.max() <= 5.0 + 1e-12
+    assert result.multipliers[16][0] != 0.0  # the plane's equality binds
+
+
+def test_panda_stays_above_the_table_within_its_limits():
+    from ddpkit.problems import frame_position
+
+    problem = dk.problems.panda_limits(N=30, dt=0.02)
+    result = dk.SQP(problem).solve()
+    assert result.converged, result.status
+    assert result.violation <= 1e-6 and result.kkt <= 1e-4
+    heights = np.array([frame_position(problem, x)[2] for x in result.xs])
+    assert heights.min() >= 0.45 - 1e-6 and heights[-1] == pytest.approx(0.45, abs=1e-5)
+    model = problem.state.pin_model
+    assert (result.xs[:, :7] <= model.upperPositionLimit + 1e-6).all()
+    assert (np.abs(result.xs[:, 7:]) <= model.velocityLimit + 1e-6).all()
