@@ -8,26 +8,31 @@ The QP at a linearised point, in the step d_k = (dx_k, du_k),
          lo_k <= C_k d_k <= hi_k,      C_k = [Gx_k  Gu_k],  lo = lb - g,  hi = ub - g,
 
 has, for its one-sided rows a' d <= b (a = C_i, b = hi_i on an upper bound; a = -C_i,
-b = -lo_i on a lower one), slacks s = b - a' d > 0 and multipliers z > 0 with s z = c
-along the central path (Mehrotra 1992; Nocedal and Wright 2006, section 16.6). The Newton
-step of the KKT system, the slacks and multipliers eliminated row by row, is the LQ
-problem of the same dynamics with, on each row of C,
+b = -lo_i on a lower one), slacks s >= 0 with a' d + s = b and multipliers z >= 0 with
+s z = c along the central path (Mehrotra 1992; Nocedal and Wright 2006, section 16.6).
+From a step d that meets the dynamics, with residuals r = a' d + s - b, the Newton step dd
+of the KKT system, the slacks and multipliers eliminated row by row, is the LQ problem of
+the dynamics without gaps (dx_0 = 0) whose cost has
 
-    curvature  D = z/s (both sides summed),    linear term  v = z + c/s - D b  (signed)
+    curvature  H + C' D C,  D = z/s (both sides summed),
+    gradient   H d + q + C' w,  w = c/s + D r  (signed: + on upper, - on lower bounds),
 
-added to the cost as C' D C and C' v, and then, with the LQ's solution d+ (the new step),
+one backward pass and one linear rollout, and then, row by row,
 
-    s+ = b - a' d+,      z+ = c/s - D (s+ - s)      (the Newton values, before the step).
+    ds = -r - a' dd,      dz = -z + c/s - D ds.
 
-Each Newton step is therefore one backward pass on H + C' D C and one linear rollout.
-Mehrotra's predictor (c = 0) and corrector (c = sigma mu - ds dz of the predictor,
-sigma = (mu_aff / mu)^3) share that form; the step keeps s, z positive (fraction to
-the boundary 0.995).
+Written in dd rather than in d + dd, the right-hand side carries no D b, whose cancellation
+would cost digits as D grows without bound on the active rows. Mehrotra's predictor
+(c = 0) and corrector (c = sigma mu - ds dz of the predictor, sigma = (mu_aff / mu)^3)
+share the curvature; the step keeps s, z positive (fraction to the boundary 0.995), and r
+falls as (1 - alpha) r.
 
 Equality rows (lo = hi) are held by a proximal multiplier y (the method of multipliers
-with penalty 1/delta inside the interior point): curvature 1/delta, linear term
-y - lo/delta, then y+ = y + (C d+ - lo)/delta, so that the equality residual falls by
-about delta times the curvature of the rest at every Newton step.
+with penalty 1/delta inside the interior point): curvature 1/delta, gradient term
+y + (C d - lo)/delta, and y += alpha (C d + C dd - lo)/delta at every Newton step.
+
+The start is the Gauss-Newton step of the costs alone (the rows left out), with slacks
+max(b - a' d, 1) and multipliers 1.
 
 The QP is solved when the complementarity mu = mean(s z), the primal residuals
 (C d + s - b, C d - lo on equalities) and the dual residual (the QP Lagrangian's
@@ -137,8 +142,8 @@ def solve_qp(model, rows: QPRows, tol_mu: float = 1e-11, tol_primal: float = 1e-
     curvature H + C' D C, gradient (qx, qu) + C' w and dynamics without gaps from dx_0 = 0,
     returning (ddxs, ddus) or None when the backward pass fails; ``model.dual_residual(
     qx, qu, nu)`` is the QP Lagrangian's largest control gradient with row multipliers
-    nu; ``model.start()`` is the step (dxs, dus) that meets the dynamics with C d = 0
-    rows' multipliers zero (the gaps' rollout)."""
+    nu; ``model.start()`` is the first step (dxs, dus), one that meets the dynamics
+    with their gaps."""
     lo, hi = rows.lo, rows.hi
     eq = np.isfinite(lo) & (lo == hi)
     up, low = np.isfinite(hi) & ~eq, np.isfinite(lo) & ~eq
