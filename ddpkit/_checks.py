@@ -27,12 +27,16 @@ def as_vector(value, size: int, name: str, allow_inf: bool = False) -> np.ndarra
 
 def as_trajectory(values, count: int, size: int, name: str) -> np.ndarray:
     """Return a (count, size) float array built from a sequence of vectors, or raise."""
-    if np.iscomplexobj(values) or any(np.iscomplexobj(v) for v in values):
-        raise ValueError(f"{name}: expected real numbers, got complex values")
-    try:
-        arr = np.array([np.asarray(v, dtype=float).reshape(-1) for v in values], dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected {count} vectors of size {size}") from None
+    if isinstance(values, np.ndarray) and values.ndim == 2 and values.dtype.kind in "biuf":
+        arr = values.astype(float)  # a real matrix (what the solvers pass): one copy
+    else:
+        if np.iscomplexobj(values) or any(np.iscomplexobj(v) for v in values):
+            raise ValueError(f"{name}: expected real numbers, got complex values")
+        try:
+            arr = np.array([np.asarray(v, dtype=float).reshape(-1) for v in values],
+                           dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected {count} vectors of size {size}") from None
     if arr.shape != (count, size):
         raise ValueError(f"{name}: expected {count} vectors of size {size}, got shape {arr.shape}")
     if not np.isfinite(arr).all():

@@ -239,3 +239,24 @@ def test_the_last_finite_control_when_everything_fails():
     assert np.array_equal(fallback, u) and np.isfinite(fallback).all()
     mpc.prepare()  # the next preparation starts over from the last good measurement
     assert np.isfinite(mpc.feedback(X0)).all()
+
+
+def test_a_step_linearises_maxiter_times_and_applies_the_same_controls():
+    """A multiple-shooting step in "shift" mode skips the linearisation of its last
+    iterate (no policy of it is needed): the closed loop is the one of full solves."""
+    plant, runs, counts = dk.CartPoleModel(dt=0.02, m=0.12), {}, {}
+    for check_last in (True, False):
+        problem = dk.problems.cartpole_swingup(N=30, x0=X0)
+        mpc = MPC(problem, dk.FDDP, maxiter=2)
+        solve, calc_diff = mpc.solver.solve, problem.calc_diff
+        if check_last:  # the solve as it was: every iterate tested
+            mpc.solver.solve = lambda **kw: solve(**{**kw, "check_last": True})
+        calls = []
+        problem.calc_diff = lambda *a, **kw: calls.append(1) or calc_diff(*a, **kw)
+        runs[check_last] = simulate_closed_loop(mpc, plant, X0, 60, disturbance=push)
+        counts[check_last] = len(calls)
+    assert np.array_equal(runs[True].us, runs[False].us)
+    assert np.array_equal(runs[True].xs, runs[False].xs)
+    spent = runs[False].iterations == 2  # the others converged within the budget
+    assert 0 < spent.sum() < 60 and counts[False] == 2 * 60  # never more than maxiter
+    assert counts[True] - counts[False] == spent.sum()

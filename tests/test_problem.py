@@ -84,3 +84,29 @@ def test_bad_problem_input():
         problem.rollout(np.zeros((2, 1)))
     with pytest.raises(ValueError, match="us"):
         problem.rollout([[0.0], [np.nan], [0.0]])
+
+
+def test_check_xs_tests_each_state_only_where_the_state_has_more_to_test():
+    """A trajectory's check is its shape and finiteness, then each point's manifold test
+    where there is one (quaternions), or a State subclass's own check."""
+    quadrotor = dk.problems.quadrotor(N=4)
+    xs = np.tile(quadrotor.x0, (5, 1))
+    assert np.array_equal(quadrotor.check_xs(xs), xs)
+    xs[3, 3:7] = [0.0, 0.0, 0.0, 2.0]  # a quaternion of norm 2
+    with pytest.raises(ValueError, match=r"init_xs\[3\].*manifold"):
+        quadrotor.check_xs(xs, "init_xs")
+
+    class Positive(dk.StateVector):
+        def check(self, x, name="x"):
+            x = super().check(x, name)
+            if (x < 0).any():
+                raise ValueError(f"{name}: expected non-negative entries")
+            return x
+
+    lq = dk.LQModel(np.eye(2), np.eye(2))
+    lq.state = Positive(2)
+    problem = dk.ShootingProblem(np.ones(2), [lq] * 2, lq)
+    with pytest.raises(ValueError, match=r"xs\[2\].*non-negative"):
+        problem.check_xs([[1.0, 1.0], [1.0, 1.0], [1.0, -1.0]])
+    with pytest.raises(ValueError, match=r"xs.*3 vectors of size 2"):
+        problem.check_xs(np.ones((3, 3)))

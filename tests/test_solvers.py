@@ -200,6 +200,30 @@ def test_the_public_steps_reproduce_solve_exactly(solver):
     assert np.array_equal(stepper.k, result.k) and np.array_equal(stepper.K, result.K)
 
 
+@pytest.mark.parametrize("solver", [dk.ILQR, dk.FDDP, dk.BoxFDDP])
+def test_check_last_false_spares_only_the_last_linearisation(solver, monkeypatch):
+    problem = dk.problems.cartpole_swingup(weights="seed", u_bound=10.0)
+    calls = []
+    calc_diff = problem.calc_diff
+    monkeypatch.setattr(problem, "calc_diff", lambda *a, **kw: calls.append(1) or
+                        calc_diff(*a, **kw))
+    full, calls_full = solver(problem).solve(maxiter=3), len(calls)
+    calls.clear()
+    budget = solver(problem).solve(maxiter=3, check_last=False)
+    assert (calls_full, len(calls)) == (4, 3)  # maxiter linearisations, as Crocoddyl
+    assert np.array_equal(budget.xs, full.xs) and np.array_equal(budget.us, full.us)
+    assert budget.cost == full.cost and budget.iterations == full.iterations == 3
+    assert not budget.converged and budget.status == full.status
+    assert budget.history.cost == full.history.cost[:3] and len(budget.history) == 3
+    before = solver(problem).solve(maxiter=2)  # the policy at the iterate before the last
+    assert np.array_equal(budget.k, before.k) and np.array_equal(budget.K, before.K)
+    # A solve that converges within the budget is the same either way.
+    converged = solver(problem).solve(maxiter=300, check_last=False)
+    reference = solver(problem).solve(maxiter=300)
+    assert converged.converged and converged.iterations == reference.iterations
+    assert np.array_equal(converged.K, reference.K) and converged.cost == reference.cost
+
+
 def test_the_steps_check_their_order_and_guard_their_results():
     problem = dk.problems.cartpole_swingup(N=20)
     solver = dk.FDDP(problem)

@@ -99,6 +99,13 @@ class MPC:
       the plan to the last measurement (the plan would otherwise be kept and drift).
     - :meth:`step` restarts cold when the warm start diverges from the measurement.
 
+    Budget. A step runs at most ``maxiter`` iterations (linearisation, backward pass, line
+    search). With a multiple-shooting solver and ``states="shift"`` the iterate reached by
+    the last of them is not linearised again (Crocoddyl's count; the next warm start does
+    not roll a policy out), so such a step is ``converged`` only when an iterate within
+    the budget passed the stop test, and the stored gains are those of the plan's last
+    linearisation.
+
     Such steps are flagged in :attr:`StepStats.status` ("recovered") and are not
     ``converged``. If every solve fails, or a control is still not finite, the step
     returns the last finite control (clamped into the bounds for box solvers) with status
@@ -222,7 +229,10 @@ class MPC:
                 init_xs, init_us = self._closed_loop_guess()
             else:
                 self.xs[0] = problem.x0
-        result, cold = self._solve(init_xs, init_us)
+        # The last iterate's policy feeds only a closed-loop rollout of the next guess.
+        result, cold = self._solve(init_xs, init_us, policy=self.states == "rollout"
+                                   or not solver.multiple_shooting)
+        self._measured = None  # the plan has moved to x: no feedback measurement to replay
         if result is None:
             self._initialised = False  # no plan left: the next step starts cold
             return self._fallback(StepStats(0, 0.0, False, np.inf, FALLBACK))
@@ -233,16 +243,20 @@ class MPC:
         self._shift()
         return u
 
-    def _solve(self, init_xs, init_us) -> tuple[SolverResult | None, bool]:
+    def _solve(self, init_xs, init_us, policy: bool = True) -> tuple[SolverResult | None,
+                                                                     bool]:
         """A budgeted solve from problem.x0 and the guess, stored as the plan: (result,
         whether the guess diverged and a cold start replaced it); (None, True) if the cold
-        start failed too or left non-finite numbers (then the plan is left alone)."""
+        start failed too or left non-finite numbers (then the plan is left alone).
+        ``policy=False``: the plan's own k, K are not needed, so a solve that spends its
+        budget skips the linearisation of its last iterate (``check_last=False``)."""
         solver, cold = self.solver, False
         if init_xs is not None and not solver.multiple_shooting:
             init_xs = None  # single shooting starts from the rollout of the controls
         # A constrained solver keeps its (shifted) multipliers and penalty: a budgeted
         # solve from zero multipliers would hardly see the constraints.
-        warm = {"init_multipliers": "current"} if solver.handles_constraints else {}
+        warm = ({"init_multipliers": "current"} if solver.handles_constraints
+                else {"check_last": policy})
         try:
             result = solver.solve(init_xs=init_xs, init_us=init_us, maxiter=self.maxiter,
                                   time_limit=self.time_budget, **warm)

@@ -418,7 +418,7 @@ class SolverDDPFamily:
 
     def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
               verbose: bool | None = None, callback=None,
-              time_limit: float | None = None) -> SolverResult:
+              time_limit: float | None = None, check_last: bool = True) -> SolverResult:
         """Solve from the initial guess (:meth:`initial_guess`); returns a
         :class:`SolverResult`.
 
@@ -426,6 +426,13 @@ class SolverDDPFamily:
         history. ``callback(iteration, xs, us)``, if given, sees every iterate (read-only
         views), the initial guess as iteration 0. ``time_limit`` (seconds) stops the solver
         before an iteration that would start past it (the MPC budget).
+
+        ``check_last=False`` returns as soon as the ``maxiter``-th iteration has run (for
+        ``maxiter`` > 0), without linearising the iterate it reached: that iterate gets no
+        stop test, no history row and no policy of its own, so the result is not
+        ``converged`` (unless an earlier iterate was) and its ``k``, ``K`` are the previous
+        iterate's. Crocoddyl counts so (``maxiter`` linearisations); a budgeted MPC step
+        saves a third of its work with it.
         """
         maxiter = as_count(maxiter, "maxiter", 0)
         if time_limit is not None:
@@ -449,6 +456,9 @@ class SolverDDPFamily:
             callback(0, _read_only(xs), _read_only(us))
         good_k, good_K = np.zeros_like(bp.k), np.zeros_like(bp.K)
         for it in range(maxiter + 1):
+            if it == maxiter > 0 and not check_last:
+                status = "maximum number of iterations reached"
+                break
             self.linearize(xs, us, recalc=not fresh)
             ok = self.compute_direction()
             if ok:

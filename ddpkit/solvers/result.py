@@ -23,7 +23,8 @@ COLUMNS = (
 
 @dataclass
 class History:
-    """One row per backward pass, the last one at the returned iterate.
+    """One row per backward pass, the last one at the returned iterate (at the one before
+    it after ``solve(check_last=False)`` spent its iterations).
 
     Row i holds the iterate's ``cost``, its ``stop`` (|d1 + d2/2|, the expected change of
     a full step), ``qu_inf`` (max |Qu|) and ``kkt`` (the KKT residual's control part, max
@@ -102,7 +103,8 @@ class SolverResult:
 
     ``xs`` (N+1, nx) and ``us`` (N, nu) are the best iterate; ``k`` (N, nu) and
     ``K`` (N, nu, ndx) the feedforward and feedback terms of the backward pass at that
-    iterate, so that ``u = us[k] + K[k] @ (x ⊖ xs[k])`` is the local optimal policy;
+    iterate (the previous one after ``solve(check_last=False)`` spent its iterations),
+    so that ``u = us[k] + K[k] @ (x ⊖ xs[k])`` is the local optimal policy;
     ``cost`` its cost, ``iterations`` the number of iterations (a backward pass and a line
     search, accepted or not; the final backward pass does not count), ``converged`` and
     ``status`` why it stopped, ``history`` the per-iteration record, ``solve_time`` seconds.
