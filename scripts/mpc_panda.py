@@ -1,13 +1,19 @@
 """MPC on the Panda: the hand tracks a target moving on a circle.
 
 Between control steps the target moves along a circle in the y-z plane in front of the
-robot; the MPC (horizon N = 30 nodes of 10 ms) sees it by the reassignment of the
+robot; the MPC (default horizon N = 30 nodes of 10 ms) sees it by the reassignment of the
 ``p_ref`` of the "hand" cost terms (ResidualFrameTranslation) of the running and terminal
 models, and re-solves from each measured state. The whole horizon aims at the target's
 current position (no prediction of its motion), so the hand lags behind it; ``--lead``
 aims it at the target's position that many seconds ahead instead (the circle is known).
 
+The control period is the plant's time step, ``--control-dt`` (default: the nodes' dt).
+A shorter one than the nodes' (mim-solvers' iiwa MPC: 10 nodes of 50 ms at 500 Hz) keeps
+the horizon in place between steps (``MPC(shift=False)``): the previous plan, a control
+step later, is a closer warm start than the plan shifted by a whole node.
+
     python scripts/mpc_panda.py [--steps 400] [--solver fddp] [--rti] [--plot FILE]
+    python scripts/mpc_panda.py --horizon 10 --dt 0.05 --control-dt 0.002   # 500 Hz
 """
 
 from __future__ import annotations
@@ -33,8 +39,9 @@ CENTRE, RADIUS = np.array([0.45, 0.0, 0.45]), 0.15
 
 
 def circle(t: float, period: float) -> np.ndarray:
-    """The target at time t: on the circle of RADIUS around CENTRE in the y-z plane."""
-    phase = 2 * np.pi * t / period
+    """The target at time t: on the circle of RADIUS around CENTRE in the y-z plane (its
+    start, fixed, for a period of 0)."""
+    phase = 2 * np.pi * t / period if period else 0.0
     return CENTRE + RADIUS * np.array([0.0, np.cos(phase), np.sin(phase)])
 
 
@@ -48,28 +55,36 @@ def set_target(problem: dk.ShootingProblem, target: np.ndarray) -> None:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=400, help="control steps of 10 ms")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="control steps (default: 4 s of them)")
     parser.add_argument("--solver", choices=sorted(SOLVERS), default="fddp")
     parser.add_argument("--rti", action="store_true",
                         help="real-time iteration (prepare/feedback) instead of step()")
     parser.add_argument("--maxiter", type=int, default=2, help="iterations per step")
-    parser.add_argument("--horizon", type=int, default=30, help="nodes N of 10 ms")
-    parser.add_argument("--period", type=float, default=4.0, help="of the circle (s)")
+    parser.add_argument("--horizon", type=int, default=30, help="nodes N of the horizon")
+    parser.add_argument("--dt", type=float, default=0.01, help="time step of a node (s)")
+    parser.add_argument("--control-dt", type=float, default=None,
+                        help="control period, the plant's time step (s; default: --dt)")
+    parser.add_argument("--period", type=float, default=4.0,
+                        help="of the circle (s); 0: a fixed target")
     parser.add_argument("--lead", type=float, default=0.0,
                         help="aim at the target's position this many seconds ahead")
     parser.add_argument("--plot", metavar="FILE", help="PNG of the tracking error")
     args = parser.parse_args(argv)
 
     problem = dk.problems.panda_reaching(target=circle(args.lead, args.period), N=args.horizon,
-                                         bounded=args.solver.startswith("box"))
-    dt = problem.info.dt
-    mpc = MPC(problem, SOLVERS[args.solver], maxiter=args.maxiter)
+                                         dt=args.dt, bounded=args.solver.startswith("box"))
+    task = problem.running_models[0]
+    dt = args.dt if args.control_dt is None else args.control_dt
+    plant = task if dt == args.dt else type(task)(task.differential, dt)
+    steps = round(4.0 / dt) if args.steps is None else args.steps
+    mpc = MPC(problem, SOLVERS[args.solver], maxiter=args.maxiter, shift=dt >= args.dt)
     first = mpc.solver.solve(maxiter=100)  # start from a converged plan to the first target
     mpc.reset(first.xs, first.us)
     run = simulate_closed_loop(
-        mpc, problem.running_models[0], problem.x0, args.steps, rti=args.rti, progress=False,
+        mpc, plant, problem.x0, steps, rti=args.rti, progress=False,
         before_step=lambda t, mpc: set_target(problem, circle(t * dt + args.lead, args.period)))
-    targets = np.array([circle(t * dt, args.period) for t in range(args.steps)])
+    targets = np.array([circle(t * dt, args.period) for t in range(steps)])
     hand = np.array([frame_position(problem, x) for x in run.xs[:-1]])
     errors = np.linalg.norm(hand - targets, axis=1)
     times, iterations, latencies = run.solve_times, run.iterations, run.latencies
@@ -77,18 +92,21 @@ def main(argv=None) -> None:
 
     mode = "RTI (1 iteration, prepare/feedback)" if args.rti else f"maxiter {args.maxiter}"
     per_step = "per step (preparation)" if args.rti else "per step"
-    speed = 2 * np.pi * RADIUS / args.period
+    speed = 2 * np.pi * RADIUS / args.period if args.period else 0.0
+    control = "" if dt == args.dt else f", control every {1e3 * dt:g} ms (horizon kept)"
     print(f"MPC Panda, {type(mpc.solver).__name__}, {mode}, horizon {args.horizon} x "
-          f"{1e3 * dt:g} ms; target on a circle of radius {RADIUS} m, period "
+          f"{1e3 * args.dt:g} ms{control}; target on a circle of radius {RADIUS} m, period "
           f"{args.period:g} s ({speed:.3f} m/s), aimed {args.lead:g} s ahead")
     print("  time (s)  tracking error (mm)")
-    for t in range(0, args.steps, max(args.steps // 10, 1)):
+    for t in range(0, steps, max(steps // 10, 1)):
         print(f"  {t * dt:8.2f}  {errors[t]:8.1f}")
-    settled = errors[min(args.steps // 4, args.steps - 1):]
+    settled = errors[min(steps // 4, steps - 1):]
     print(f"  after the first quarter: mean {settled.mean():.1f} mm, max {settled.max():.1f}"
-          f" mm (the target moves that far in {settled.mean() / speed:.0f} ms)")
-    print(f"  {per_step}: {np.mean(iterations):.2f} iterations, {np.median(times):.1f} ms "
-          f"median, {np.percentile(times, 95):.1f} ms 95th percentile"
+          " mm" + (f" (the target moves that far in {settled.mean() / speed:.0f} ms)"
+                   if speed else f", at the end {errors[-1]:.1f} mm"))
+    median = np.median(times)
+    print(f"  {per_step}: {np.mean(iterations):.2f} iterations, {median:.2f} ms median "
+          f"({1e3 / median:.0f} Hz), {np.percentile(times, 95):.2f} ms 95th percentile"
           + (f"; feedback {1e6 * np.median(latencies):.1f} us median" if args.rti else ""))
     if args.plot:
         import matplotlib
@@ -98,7 +116,7 @@ def main(argv=None) -> None:
 
         hand, targets = np.array(hand), np.array(targets)
         fig, (ax_e, ax_p) = plt.subplots(1, 2, figsize=(9, 3.6))
-        ax_e.plot(dt * np.arange(args.steps), errors)
+        ax_e.plot(dt * np.arange(steps), errors)
         ax_e.set_xlabel("time (s)")
         ax_e.set_ylabel("tracking error (mm)")
         ax_e.grid(alpha=0.3)
