@@ -344,7 +344,7 @@ class ShootingProblem:
         """Defects ``f(x_k, u_k) ⊖ x_{k+1}`` (N+1, ndx) of the last :meth:`calc`; row 0 is
         ``x0 ⊖ xs[0]``."""
         gaps = np.empty((self.N + 1, self.ndx))
-        gaps[0] = self.state.diff(xs[0], self.x0)
+        self.state.diff_batch(xs[0], self._x0[None], gaps[:1])  # no concatenation
         self.state.diff_batch(xs[1:], self.xnext, gaps[1:])
         return gaps
 

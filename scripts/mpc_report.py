@@ -300,6 +300,9 @@ def latency(docs: Path, warm_runs: dict, contraction_runs: dict) -> str:
 
 # -- the demos -------------------------------------------------------------------------
 
+PANDA_500HZ = "mpc_panda --horizon 10 --dt 0.05 --control-dt 0.002"
+
+
 def demos() -> dict:
     """The printed outcome of each demo with its defaults."""
     import mpc_cartpole
@@ -310,6 +313,9 @@ def demos() -> dict:
     for name, module, argv in (("mpc_cartpole", mpc_cartpole, []),
                                ("mpc_panda", mpc_panda, []),
                                ("mpc_panda --lead 0.15", mpc_panda, ["--lead", "0.15"]),
+                               (PANDA_500HZ, mpc_panda, PANDA_500HZ.split()[1:]),
+                               (PANDA_500HZ + " --period 0", mpc_panda,
+                                PANDA_500HZ.split()[1:] + ["--period", "0"]),
                                ("mpc_quadrotor", mpc_quadrotor, [])):
         buffer = io.StringIO()
         with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(io.StringIO()):
@@ -491,6 +497,15 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
                      "the target's current position, hence a steady lag.",
         "mpc_panda --lead 0.15": "The same with `--lead 0.15`: the reference is the "
                                  "target's position 0.15 s ahead along its (known) circle.",
+        PANDA_500HZ: f"`{PANDA_500HZ}`: mim-solvers' iiwa setting, a horizon of 10 nodes "
+                     "of 50 ms and 2 FDDP iterations per control step, every 2 ms (the "
+                     "plant steps 2 ms; the horizon is kept in place between steps). The "
+                     "0.5 s horizon follows the circle with a longer lag than 30 nodes of "
+                     "10 ms; `scripts/bench_mpc.py` times the step against Crocoddyl's.",
+        PANDA_500HZ + " --period 0": "The same on a fixed target: the hand closes in to "
+                                     "about 20 mm of it (17 mm after 10 s), where the "
+                                     "running costs (the state's pull to q0) balance the "
+                                     "terminal one over a 0.5 s horizon.",
         "mpc_quadrotor": "`scripts/mpc_quadrotor.py`: the quadrotor holds its hover at the "
                          "target through a lateral gust, applied as velocity impulses "
                          "F dt / m rotated into the base frame. The 1.3 mm before the "
