@@ -94,9 +94,11 @@ def main(argv=None) -> None:
     per_step = "per step (preparation)" if args.rti else "per step"
     speed = 2 * np.pi * RADIUS / args.period if args.period else 0.0
     control = "" if dt == args.dt else f", control every {1e3 * dt:g} ms (horizon kept)"
+    target = (f"target on a circle of radius {RADIUS} m, period {args.period:g} s "
+              f"({speed:.3f} m/s), aimed {args.lead:g} s ahead" if speed
+              else f"a fixed target {np.round(circle(0.0, 0.0), 3).tolist()} m")
     print(f"MPC Panda, {type(mpc.solver).__name__}, {mode}, horizon {args.horizon} x "
-          f"{1e3 * args.dt:g} ms{control}; target on a circle of radius {RADIUS} m, period "
-          f"{args.period:g} s ({speed:.3f} m/s), aimed {args.lead:g} s ahead")
+          f"{1e3 * args.dt:g} ms{control}; {target}")
     print("  time (s)  tracking error (mm)")
     for t in range(0, steps, max(steps // 10, 1)):
         print(f"  {t * dt:8.2f}  {errors[t]:8.1f}")

@@ -356,7 +356,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
                      default=None)
     hanging = (f"{cold['hanging']} iterations" if cold["hanging"]
                else "more than 500 iterations")
-    near = (f"{cold['0.3 rad']} iterations" if cold["0.3 rad"]
+    near = (f"converges in {cold['0.3 rad']} iterations" if cold["0.3 rad"]
             else "had not converged after 500 iterations")
     if cold_up:
         cold_text = ("Cold-started, it swings up only with the larger budget, at a much "

@@ -2,6 +2,7 @@
 moving references, flat memory."""
 
 import gc
+import re
 import tracemalloc
 
 import numpy as np
@@ -260,3 +261,31 @@ def test_a_step_linearises_maxiter_times_and_applies_the_same_controls():
     spent = runs[False].iterations == 2  # the others converged within the budget
     assert 0 < spent.sum() < 60 and counts[False] == 2 * 60  # never more than maxiter
     assert counts[True] - counts[False] == spent.sum()
+
+
+def _script(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_500_hz_panda_scripts_run_and_agree(capsys):
+    """scripts/mpc_panda.py with nodes of 50 ms and a control step of 2 ms keeps the
+    horizon in place; scripts/bench_mpc.py times the same loop, and its controllers with
+    and without the last linearisation of each step fly the same closed loop."""
+    _script("mpc_panda").main(["--horizon", "10", "--dt", "0.05", "--control-dt", "0.002",
+                               "--steps", "20", "--period", "0"])
+    out = capsys.readouterr().out
+    assert "horizon 10 x 50 ms, control every 2 ms (horizon kept); a fixed target" in out
+    start, end = (float(v) for v in re.search(r"0.00 +([\d.]+)\n.*at the end ([\d.]+) mm",
+                                               out, re.S).groups())
+    assert end < start - 3.0  # 40 ms in, the hand is on its way
+    _script("bench_mpc").main(["--steps", "20"])
+    out = capsys.readouterr().out
+    assert "| ddpkit |" in out and "| ddpkit (maxiter + 1) |" in out
+    assert "closed loops identical: True" in out
