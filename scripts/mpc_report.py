@@ -305,6 +305,7 @@ PANDA_500HZ = "mpc_panda --horizon 10 --dt 0.05 --control-dt 0.002"
 
 def demos() -> dict:
     """The printed outcome of each demo with its defaults."""
+    import bench_mpc
     import mpc_cartpole
     import mpc_panda
     import mpc_quadrotor
@@ -316,6 +317,7 @@ def demos() -> dict:
                                (PANDA_500HZ, mpc_panda, PANDA_500HZ.split()[1:]),
                                (PANDA_500HZ + " --period 0", mpc_panda,
                                 PANDA_500HZ.split()[1:] + ["--period", "0"]),
+                               ("bench_mpc", bench_mpc, []),
                                ("mpc_quadrotor", mpc_quadrotor, [])):
         buffer = io.StringIO()
         with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(io.StringIO()):
@@ -502,6 +504,11 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
                      "plant steps 2 ms; the horizon is kept in place between steps). The "
                      "0.5 s horizon follows the circle with a longer lag than 30 nodes of "
                      "10 ms; `scripts/bench_mpc.py` times the step against Crocoddyl's.",
+        "bench_mpc": "`scripts/bench_mpc.py`: the step of the 500 Hz setting against "
+                     "Crocoddyl's FDDP on the same problem and warm start, the two closed "
+                     "loops stepped in turn (wall and thread CPU time); `ddpkit (maxiter + "
+                     "1)` also linearises the last iterate of each step, as a step did "
+                     "before it stopped at its budget.",
         PANDA_500HZ + " --period 0": "The same on a fixed target: the hand closes in to "
                                      "about 20 mm of it (17 mm after 10 s), where the "
                                      "running costs (the state's pull to q0) balance the "
