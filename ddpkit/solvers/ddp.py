@@ -430,9 +430,9 @@ class SolverDDPFamily:
         ``check_last=False`` returns as soon as the ``maxiter``-th iteration has run (for
         ``maxiter`` > 0), without linearising the iterate it reached: that iterate gets no
         stop test, no history row and no policy of its own, so the result is not
-        ``converged`` (unless an earlier iterate was) and its ``k``, ``K`` are the previous
-        iterate's. Crocoddyl counts so (``maxiter`` linearisations); a budgeted MPC step
-        saves a third of its work with it.
+        ``converged`` and its ``k``, ``K`` are the previous iterate's. Crocoddyl counts so
+        (``maxiter`` linearisations): a budgeted MPC step of 2 iterations saves one
+        linearisation and backward pass of three.
         """
         maxiter = as_count(maxiter, "maxiter", 0)
         if time_limit is not None:
