@@ -170,6 +170,7 @@ class MPC:
         self._no_K = np.zeros_like(self.K)
         self._xs_try, self._us_try = np.zeros_like(self.xs), np.zeros_like(self.us)
         self._u_last = np.zeros(problem.nu)  # the last control returned (always finite)
+        self._dx = np.zeros(problem.ndx)
         self._model_data = problem.running_models[0].create_data()  # for predictions
         self._initialised = False  # a plan is stored
         self._measured = None  # the last measurement given to feedback()
@@ -278,13 +279,19 @@ class MPC:
         fallback if that is not finite."""
         problem = self.problem
         u = np.empty(problem.nu)
-        dx = problem.state.diff(self.xs[0], x)
+        dx = self._deviation(x)
         if not control_law(self.us[0], self._no_k[0], self.K[0], dx, 1.0, problem.u_lb[0],
                            problem.u_ub[0], self.solver.box, u):
             self.last_stats.converged, self.last_stats.status = False, FALLBACK
             return self._fallback(self.last_stats)
         self._u_last[:] = u
         return u
+
+    def _deviation(self, x: np.ndarray) -> np.ndarray:
+        """x ⊖ x̄_0, the measurement's offset from the plan's first state (into a buffer:
+        the batch form, without a point's concatenation of its q and v parts)."""
+        self.problem.state.diff_batch(self.xs[0], x[None], self._dx[None])
+        return self._dx
 
     def _fallback(self, stats: StepStats) -> np.ndarray:
         """The last finite control, clamped into the first node's bounds for box solvers,
@@ -440,7 +447,7 @@ class MPC:
         problem = self.problem
         if not self._direction:
             return False
-        dx = problem.state.diff(self.xs[0], x)
+        dx = self._deviation(x)
         if (self.trust_radius is not None
                 and not np.abs(dx * self._inv_scale).max() <= self.trust_radius):
             return False
