@@ -99,17 +99,17 @@ class MPC:
       the plan to the last measurement (the plan would otherwise be kept and drift).
     - :meth:`step` restarts cold when the warm start diverges from the measurement.
 
+    Such steps are flagged in :attr:`StepStats.status` ("recovered") and are not
+    ``converged``. If every solve fails, or a control is still not finite, the step
+    returns the last finite control (clamped into the bounds for box solvers) with status
+    "fallback": no control out of :meth:`step` or :meth:`feedback` is ever non-finite.
+
     Budget. A step runs at most ``maxiter`` iterations (linearisation, backward pass, line
     search). With a multiple-shooting solver and ``states="shift"`` the iterate reached by
     the last of them is not linearised again (Crocoddyl's count; the next warm start does
     not roll a policy out), so such a step is ``converged`` only when an iterate within
     the budget passed the stop test, and the stored gains are those of the plan's last
     linearisation.
-
-    Such steps are flagged in :attr:`StepStats.status` ("recovered") and are not
-    ``converged``. If every solve fails, or a control is still not finite, the step
-    returns the last finite control (clamped into the bounds for box solvers) with status
-    "fallback": no control out of :meth:`step` or :meth:`feedback` is ever non-finite.
     """
 
     def __init__(self, problem: ShootingProblem, solver=FDDP, *, maxiter: int = 10,
