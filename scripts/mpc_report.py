@@ -300,8 +300,12 @@ def latency(docs: Path, warm_runs: dict, contraction_runs: dict) -> str:
 
 # -- the demos -------------------------------------------------------------------------
 
+PANDA_500HZ = "mpc_panda --horizon 10 --dt 0.05 --control-dt 0.002"
+
+
 def demos() -> dict:
     """The printed outcome of each demo with its defaults."""
+    import bench_mpc
     import mpc_cartpole
     import mpc_panda
     import mpc_quadrotor
@@ -310,6 +314,10 @@ def demos() -> dict:
     for name, module, argv in (("mpc_cartpole", mpc_cartpole, []),
                                ("mpc_panda", mpc_panda, []),
                                ("mpc_panda --lead 0.15", mpc_panda, ["--lead", "0.15"]),
+                               (PANDA_500HZ, mpc_panda, PANDA_500HZ.split()[1:]),
+                               (PANDA_500HZ + " --period 0", mpc_panda,
+                                PANDA_500HZ.split()[1:] + ["--period", "0"]),
+                               ("bench_mpc", bench_mpc, []),
                                ("mpc_quadrotor", mpc_quadrotor, [])):
         buffer = io.StringIO()
         with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(io.StringIO()):
@@ -350,7 +358,7 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
                      default=None)
     hanging = (f"{cold['hanging']} iterations" if cold["hanging"]
                else "more than 500 iterations")
-    near = (f"{cold['0.3 rad']} iterations" if cold["0.3 rad"]
+    near = (f"converges in {cold['0.3 rad']} iterations" if cold["0.3 rad"]
             else "had not converged after 500 iterations")
     if cold_up:
         cold_text = ("Cold-started, it swings up only with the larger budget, at a much "
@@ -491,6 +499,20 @@ def render(table_a, runs_a, table_b, b, table_c, rti_run, demo_outputs, host, se
                      "the target's current position, hence a steady lag.",
         "mpc_panda --lead 0.15": "The same with `--lead 0.15`: the reference is the "
                                  "target's position 0.15 s ahead along its (known) circle.",
+        PANDA_500HZ: f"`{PANDA_500HZ}`: mim-solvers' iiwa setting, a horizon of 10 nodes "
+                     "of 50 ms and 2 FDDP iterations per control step, every 2 ms (the "
+                     "plant steps 2 ms; the horizon is kept in place between steps). The "
+                     "0.5 s horizon follows the circle with a longer lag than 30 nodes of "
+                     "10 ms; `scripts/bench_mpc.py` times the step against Crocoddyl's.",
+        "bench_mpc": "`scripts/bench_mpc.py`: the step of the 500 Hz setting against "
+                     "Crocoddyl's FDDP on the same problem and warm start, the two closed "
+                     "loops stepped in turn (wall and thread CPU time); `ddpkit (maxiter + "
+                     "1)` also linearises the last iterate of each step, as a step did "
+                     "before it stopped at its budget.",
+        PANDA_500HZ + " --period 0": "The same on a fixed target: the hand closes in to "
+                                     "about 20 mm of it (17 mm after 10 s), where the "
+                                     "running costs (the state's pull to q0) balance the "
+                                     "terminal one over a 0.5 s horizon.",
         "mpc_quadrotor": "`scripts/mpc_quadrotor.py`: the quadrotor holds its hover at the "
                          "target through a lateral gust, applied as velocity impulses "
                          "F dt / m rotated into the base frame. The 1.3 mm before the "
