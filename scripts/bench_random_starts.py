@@ -18,8 +18,9 @@ The starts (seeded, so every solver sees the same ones):
   ``pin.randomConfiguration`` of the (fingers locked) model within its joint limits after
   ``pin.seed(2)``, 200 iterations at most.
 
-Every solver starts from xs = [x0]*(N+1) (the single-shooting solvers from the rollout of
-the controls) and us = ``problem.quasi_static()``: hover thrust for the quadrotor, gravity
+Every solver starts from xs = [x0]*(N+1) (the single-shooting solvers too: their first
+step is a rollout from x0 under the policy computed there, as Crocoddyl's DDP) and us =
+``problem.quasi_static()``: hover thrust for the quadrotor, gravity
 compensation for the Panda, and for the double pendulum the least-squares gravity
 compensation by its one actuated joint (its model offers quasi-static controls).
 
@@ -163,15 +164,12 @@ def mim_available() -> bool:
 def run_ddpkit(name: str, solver: str, starts: list[dict], guesses: list, workers: int
                ) -> list[dict]:
     """ddpkit's ``solver`` on every start, on local processes: one run dict per start."""
-    single = solver != "FDDP"
     params = [{"x0": start["x0"]} if "x0" in start else {"target": start["target"]}
               for start in starts]
     builder = {"quadrotor": dk.problems.quadrotor, "panda": dk.problems.panda_reaching,
                "double_pendulum": dk.problems.double_pendulum}[name]
     for p, (xs, us) in zip(params, guesses):
-        p["init_us"] = us
-        if not single:
-            p["init_xs"] = xs
+        p["init_xs"], p["init_us"] = xs, us
     results = dk.solve_many(builder, solver, "processes", workers, params=params,
                             progress=False, maxiter=MAXITER[name])
     runs = []

@@ -207,10 +207,10 @@ useful steps at nodes where no bound is anywhere near active.
   ({qd_croc9['iterations']} iterations, cost {qd_croc9['cost']:.4f}, projected gradient
   {qd_croc9['grad']:.1e}): a genuine local minimum, ten times the optimal cost, where its
   path led (ddpkit's solvers started there stay there). ddpkit's BoxDDP from the same guess
-  (single shooting: it starts from the rollout of the guess clamped into the box) reaches
-  the optimum, {1e3 * qd['distance']:.2f} mm from the target, with either formulation, but
-  the "active" default takes {qd['iterations']} iterations against {qd_all['iterations']}
-  for `"all"`. On single shooting the default does not pay here, and what avoids
+  (single shooting from the infeasible guess: each step a rollout from x0, tested against
+  its model, or else a step that closes a fraction of the gaps) reaches the optimum,
+  {1e3 * qd['distance']:.2f} mm from the target, with either formulation: the "active"
+  default takes {qd['iterations']} iterations, `"all"` {qd_all['iterations']}. What avoids
   Crocoddyl's local minimum is the path, not the formulation of the bounds.
 - **Panda, effort limits.** No limit is active at the optimum. Crocoddyl's BoxFDDP needs
   {p_croc['iterations']} iterations at its default tolerance (stopping at

@@ -383,7 +383,8 @@ class MPC:
         solver.reset_mu(self._mu)  # the schedule restarts at each step (Delta = 1)
         if not (np.isfinite(full) and full <= 10.0 * max(before, 1e-12)):
             try:
-                solver.refresh_gaps()
+                if solver.multiple_shooting:  # single shooting rolls out from x0 anyway
+                    solver.refresh_gaps()
                 alpha, _ = solver.line_search(before)
             except RuntimeError:  # the last solve ended on a failed backward pass
                 alpha = 0.0

@@ -165,10 +165,10 @@ class AugLagDDP(SolverDDPFamily):
         if self._xs is not None:
             self._augment()
 
-    def try_step(self, alpha: float) -> float:
+    def try_step(self, alpha: float, close_gaps: bool | None = None) -> float:
         """The forward pass of :meth:`SolverDDPFamily.try_step`; returns the merit (cost
         plus penalty) of the trial point, inf if it diverged."""
-        cost = super().try_step(alpha)
+        cost = super().try_step(alpha, close_gaps)
         if not np.isfinite(cost):
             return np.inf
         merit = cost + self.penalty()

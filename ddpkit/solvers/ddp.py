@@ -140,7 +140,10 @@ class SolverDDPFamily:
         self._lam, self._grad_L = np.zeros((N + 1, ndx)), np.zeros((N, nu))
         self._no_rows = (np.zeros((N + 1, 0, ndx)), np.zeros((N, 0, nu)), np.zeros((N + 1, 0)))
         self._scale = 1.0
-        self._d1 = self._d2 = 0.0
+        # The expected change d0 + alpha d1 + alpha^2 d2 / 2 of try_step, and (d1, d2) of
+        # the step that closes a fraction alpha of the gaps (multiple shooting's).
+        self._d0 = self._d1 = self._d2 = 0.0
+        self._d_closing = (0.0, 0.0)
         self._k, self._K = _read_only(self.backward.k), _read_only(self.backward.K)
         #: The regularisation and its schedule's factor (Tassa 2012), see increase_mu.
         self.mu, self.Delta = self.mu0, 1.0
@@ -154,21 +157,17 @@ class SolverDDPFamily:
 
     def initial_guess(self, init_xs, init_us) -> tuple[np.ndarray, np.ndarray]:
         """Checked copies (xs, us) of the guess; controls default to ``problem.initial_us()``
-        (clipped into the box for box solvers). Multiple shooting keeps ``init_xs``
-        (default ``problem.initial_xs(us)``); single shooting starts from the rollout of us."""
+        (clipped into the box for box solvers). Every solver starts from ``init_xs`` when
+        given, feasible or not; without it multiple shooting starts from
+        ``problem.initial_xs(us)`` and single shooting from the rollout of us."""
         problem = self.problem
         us = problem.initial_us() if init_us is None else problem.check_us(init_us, "init_us")
         if self.box:
             us = np.clip(us, problem.u_lb, problem.u_ub)
-        if self.multiple_shooting:
-            xs = (problem.initial_xs(us) if init_xs is None
-                  else problem.check_xs(init_xs, "init_xs").copy())
-            return xs, us.copy()
         if init_xs is not None:
-            problem.check_xs(init_xs, "init_xs")
-            warnings.warn(f"init_xs: {type(self).__name__} is single shooting and starts from "
-                          "the rollout of the controls, so the state guess is not used; "
-                          "FDDP or BoxFDDP start from it", stacklevel=3)
+            return problem.check_xs(init_xs, "init_xs").copy(), us.copy()
+        if self.multiple_shooting:
+            return problem.initial_xs(us), us.copy()
         return problem.rollout(us), us.copy()
 
     def _hessian_terms(self, xs, us):
@@ -210,21 +209,34 @@ class SolverDDPFamily:
             upper = np.where(at_bound, upper, np.inf)
         return lower, upper
 
-    def _expected_terms(self, gaps) -> tuple[float, float]:
-        """(d1, d2) with expected change alpha d1 + alpha^2 d2 / 2.
+    def _expected_terms(self, gaps) -> None:
+        """The expected changes: d0, d1, d2 of :meth:`try_step` (:meth:`expected_change`)
+        and, with gaps, (d1, d2) of the step closing a fraction alpha of them.
 
-        Without gaps, Tassa's d1 = sum k'Qu, d2 = sum k'Quu k. With gaps (FDDP), the
-        linearised rollout dx_{k+1} = Fx dx_k + Fu du_k + gap_{k+1}, du_k = k_k + K_k dx_k,
-        dx_0 = gap_0 scales with alpha (the forward pass closes a fraction alpha of every
-        gap), so the cost's quadratic model along it gives d1 and d2 exactly.
+        Without gaps, Tassa's d1 = sum k'Qu, d2 = sum k'Quu k, d0 = 0. With gaps, along the
+        linearised rollout dx_{k+1} = Fx dx_k + Fu du_k + b gap_{k+1}, du_k = a k_k +
+        K_k dx_k, dx_0 = b gap_0, the cost's quadratic model is
+            q(a, b) = a g_k + b g_g + (a^2 H_kk + 2 a b H_kg + b^2 H_gg) / 2
+        (:func:`kernels.expected_terms` gives g and H at (a, b) = (1, 1), (1, 0), (0, 1)).
+        Multiple shooting closes a fraction alpha of every gap: q(alpha, alpha). Single
+        shooting closes them all at any alpha (its rollout starts at x0): q(alpha, 1).
         """
-        bp = self.backward
+        bp, p = self.backward, self.problem
+        self._d0, self._d1, self._d2 = 0.0, bp.d1, bp.d2
         if gaps is None:
-            return bp.d1, bp.d2
-        p = self.problem
-        d1, d2 = kernels.expected_terms(p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu, bp.k,
-                                        bp.K, gaps)
-        return float(d1), float(d2)
+            return
+        terms = (p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu)
+        d1, d2 = (float(d) for d in kernels.expected_terms(*terms, bp.k, bp.K, gaps))
+        self._d_closing = (d1, d2)
+        if self.multiple_shooting:
+            self._d1, self._d2 = d1, d2
+            return
+        g_k, H_kk = (float(d) for d in kernels.expected_terms(
+            *terms, bp.k, bp.K, np.zeros_like(gaps)))
+        g_g, H_gg = (float(d) for d in kernels.expected_terms(
+            *terms, np.zeros_like(bp.k), bp.K, gaps))
+        H_kg = 0.5 * (d2 - H_kk - H_gg)
+        self._d0, self._d1, self._d2 = g_g + 0.5 * H_gg, g_k + H_kg, H_kk
 
     def merit(self) -> float:
         """What :meth:`line_search` compares trial costs with, at the problem's last
@@ -232,8 +244,10 @@ class SolverDDPFamily:
         return float(self.problem.costs.sum())
 
     def expected_change(self, alpha: float) -> float:
-        """Model prediction of cost(alpha) - cost: alpha d1 + alpha^2 d2 / 2."""
-        return alpha * self._d1 + 0.5 * alpha * alpha * self._d2
+        """Model prediction of cost(alpha) - cost of :meth:`try_step`: d0 + alpha d1 +
+        alpha^2 d2 / 2, where d0, the change of closing every gap, is 0 but for single
+        shooting from an infeasible point."""
+        return self._d0 + alpha * self._d1 + 0.5 * alpha * alpha * self._d2
 
     def accept(self, dV: float, dV_exp: float, cost: float) -> bool:
         """Whether a step of actual change ``dV`` and predicted change ``dV_exp`` from
@@ -308,7 +322,7 @@ class SolverDDPFamily:
 
     @property
     def gap_norm(self) -> float:
-        """Largest gap entry at the linearised point (0 for single shooting)."""
+        """Largest gap entry at the linearised point (0 at a rollout)."""
         return self._gap_norm
 
     def reset_mu(self, mu: float | None = None) -> None:
@@ -338,7 +352,8 @@ class SolverDDPFamily:
 
         ``recalc=False`` skips the model values when ``problem.calc`` has just run at exactly
         (xs, us). The arrays are referenced, not copied: leave them alone until the next
-        linearisation. A zero gap vector counts as feasible (single-shooting behaviour)."""
+        linearisation. Single shooting too takes the gaps of an infeasible point (a state
+        guess) into its backward pass."""
         self.problem.calc_diff(xs, us, recalc=recalc)
         self._xs, self._us = xs, us
         self._direction, self._finite = False, True
@@ -349,18 +364,23 @@ class SolverDDPFamily:
         ``problem.x0`` moved (the measurement of a real-time iteration), gap_0 = x0 ⊖ x_0
         changed while the linearisation is still the one to use."""
         self._require("linearize")
-        gaps = self.problem.gaps(self._xs) if self.multiple_shooting else None
-        self._gap_norm = 0.0 if gaps is None else float(np.abs(gaps).max())
+        gaps = self.problem.gaps(self._xs)
+        self._gap_norm = float(np.abs(gaps).max())
         if not np.isfinite(self._gap_norm):
             self._finite = False
-        self._gaps = None if gaps is None or self._gap_norm == 0.0 else gaps
+        # A rollout's gaps are zero, or the rounding of a model whose rollout kernel is
+        # not its calc: single shooting takes gaps within tol_gap for none.
+        closed = self._gap_norm <= (0.0 if self.multiple_shooting else self.tol_gap)
+        self._gaps = None if closed else gaps
 
     def compute_direction(self, mu: float | None = None) -> bool:
         """The backward pass at the linearised point; True once it succeeded.
 
         ``mu`` restarts the schedule there (:meth:`reset_mu`); None continues from the
         current ``mu`` and ``Delta``. While some Quu is not positive definite, mu is raised
-        (:meth:`increase_mu`); False when it passes ``mu_max``. On success the policy is in
+        (:meth:`increase_mu`); False when it passes ``mu_max`` (with the exact Hessian,
+        once the Gauss-Newton pass too has passed it: the exact terms far from a minimum
+        may leave no positive-definite pass at any mu). On success the policy is in
         :attr:`k`, :attr:`K`, the expected change in :attr:`expected_terms`, and ``mu`` is
         the mu used (box bounds are handled inside)."""
         self._require("linearize")
@@ -377,12 +397,18 @@ class SolverDDPFamily:
                 self._finite = False
                 return False
             if self.increase_mu() > self.mu_max:
-                return False
+                if hessian is None:
+                    return False
+                # Far from a minimum the exact terms (large multipliers lambda) can leave
+                # the value function indefinite at any mu: this point takes the
+                # Gauss-Newton step, from the schedule's start.
+                hessian = None
+                self.reset_mu()
         p = self.problem  # node 0's Lx and Lxx feed no gain: the pass cannot tell
         if not (np.isfinite(p.Lx[0]).all() and np.isfinite(p.Lxx[0]).all()):
             self._finite = False
             return False
-        self._d1, self._d2 = self._expected_terms(gaps)
+        self._expected_terms(gaps)
         self._direction = True
         return True
 
@@ -390,23 +416,39 @@ class SolverDDPFamily:
         p = self.problem
         return all(np.isfinite(a).all() for a in (p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu))
 
-    def try_step(self, alpha: float) -> float:
+    def try_step(self, alpha: float, close_gaps: bool | None = None) -> float:
         """One forward pass u_k = ū_k + alpha k_k + K_k (x_k ⊖ x̄_k) from the linearised point
-        (clamped for box solvers; for multiple shooting a fraction alpha of each gap
-        closed) into :attr:`xs_try`, :attr:`us_try`. Returns its cost, inf if it diverged."""
+        (clamped for box solvers) into :attr:`xs_try`, :attr:`us_try`: closing a fraction
+        alpha of each gap if ``close_gaps`` (default: multiple shooting), else a rollout
+        from x0 (every gap closed). Returns its cost, inf if it diverged."""
         self._require("compute_direction")
+        if close_gaps is None:
+            close_gaps = self.multiple_shooting
+        gaps = self._gaps if close_gaps else None
         return forward_pass(self.problem, self._xs, self._us, self.backward.k,
-                            self.backward.K, alpha, self._xs_try, self._us_try, self._gaps,
+                            self.backward.K, alpha, self._xs_try, self._us_try, gaps,
                             clamp=self.box)
 
     def line_search(self, cost: float) -> tuple[float, float]:
         """Backtracking over ``alphas`` from the linearised point, whose cost is ``cost``:
         (the first alpha that :meth:`accept` passes, its cost), with its trajectory in
-        :attr:`xs_try`, :attr:`us_try`; (0, cost) if none passes."""
+        :attr:`xs_try`, :attr:`us_try`; (0, cost) if none passes.
+
+        From an infeasible point (a state guess) single shooting tries at each alpha its
+        rollout from x0, feasible, then, if that fails the test, the step of multiple
+        shooting that closes a fraction alpha of the gaps: where every rollout diverges (an
+        unstable system far from the guess) the iterate moves towards feasibility all the
+        same."""
+        closing = not self.multiple_shooting and self._gaps is not None
         for alpha in self.alphas:
             trial = self.try_step(alpha)
             if self.accept(trial - cost, self.expected_change(alpha), cost):
                 return float(alpha), trial
+            if closing:
+                trial = self.try_step(alpha, close_gaps=True)
+                d1, d2 = self._d_closing
+                if self.accept(trial - cost, alpha * d1 + 0.5 * alpha * alpha * d2, cost):
+                    return float(alpha), trial
         return 0.0, cost
 
     def _require(self, step: str) -> None:
@@ -563,7 +605,9 @@ class DDP(SolverDDPFamily):
     lambda·f_xx, lambda·f_ux, lambda·f_uu with lambda = V'x and, where a cost's Hessian is
     Gauss-Newton, the curvature it drops (each model's ``second_order_terms``). Newton's
     method on the controls: quadratic convergence near a minimum, also where the residual
-    does not vanish."""
+    does not vanish. At a point where these terms leave no positive-definite backward
+    pass at any mu (far from a minimum, with large multipliers) the iteration takes the
+    Gauss-Newton step."""
 
     exact_hessian = True
 
