@@ -37,12 +37,12 @@ def test_panda_every_solver_reaches_the_optimum(solver):
 
 @pytest.mark.parametrize("solver", [dk.ILQR, dk.DDP, dk.FDDP])
 def test_quadrotor_every_unconstrained_solver_reaches_the_optimum(solver):
-    """ILQR starts from hover thrust: from zero thrust the single-shooting rollout falls
-    5 m and ILQR (like Crocoddyl's DDP) settles in another local minimum (cost 0.00725).
-    DDP's exact Hessian finds the optimum from zero thrust too."""
+    """From zero thrust and the state guess x0 at every node, single shooting too: without
+    the state guess the rollout of zero thrust falls 5 m and ILQR settles in another local
+    minimum (cost 0.00725, the quadrotor tutorial)."""
     problem = dk.problems.quadrotor()
-    us = np.tile(problem.info.quasi_static, (problem.N, 1)) if solver is dk.ILQR else None
-    result = solver(problem).solve(*benchmark_guess(problem, us), maxiter=200)
+    zero_thrust = np.zeros((problem.N, problem.nu))
+    result = solver(problem).solve(*benchmark_guess(problem, zero_thrust), maxiter=200)
     assert result.converged, result.status
     assert result.cost == pytest.approx(QUADROTOR_OPTIMUM, rel=1e-6)
     assert distance_to_target(problem, result.xs[-1]) < 1e-3

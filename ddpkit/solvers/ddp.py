@@ -307,7 +307,8 @@ class SolverDDPFamily:
     @property
     def expected_terms(self) -> tuple[float, float]:
         """(d1, d2) of the last :meth:`compute_direction`: a step alpha is expected to
-        change the cost by alpha d1 + alpha^2 d2 / 2 (:meth:`expected_change`)."""
+        change the cost by alpha d1 + alpha^2 d2 / 2 (:meth:`expected_change`, which adds
+        the change of closing the gaps for single shooting from an infeasible point)."""
         return self._d1, self._d2
 
     @property
