@@ -78,7 +78,8 @@ def prepare(name, library, solver, options):
             return (np.array(res["xs"]), np.array(res["us"]), res["iterations"],
                     res["converged"], res["cost"], res["stop"], None)
     else:
-        guess = np.tile(problem.x0, (problem.N + 1, 1)), problem.initial_us()
+        # Crocoddyl's guess (zero thrust for the quadrotor, not the builder's hover thrust)
+        guess = np.tile(problem.x0, (problem.N + 1, 1)), np.array(PROBLEMS[name][1](box)[2])
         text = ", ".join(f'{k}="{v}"' for k, v in options.items()) or "default"
 
         def solve():
