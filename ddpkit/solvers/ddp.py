@@ -151,6 +151,10 @@ class SolverDDPFamily:
         # largest entry, and whether compute_direction left a policy for it.
         self._xs = self._us = self._gaps = None
         self._gap_norm = 0.0
+        # Single shooting's own iterate when it is a rollout from x0 (the rollout of the
+        # guess, an accepted rollout step): its gaps are known to vanish, not computed.
+        self._rollout = None
+        self._partial = False  # whether the last accepted step kept a part of the gaps
         self._direction = self._finite = False
 
     # -- the pieces of one iteration that the configuration selects ---------------------
@@ -365,6 +369,9 @@ class SolverDDPFamily:
         ``problem.x0`` moved (the measurement of a real-time iteration), gap_0 = x0 ⊖ x_0
         changed while the linearisation is still the one to use."""
         self._require("linearize")
+        if self._xs is self._rollout:
+            self._gap_norm, self._gaps = 0.0, None
+            return
         gaps = self.problem.gaps(self._xs)
         self._gap_norm = float(np.abs(gaps).max())
         if not np.isfinite(self._gap_norm):
@@ -441,6 +448,7 @@ class SolverDDPFamily:
         unstable system far from the guess) the iterate moves towards feasibility all the
         same."""
         closing = not self.multiple_shooting and self._gaps is not None
+        self._partial = False
         for alpha in self.alphas:
             trial = self.try_step(alpha)
             if self.accept(trial - cost, self.expected_change(alpha), cost):
@@ -449,6 +457,7 @@ class SolverDDPFamily:
                 trial = self.try_step(alpha, close_gaps=True)
                 d1, d2 = self._d_closing
                 if self.accept(trial - cost, alpha * d1 + 0.5 * alpha * alpha * d2, cost):
+                    self._partial = True
                     return float(alpha), trial
         return 0.0, cost
 
@@ -477,6 +486,7 @@ class SolverDDPFamily:
         start = time.perf_counter()
         problem, bp = self.problem, self.backward
         xs, us = self.initial_guess(init_xs, init_us)
+        self._rollout = xs if init_xs is None and not self.multiple_shooting else None
         bp.k[:] = 0.0  # the box QP warm-starts from k
         with np.errstate(all="ignore"):  # a diverging guess is reported below, not warned
             cost = problem.calc(xs, us)
@@ -535,6 +545,7 @@ class SolverDDPFamily:
             print(status)
         if ok:  # else the last backward pass failed: keep the last policy computed
             good_k, good_K = bp.k.copy(), bp.K.copy()
+        self._rollout = None  # the buffers are the solver's again: no rollout known
         return SolverResult(xs=xs.copy(), us=problem.per_node(us),
                             k=problem.per_node(good_k), K=problem.per_node(good_K),
                             cost=cost, iterations=iterations, converged=converged,
@@ -547,6 +558,7 @@ class SolverDDPFamily:
         """After an accepted step of ``alpha``: the trial becomes the iterate (the buffers
         swap) and mu follows the schedule, raised after a small step (a poor model)."""
         xs, self._xs_try = self._xs_try, xs
+        self._rollout = None if self.multiple_shooting or self._partial else xs
         us, self._us_try = self._us_try, us
         if alpha <= self.alpha_small:
             self.increase_mu()
