@@ -8,7 +8,8 @@ compiled kernels, and LAPACK's per-call overhead would dominate.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ddpkit._jit import njit
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

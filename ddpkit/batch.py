@@ -13,12 +13,11 @@ results are bit-identical whichever executor ran them. A task that raises gives 
 
 from __future__ import annotations
 
-import multiprocessing
 import os
+import sys
 import traceback
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -26,6 +25,9 @@ from ddpkit._checks import as_count
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import DDP, FDDP, ILQR, BoxDDP, BoxFDDP, SolverResult
 from ddpkit.solvers.ddp import SolverDDPFamily
+
+if TYPE_CHECKING:  # concurrent.futures and multiprocessing load when processes are used
+    from concurrent.futures import Executor, ProcessPoolExecutor
 
 #: The solvers by name (any case).
 SOLVERS = {cls.__name__.lower(): cls for cls in (ILQR, DDP, FDDP, BoxDDP, BoxFDDP)}
@@ -174,7 +176,7 @@ def solve_many(problems, solver="FDDP", executor="processes", workers: int | Non
         elif isinstance(executor, str) and executor == "processes":
             with _local_pool(workers or os.cpu_count() or 1) as pool:
                 _gather(pool, tasks, done)
-        elif isinstance(executor, Executor):
+        elif _is_executor(executor):
             _gather(executor, tasks, done)
         elif _is_dask_client(executor):
             _gather_dask(executor, tasks, done)
@@ -188,15 +190,26 @@ def solve_many(problems, solver="FDDP", executor="processes", workers: int | Non
     return results
 
 
+def _is_executor(executor) -> bool:
+    """Whether ``executor`` is a concurrent.futures.Executor (whose module is then loaded)."""
+    futures = sys.modules.get("concurrent.futures")
+    return futures is not None and isinstance(executor, futures.Executor)
+
+
 def _local_pool(workers: int) -> ProcessPoolExecutor:
     """Local processes: forked where the platform allows (they start at once with the
     compiled kernels loaded), spawned elsewhere."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method),
                                initializer=_one_thread)
 
 
 def _gather(pool: Executor, tasks: list, done: Callable) -> None:
+    from concurrent.futures import as_completed
+
     futures = [pool.submit(_run, task) for task in tasks]
     for future in as_completed(futures):
         done(*future.result())

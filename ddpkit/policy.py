@@ -12,7 +12,8 @@ for per-node Python callers.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ddpkit._jit import njit
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -51,9 +51,14 @@ def kernels() -> dict[str, object]:
     their callers (``inline="always"``), which numba never compiles on their own."""
     from numba.core.dispatcher import Dispatcher
 
+    from ddpkit import _jit
+
+    for name in KERNEL_MODULES:
+        importlib.import_module(name)
+    _jit.bind()  # the kernels become numba dispatchers (not yet compiled)
     found = {}
     for name in KERNEL_MODULES:
-        module = importlib.import_module(name)
+        module = sys.modules[name]
         for attr, value in vars(module).items():
             if (isinstance(value, Dispatcher) and value.__module__ == name
                     and value.targetoptions.get("inline", "never") == "never"

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from ddpkit._checks import as_choice, as_dt, as_number
+from ddpkit._jit import njit
 from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.stack import Stack

@@ -21,9 +21,9 @@ from types import MappingProxyType
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from ddpkit._checks import as_count, as_instance, as_number
+from ddpkit._jit import njit
 from ddpkit.costs.activation import Activation, ActivationQuad
 from ddpkit.costs.residual import KINEMATICS, Residual, one
 from ddpkit.stack import OnePath, Row, Stack

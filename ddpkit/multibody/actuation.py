@@ -13,9 +13,9 @@ from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from ddpkit._checks import unwritten
+from ddpkit._jit import njit
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 

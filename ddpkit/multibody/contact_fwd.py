@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from ddpkit._checks import as_vector
+from ddpkit._jit import njit
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.contacts import ContactSet, ContactWorkspace
 from ddpkit.multibody.free_fwd import (_NO_READERS, DifferentialActionModel, FreeFwdDynamics,

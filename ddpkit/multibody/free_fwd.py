@@ -29,10 +29,10 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from ddpkit._checks import as_vector, unwritten
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
+from ddpkit._jit import njit
 from ddpkit.action import ControlledModel, constraints_after
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls

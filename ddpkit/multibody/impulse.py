@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from ddpkit._checks import as_number
+from ddpkit._jit import njit
 from ddpkit.action import ActionModel
 from ddpkit.multibody.contact_fwd import (ConstrainedNode, ContactLayout, check_contacts,
                                           proximal_settings, rotate_wrenches)

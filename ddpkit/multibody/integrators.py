@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from ddpkit._checks import as_dt
+from ddpkit._jit import njit
 from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.multibody.actuation import linear_torque

@@ -19,9 +19,9 @@ time.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ddpkit._dense import cho_solve_inplace, cholesky
+from ddpkit._jit import njit
 
 _JIT = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
 

@@ -31,7 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from ddpkit._jit import njit
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
