@@ -287,7 +287,7 @@ def _solve(args) -> int:
         us0 = np.tile(quasi_static, (problem.N, 1))
     options = {} if args.tol_grad is None else {"tol_grad": args.tol_grad}
     solver = solver_class(problem, **options)
-    warmup.notice()  # after every check: a refused command compiles nothing
+    warmup.notice(on_compile=True)  # after every check: a refused command compiles nothing
     tiny = build_problem(args.problem, solver_class.box, weights, args.gait,
                          **tiny_keywords(args.problem, args.gait))[0]
     first_call = warmup.warm_up_solver(solver_class, lambda: tiny)

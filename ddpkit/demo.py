@@ -22,7 +22,7 @@ def cartpole_demo(plot: str | None = None, maxiter: int = 300, weights: str = "u
     swing-up (N = 5) runs first, its time (numba compiling the kernels, or loading them from
     its cache) printed apart, after a notice on stderr if the cache is cold."""
     problem = cartpole_swingup(weights=weights)
-    notice()
+    notice(on_compile=True)
     first_call = warm_up_solver(ILQR, cartpole_swingup, N=WARM_UP_N, weights=weights)
     result = ILQR(problem).solve(maxiter=maxiter, verbose=True)
     theta, omega = result.xs[-1, 1], result.xs[-1, 3]

@@ -89,17 +89,58 @@ def cold_kernels() -> list[str]:
     return [name for name, dispatcher in kernels().items() if not _cached(dispatcher)]
 
 
-def notice(stream: TextIO | None = None) -> bool:
-    """Print one line on ``stream`` (default stderr) if kernels must be compiled, so that
-    a first run's silent seconds are explained; returns whether it printed."""
+def notice(stream: TextIO | None = None, on_compile: bool = False) -> bool:
+    """Say on ``stream`` (default stderr), in one line, that kernels are being compiled, so
+    that a first run's silent seconds are explained; returns whether any kernel of the
+    library is cold.
+
+    By default the line is printed now, when any kernel is cold: the announcement of
+    :func:`warm_up`, which compiles them all. With ``on_compile`` (a command that runs only
+    some of them) it is printed when, and only if, numba starts compiling one of them in
+    this process, before the first such compilation; a run that finds what it needs in
+    the cache prints nothing."""
     cold = cold_kernels()
     if not cold:
         return False
+    total = len(kernels())
+    if on_compile:
+        line = (f"ddpkit: compiling the kernels this run needs that are not in numba's "
+                f"cache ({len(cold)} of the library's {total} are not), once; later runs "
+                "load them ('ddpkit warmup' compiles them all up front)")
+        _print_on_first_compile(line, stream, kernels().values())
+        return True
     seconds = max(1, round(SECONDS_PER_KERNEL * len(cold)))
     print(f"ddpkit: compiling ddpkit's kernels ({len(cold)} not in numba's cache), once, "
           f"about {seconds} s; later runs load them ('ddpkit warmup' does it up front)",
           file=sys.stderr if stream is None else stream, flush=True)
     return True
+
+
+#: The listener of numba's compilations that prints the ``on_compile`` notice.
+_LISTENER = None
+
+
+def _print_on_first_compile(line: str, stream: TextIO | None, dispatchers) -> None:
+    """Print ``line`` before numba's next compilation of one of ``dispatchers`` (numba
+    sends its "numba:compile" event on a cache miss only), once."""
+    global _LISTENER
+    from numba.core import event
+
+    class FirstCompile(event.Listener):
+        def on_start(self, ev):
+            if self.line and id(ev.data["dispatcher"]) in self.watched:
+                print(self.line, file=sys.stderr if self.stream is None else self.stream,
+                      flush=True)
+                self.line = None
+
+        def on_end(self, ev):
+            pass
+
+    if _LISTENER is None:
+        _LISTENER = FirstCompile()
+        event.register("numba:compile", _LISTENER)
+    _LISTENER.line, _LISTENER.stream = line, stream
+    _LISTENER.watched = frozenset(id(d) for d in dispatchers)
 
 
 def warm_up_solver(solver_class: type, builder: Callable, **keywords) -> float:

@@ -58,6 +58,27 @@ def test_notice_only_when_cold(monkeypatch):
                            "once, about 6 s")
 
 
+def test_notice_on_compile_waits_for_a_compilation(tmp_path, monkeypatch):
+    """With on_compile, nothing is printed until numba compiles one of the kernels, then
+    one line before that compilation; loading from the cache prints nothing."""
+    (tmp_path / "cold_kernel.py").write_text(
+        "from numba import njit\n\n\n@njit(cache=True)\ndef thrice(x):\n    return 3.0 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    module = importlib.import_module("cold_kernel")
+    monkeypatch.setattr(warmup, "kernels", lambda: {"cold_kernel.thrice": module.thrice})
+    stream = io.StringIO()
+    assert warmup.notice(stream, on_compile=True)
+    assert stream.getvalue() == ""
+    assert module.thrice(2.0) == 6.0
+    (line,) = stream.getvalue().splitlines()
+    assert line.startswith("ddpkit: compiling the kernels this run needs that are not in "
+                           "numba's cache (1 of the library's 1 are not), once")
+    assert module.thrice(2) == 6.0  # another compilation: no second line
+    assert len(stream.getvalue().splitlines()) == 1
+    assert not warmup.notice(stream, on_compile=True)  # now cached: cold_kernels is empty
+
+
 def test_warmup_command_on_a_cold_cache(tmp_path):
     """From an empty cache: the notice on stderr before compiling, the time taken, every
     kernel cached after it; then the demo prints no notice, and its first call is quick."""
