@@ -138,7 +138,8 @@ def affine_acceleration(M, b, tau, armature, L, a):
         return False
     for r in range(n):
         a[r] = tau[r] - b[r]
-    cho_solve_inplace(L, n, a.reshape((n, 1)), 1)
+    # an int64, not numba's literal 1, which would compile cho_solve_inplace once more
+    cho_solve_inplace(L, n, a.reshape((n, 1)), np.int64(1))
     return True
 
 
