@@ -171,6 +171,43 @@ def test_box_qp_matches_numpy(n):
             assert_close(L[:nf, :nf], ref.L, "L")
 
 
+@pytest.mark.parametrize("with_gaps", (False, True))
+def test_sweep_without_bounds_is_the_same_with_none(with_gaps):
+    """Bounds None (what the solvers without bounds pass) and the flag use_box False run
+    the same code: identical outputs."""
+    N, ndx, nu = SHAPES[1]
+    rng = np.random.default_rng(5 + with_gaps)
+    p = make_problem(rng, N, ndx, nu)
+    gaps = 0.1 * rng.standard_normal((N + 1, ndx)) if with_gaps else np.empty((0, 0))
+    runs = []
+    for bound in (np.empty((0, 0)), None):
+        out = outputs(p)
+        res = kernels.backward_sweep(p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu, 0.3, False,
+                                     gaps, with_gaps, bound, bound, False, *out)
+        runs.append((res, out))
+    (res_flag, out_flag), (res_none, out_none) = runs
+    assert res_flag == res_none and res_none[0]
+    for a, b in zip(out_flag, out_none):
+        assert np.array_equal(a, b)
+
+
+def test_sweep_without_bounds_does_not_compile_the_box_qp():
+    """numba prunes the box branch when lower is None: the box QP is not typed (hence not
+    compiled) in that specialisation (a fresh, uncached compilation, to see its types)."""
+    from numba import njit, types
+
+    fresh = njit(error_model="numpy", nogil=True)(kernels.backward_sweep.py_func)
+    N, ndx, nu = 2, 2, 1
+    p = make_problem(np.random.default_rng(0), N, ndx, nu)
+    empty = np.empty((0, 0))
+    fresh(p.Fx, p.Fu, p.Lx, p.Lu, p.Lxx, p.Lxu, p.Luu, 0.0, False, empty, False, None, None,
+          False, *outputs(p))
+    (cres,) = fresh.overloads.values()
+    typed = cres.type_annotation.typemap.values()
+    called = {t.dispatcher.py_func.__name__ for t in typed if isinstance(t, types.Dispatcher)}
+    assert "cholesky" in called and "box_qp" not in called
+
+
 def test_warm_up_runs():
     kernels.warm_up()
 

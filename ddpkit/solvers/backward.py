@@ -91,7 +91,7 @@ class BackwardPass:
             problem.Lxx[s1] if Lxx is None else Lxx, problem.Lxu[s] if Lxu is None else Lxu,
             problem.Luu[s] if Luu is None else Luu, float(mu),
             self.regularisation == "control", gaps[s1] if with_gaps else _EMPTY, with_gaps,
-            bounds[0][s] if with_box else _EMPTY, bounds[1][s] if with_box else _EMPTY,
+            bounds[0][s] if with_box else None, bounds[1][s] if with_box else None,
             with_box, self.k[s], self.K[s], self.Vx[s1], self.Vxx[s1], self.Qu[s],
             self.Quu[s])
         return ok, (node + a if node >= 0 else -1), d1, d2, active

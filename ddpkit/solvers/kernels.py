@@ -218,7 +218,9 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
     regularised Q gives both the gains and the value update. ``gaps`` (N+1, ndx) are used when ``use_gaps``; the step
     bounds ``lower``/``upper`` (N, nu) when ``use_box``, in which case ``k`` holds the
     warm start of each node's box QP on entry. Unused arrays may be any 2-D float64
-    arrays (e.g. ``np.empty((0, 0))``).
+    arrays (e.g. ``np.empty((0, 0))``); ``lower`` None (the solvers without bounds) leaves
+    the box QP out of the compiled sweep (numba prunes the branch): a third less to
+    compile for a solver without bounds.
 
     Outputs k (N, nu), K (N, nu, ndx), Vx (N+1, ndx), Vxx (N+1, ndx, ndx), Qu (N, nu),
     Quu (N, nu, nu) are written in place. On failure (a Quu, or Quu on the free set, not
@@ -311,7 +313,7 @@ def backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, mu, control_reg, gaps, use_gap
             if control_reg and mu > 0.0:
                 Quu_t[i, i] += mu
         # gains
-        if not use_box:
+        if lower is None or not use_box:
             if not cholesky(Quu_t, nu, L):
                 return False, t, d1, d2, active
             for i in range(nu):
@@ -521,6 +523,8 @@ def warm_up() -> None:
     Qu, Quu = np.zeros((N, nu)), np.zeros((N, nu, nu))
     backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, 0.0, False, gaps, True, lower, upper,
                    True, k, K, Vx, Vxx, Qu, Quu)
+    backward_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, 0.0, False, gaps, True, None, None,
+                   False, k, K, Vx, Vxx, Qu, Quu)  # the solvers without bounds
     expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps)
     predicted_violations(Fx, Fu, k, K, gaps, True, k, lower, upper, lower,
                          np.zeros((N, nu), dtype=np.bool_))
