@@ -12,8 +12,11 @@
 Each row gives the medians of wall time and of CPU time (user + system of the child
 process, which leaves out the waits for a core on a busy machine). The children run the
 interpreter directly (``sys.executable``, not the ``ddpkit`` script a version manager may
-wrap) with one BLAS thread; with ``--roots`` the rounds alternate between the trees so that
-a change of the machine's load affects them alike.
+wrap) with one BLAS thread, and with Python's bytecode cache as an installed package has it
+(``__pycache__/*.pyc`` of the measured tree, written before timing; ``--no-bytecode``
+measures with ``PYTHONDONTWRITEBYTECODE=1``, where every import compiles ddpkit's sources
+again, 0.3 to 0.5 s). With ``--roots`` the rounds alternate between the trees so that a change of the
+machine's load affects them alike.
 """
 
 from __future__ import annotations
@@ -47,11 +50,14 @@ TARGETS = {"demo, cold cache": 4.0, "demo, warm cache": 1.0, "warm_up(), cold ca
            "  panda_reaching() alone": None}
 
 
+#: The environment of the children beyond ddpkit's path and numba's cache (set by main).
+ENV: dict[str, str] = {}
+
+
 def run(code: str, root: Path, cache: Path) -> tuple[float, float, str]:
     """Wall and CPU seconds of ``python -c code`` in a fresh process with ddpkit from
     ``root`` and numba's cache in ``cache``; and its standard output."""
-    env = dict(os.environ, PYTHONPATH=str(root), NUMBA_CACHE_DIR=str(cache),
-               OPENBLAS_NUM_THREADS="1", OMP_THREAD_LIMIT="1", MPLBACKEND="Agg")
+    env = dict(ENV, PYTHONPATH=str(root), NUMBA_CACHE_DIR=str(cache))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", code], env=env, cwd=cache,
@@ -95,7 +101,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="warm runs per round")
     parser.add_argument("--cold-repeat", type=int, default=1,
                         help="rounds with the cold-cache runs (each takes tens of seconds)")
+    parser.add_argument("--no-bytecode", action="store_true",
+                        help="no bytecode cache (PYTHONDONTWRITEBYTECODE=1) in the children")
     args = parser.parse_args(argv)
+    ENV.update(os.environ, OPENBLAS_NUM_THREADS="1", OMP_THREAD_LIMIT="1", MPLBACKEND="Agg")
+    ENV.pop("PYTHONDONTWRITEBYTECODE", None)
+    if args.no_bytecode:
+        ENV["PYTHONDONTWRITEBYTECODE"] = "1"
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            for root in args.roots:  # writes the bytecode of ddpkit's sources, once
+                run("import ddpkit.cli, ddpkit.demo, ddpkit.warmup", root, Path(tmp))
     results = {root: {name: [] for name in TARGETS} for root in args.roots}
     for round_ in range(max(1, args.cold_repeat)):
         for root in args.roots:
