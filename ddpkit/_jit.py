@@ -15,10 +15,13 @@ from __future__ import annotations
 
 import functools
 import sys
+import threading
 from typing import Any, Callable
 
 #: The kernels declared and not yet given their dispatcher.
 _PENDING: list["Kernel"] = []
+#: Held while binding, so that a thread never sees a kernel half bound.
+_LOCK = threading.RLock()
 
 
 class Kernel:
@@ -67,7 +70,8 @@ def njit(*args, **options) -> Callable[[Callable], Kernel]:
 
     def declare(py_func: Callable) -> Kernel:
         kernel = Kernel(py_func, args, options)
-        _PENDING.append(kernel)
+        with _LOCK:
+            _PENDING.append(kernel)
         return kernel
     return declare
 
@@ -76,18 +80,18 @@ def bind() -> None:
     """Import numba and give every kernel declared so far its dispatcher, replacing the
     kernels by their dispatchers in the globals of ddpkit's loaded modules (numba
     resolves a kernel's callees there when it types it)."""
-    if not _PENDING:
-        return
-    import numba
+    with _LOCK:
+        if not _PENDING:
+            return
+        import numba
 
-    pending = list(_PENDING)
-    _PENDING.clear()
-    for kernel in pending:
-        kernel.dispatcher = numba.njit(*kernel.args, **kernel.options)(kernel.py_func)
-    for name, module in list(sys.modules.items()):
-        if name != "ddpkit" and not name.startswith("ddpkit."):
-            continue
-        for attr, value in list(vars(module).items()):
-            if isinstance(value, Kernel) and value.dispatcher is not None:
-                setattr(module, attr, value.dispatcher)
-
+        pending = list(_PENDING)
+        _PENDING.clear()
+        for kernel in pending:
+            kernel.dispatcher = numba.njit(*kernel.args, **kernel.options)(kernel.py_func)
+        for name, module in list(sys.modules.items()):
+            if name != "ddpkit" and not name.startswith("ddpkit."):
+                continue
+            for attr, value in list(vars(module).items()):
+                if isinstance(value, Kernel) and value.dispatcher is not None:
+                    setattr(module, attr, value.dispatcher)

@@ -77,3 +77,29 @@ def test_solve_many_still_takes_an_executor():
         (result,) = dk.solve_many([dk.problems.cartpole_swingup(N=5)], executor=pool,
                                   maxiter=2)
     assert result.iterations == 2
+
+
+def test_first_calls_from_threads_all_see_a_dispatcher(tmp_path, monkeypatch):
+    """Threads that make the first calls together each get a result: none sees a kernel
+    half bound (numba made slow to make its dispatchers, so that they overlap)."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    numba_njit = numba.njit
+
+    def slow_njit(*args, **options):
+        time.sleep(0.02)
+        return numba_njit(*args, **options)
+
+    monkeypatch.setattr(numba, "njit", slow_njit)
+
+    (tmp_path / "threaded_kernels.py").write_text(
+        "from ddpkit._jit import njit\n\n\n" + "".join(
+            f"@njit(cache=False)\ndef k{i}(x):\n    return x + {i}\n\n\n" for i in range(8)))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("threaded_kernels")
+    with ThreadPoolExecutor(8) as pool:
+        results = list(pool.map(lambda i: getattr(module, f"k{i}")(1.0), range(8)))
+    assert results == [1.0 + i for i in range(8)]
