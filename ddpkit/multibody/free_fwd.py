@@ -138,8 +138,7 @@ def affine_acceleration(M, b, tau, armature, L, a):
         return False
     for r in range(n):
         a[r] = tau[r] - b[r]
-    # an int64, not numba's literal 1, which would compile cho_solve_inplace once more
-    cho_solve_inplace(L, n, a.reshape((n, 1)), np.int64(1))
+    cho_solve_inplace(L, n, a.reshape((n, 1)), 1)
     return True
 
 

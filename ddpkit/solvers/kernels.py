@@ -117,8 +117,7 @@ def box_qp(H, g, lb, ub, x, free, idx, L, work_mat, work_vec):
             break
         for a in range(nf):
             rhs[a] = grad[idx[a]]
-        # an int64, not numba's literal 1, which would compile cho_solve_inplace once more
-        cho_solve_inplace(L, nf, rhs.reshape((n, 1)), np.int64(1))
+        cho_solve_inplace(L, nf, rhs.reshape((n, 1)), 1)
         for i in range(n):
             step[i] = 0.0
         for a in range(nf):
