@@ -46,7 +46,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from ddpkit._jit import njit
 
 
 #: Fraction of the step to the boundary the interior point takes at most.
