@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ddpkit import se3
 from ddpkit._checks import as_instance, as_vector
 
 
@@ -176,6 +177,9 @@ class StateMultibody(State):
         self.configuration_euclidean = (
             all(pin_model.joints[j].nq == pin_model.joints[j].nv
                 for j in range(1, pin_model.njoints)) and _vector_space(pin_model))
+        #: True when the configuration is a free flyer followed by vector spaces: the batch
+        #: operations then run the compiled kernels of :mod:`ddpkit.se3`.
+        self.free_flyer = not self.configuration_euclidean and se3.free_flyer_layout(pin_model)
 
     def zero(self) -> np.ndarray:
         return np.concatenate([pin.neutral(self.pin_model), np.zeros(self.nv)])
@@ -228,6 +232,11 @@ class StateMultibody(State):
         nq, nv = self.nq, self.nv
         if self.configuration_euclidean:
             return np.subtract(x1s, x0s, out=out)
+        if self.free_flyer:
+            se3.difference(np.broadcast_to(x0s[..., :nq], (len(x1s), nq)), x1s[:, :nq],
+                           out[:, :nv])
+            np.subtract(x1s[:, nq:], x0s[..., nq:], out=out[:, nv:])
+            return out
         model, difference = self.pin_model, pin.difference
         if x0s.ndim == 1:  # one x0 for every x1
             q0 = x0s[:nq]
@@ -242,6 +251,10 @@ class StateMultibody(State):
         nq, nv = self.nq, self.nv
         if self.configuration_euclidean:
             return np.add(xs, dxs, out=out)
+        if self.free_flyer:
+            se3.integrate(xs[:, :nq], dxs[:, :nv], out[:, :nq])
+            np.add(xs[:, nq:], dxs[:, nv:], out=out[:, nq:])
+            return out
         model, integrate = self.pin_model, pin.integrate
         out[:, :nq] = np.array([integrate(model, q, dq)
                                 for q, dq in zip(xs[:, :nq], dxs[:, :nv])])
@@ -266,9 +279,27 @@ class StateMultibody(State):
         if self.configuration_euclidean:
             Jq[:], Jdq[:] = np.eye(nv), np.eye(nv)
             return
+        if self.free_flyer:
+            se3.dintegrate(xs[:, :nq], dxs[:, :nv], Jq, Jdq)
+            return
         model, dintegrate = self.pin_model, pin.dIntegrate
         J = np.array([dintegrate(model, q, dq) for q, dq in zip(xs[:, :nq], dxs[:, :nv])])
         Jq[:], Jdq[:] = J[:, 0], J[:, 1]
+
+    def ddifference_batch(self, x0s: np.ndarray, x1s: np.ndarray, J: np.ndarray) -> None:
+        """The configuration block of :meth:`Jdiff`'s second Jacobian (``pin.dDifference``
+        of ``q1 ⊖ q0`` with respect to q1): ``J[i]`` (nv, nv) for the points ``x1s[i]``,
+        from ``x0s`` (n, nx) or one point (nx,) for all; only their q is read."""
+        nq = self.nq
+        if self.configuration_euclidean:
+            J[:] = np.eye(self.nv)
+        elif self.free_flyer:
+            se3.ddifference1(np.broadcast_to(x0s[..., :nq], (len(x1s), nq)), x1s[:, :nq], J)
+        else:
+            model, ddifference = self.pin_model, pin.dDifference
+            q0s = np.broadcast_to(x0s[..., :nq], (len(x1s), nq))
+            J[:] = np.array([ddifference(model, q0, q1, pin.ARG1)
+                             for q0, q1 in zip(q0s, x1s[:, :nq])])
 
     def check(self, x, name: str = "x") -> np.ndarray:
         x = as_vector(x, self.nx, name)

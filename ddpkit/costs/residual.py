@@ -273,10 +273,8 @@ class ResidualState(Residual):
         if self._euclidean:
             return
         if self._multibody:  # the q block, ∂(q ⊖ q_ref)/∂q
-            nq, nv, model = self.state.nq, self.state.nv, self.state.pin_model
-            q_ref = self._x_ref[:nq]
-            stack.Rx[:, :nv, :nv] = np.array([pin.dDifference(model, q_ref, q, pin.ARG1)
-                                              for q in xs[:, :nq]])
+            nv = self.state.nv
+            self.state.ddifference_batch(self._x_ref, xs, stack.Rx[:, :nv, :nv])
         else:
             for Rx, x in zip(stack.Rx, xs):
                 Rx[:] = self.state.Jdiff(self._x_ref, x)[1]
