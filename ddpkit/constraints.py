@@ -224,6 +224,11 @@ class ConstraintSet:
         ``fn(rows[i], i, xs, us, pin_data)`` right after node i's Pinocchio calls."""
         return self._plan(stack)[1][phase]
 
+    def body_readers(self, stack: Stack, phase: str) -> list | None:
+        """No batch readers (see :meth:`ddpkit.costs.CostSum.body_readers`): [] when no
+        residual reads in the node loop, else None."""
+        return None if self.readers(stack, phase) else []
+
     def _run(self, phase: str, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
              read: bool) -> None:
         items, readers = self._plan(stack)

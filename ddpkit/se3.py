@@ -48,27 +48,23 @@ def quat_matrix(q, R):
 
 
 @njit(cache=True, error_model="numpy")
-def _quat_mul(a, b, out):
-    """out = a b (Hamilton product, coefficients x, y, z, w)."""
-    ax, ay, az, aw = a[0], a[1], a[2], a[3]
-    bx, by, bz, bw = b[0], b[1], b[2], b[3]
-    out[0] = aw * bx + ax * bw + ay * bz - az * by
-    out[1] = aw * by + ay * bw + az * bx - ax * bz
-    out[2] = aw * bz + az * bw + ax * by - ay * bx
-    out[3] = aw * bw - ax * bx - ay * by - az * bz
+def _quat_mul(ax, ay, az, aw, bx, by, bz, bw):
+    """The Hamilton product a b of two quaternions (coefficients x, y, z, w), a tuple."""
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by + ay * bw + az * bx - ax * bz,
+            aw * bz + az * bw + ax * by - ay * bx,
+            aw * bw - ax * bx - ay * by - az * bz)
 
 
 @njit(cache=True, error_model="numpy")
-def _quat_rotate(q, v, sign, out):
-    """out = q v q⁻¹ (sign 1) or q⁻¹ v q (sign -1), Eigen's ``q * v``: with u = 2 q.vec × v,
-    v + w u + q.vec × u."""
-    x, y, z, w = sign * q[0], sign * q[1], sign * q[2], q[3]
-    ux = 2.0 * (y * v[2] - z * v[1])
-    uy = 2.0 * (z * v[0] - x * v[2])
-    uz = 2.0 * (x * v[1] - y * v[0])
-    out[0] = v[0] + w * ux + (y * uz - z * uy)
-    out[1] = v[1] + w * uy + (z * ux - x * uz)
-    out[2] = v[2] + w * uz + (x * uy - y * ux)
+def _quat_rotate(x, y, z, w, v0, v1, v2):
+    """q v q⁻¹ for q = (x, y, z, w), Eigen's ``q * v``: with u = 2 q.vec × v,
+    v + w u + q.vec × u, a tuple (q⁻¹ v q: pass -x, -y, -z)."""
+    ux = 2.0 * (y * v2 - z * v1)
+    uy = 2.0 * (z * v0 - x * v2)
+    uz = 2.0 * (x * v1 - y * v0)
+    return (v0 + w * ux + (y * uz - z * uy), v1 + w * uy + (z * ux - x * uz),
+            v2 + w * uz + (x * uy - y * ux))
 
 
 @njit(cache=True, error_model="numpy")
@@ -113,6 +109,12 @@ def _log3_quat(q, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _cross3(a0, a1, a2, b0, b1, b2):
+    """a × b as a tuple."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit(cache=True, error_model="numpy")
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
@@ -133,10 +135,8 @@ def _log6_quat(q, p, out):
         beta = (1.0 / 3.0 - t2 / 4.0 / 45.0) / 4.0
     else:
         beta = 1.0 / t2 - ct_2 / st_2 * 0.5 / theta
-    wp = np.empty(3)
-    wwp = np.empty(3)
-    _cross(w, p, wp)
-    _cross(w, wp, wwp)
+    wp = _cross3(w[0], w[1], w[2], p[0], p[1], p[2])
+    wwp = _cross3(w[0], w[1], w[2], wp[0], wp[1], wp[2])
     for k in range(3):
         out[k] = p[k] - 0.5 * wp[k] + beta * wwp[k]
 
@@ -156,10 +156,8 @@ def _exp6_quat(nu, p, q):
     else:
         alpha_wxv = (1.0 - ct) * inv_t2
         alpha_w2 = (t - st) * inv_t2 / t
-    wv = np.empty(3)
-    wwv = np.empty(3)
-    _cross(w, v, wv)
-    _cross(w, wv, wwv)
+    wv = _cross3(w[0], w[1], w[2], v[0], v[1], v[2])
+    wwv = _cross3(w[0], w[1], w[2], wv[0], wv[1], wv[2])
     for k in range(3):
         p[k] = v[k] + alpha_wxv * wv[k] + alpha_w2 * wwv[k]
     _exp3_quat(w, q)
@@ -432,75 +430,62 @@ def _exp6_matrix(nu, R, p):
 # -- the configuration's batch operations: a free flyer in q[:7], vector spaces after ------
 
 @njit(cache=True, error_model="numpy")
-def integrate_one(q, dq, out):
+def integrate_one(q, dq, out, work):
     """out = q ⊕ dq (Pinocchio's integrate): the free flyer M(q) exp6(dq[:6]), its
-    quaternion made the nearest to q's and normalised to first order; q[7:] + dq[6:]."""
-    dp, dquat = np.empty(3), np.empty(4)
-    _exp6_quat(dq[:6], dp, dquat)
-    quat = q[3:7]
-    rp = np.empty(3)
-    _quat_rotate(quat, dp, 1.0, rp)
-    for k in range(3):
-        out[k] = rp[k] + q[k]
-    res = np.empty(4)
-    _quat_mul(quat, dquat, res)
-    dot = res[0] * quat[0] + res[1] * quat[1] + res[2] * quat[2] + res[3] * quat[3]
-    if dot < 0.0:
-        for k in range(4):
-            res[k] = -res[k]
+    quaternion made the nearest to q's and normalised to first order; q[7:] + dq[6:].
+    ``work`` is scratch of 7 entries (not out: q may be out)."""
+    _exp6_quat(dq[:6], work[:3], work[3:7])
+    x, y, z, w = q[3], q[4], q[5], q[6]
+    r = _quat_rotate(x, y, z, w, work[0], work[1], work[2])
+    res = _quat_mul(x, y, z, w, work[3], work[4], work[5], work[6])
+    sign = -1.0 if res[0] * x + res[1] * y + res[2] * z + res[3] * w < 0.0 else 1.0
     n2 = res[0] * res[0] + res[1] * res[1] + res[2] * res[2] + res[3] * res[3]
     alpha = (3.0 - n2) / 2.0
-    for k in range(4):
-        out[3 + k] = res[k] * alpha
     for k in range(7, q.shape[0]):
         out[k] = q[k] + dq[k - 1]
+    for k in range(3):
+        out[k] = r[k] + q[k]
+    for k in range(4):
+        out[3 + k] = sign * res[k] * alpha
 
 
 @njit(cache=True, error_model="numpy")
-def difference_one(q0, q1, out):
+def _relative(q0, q1):
+    """M(q0)⁻¹ M(q1): the quaternion conj(quat0) quat1 and the translation
+    t = quat0⁻¹ (p1 - p0), tuples (what Pinocchio's difference and dDifference build)."""
+    x, y, z, w = q0[3], q0[4], q0[5], q0[6]
+    t = _quat_rotate(-x, -y, -z, w, q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2])
+    return _quat_mul(-x, -y, -z, w, q1[3], q1[4], q1[5], q1[6]), t
+
+
+@njit(cache=True, error_model="numpy")
+def difference_one(q0, q1, out, work):
     """out = q1 ⊖ q0 (Pinocchio's difference): log6(M(q0)⁻¹ M(q1)) on the free flyer,
-    q1[7:] - q0[7:] after."""
-    dp = np.empty(3)
+    q1[7:] - q0[7:] after; ``work`` scratch of 7 entries."""
+    qd, t = _relative(q0, q1)
+    for k in range(4):
+        work[k] = qd[k]
     for k in range(3):
-        dp[k] = q1[k] - q0[k]
-    t = np.empty(3)
-    _quat_rotate(q0[3:7], dp, -1.0, t)
-    conj = np.empty(4)
-    conj[0], conj[1], conj[2], conj[3] = -q0[3], -q0[4], -q0[5], q0[6]
-    qd = np.empty(4)
-    _quat_mul(conj, q1[3:7], qd)
-    _log6_quat(qd, t, out[:6])
+        work[4 + k] = t[k]
+    _log6_quat(work[:4], work[4:7], out[:6])
     for k in range(7, q0.shape[0]):
         out[k - 1] = q1[k] - q0[k]
 
 
 @njit(cache=True, error_model="numpy")
-def _relative(q0, q1, R, t):
-    """M(q0)⁻¹ M(q1) as the rotation matrix R of the quaternion conj(quat0) quat1 and the
-    translation t = quat0⁻¹ (p1 - p0) (the placement Pinocchio's dDifference builds)."""
-    dp = np.empty(3)
-    for k in range(3):
-        dp[k] = q1[k] - q0[k]
-    _quat_rotate(q0[3:7], dp, -1.0, t)
-    conj = np.empty(4)
-    conj[0], conj[1], conj[2], conj[3] = -q0[3], -q0[4], -q0[5], q0[6]
-    qd = np.empty(4)
-    _quat_mul(conj, q1[3:7], qd)
-    quat_matrix(qd, R)
-
-
-@njit(cache=True, error_model="numpy")
 def integrate(qs, dqs, out):
     """out[i] = qs[i] ⊕ dqs[i] for every node."""
+    work = np.empty(7)
     for i in range(qs.shape[0]):
-        integrate_one(qs[i], dqs[i], out[i])
+        integrate_one(qs[i], dqs[i], out[i], work)
 
 
 @njit(cache=True, error_model="numpy")
 def difference(q0s, q1s, out):
     """out[i] = q1s[i] ⊖ q0s[i] for every node (q0s may be one row broadcast)."""
+    work = np.empty(7)
     for i in range(q1s.shape[0]):
-        difference_one(q0s[i], q1s[i], out[i])
+        difference_one(q0s[i], q1s[i], out[i], work)
 
 
 @njit(cache=True, error_model="numpy")
@@ -542,7 +527,10 @@ def ddifference1(q0s, q1s, J):
     R, t = np.empty((3, 3)), np.empty(3)
     for i in range(q1s.shape[0]):
         _identity_tail(J[i], nv)
-        _relative(q0s[i], q1s[i], R, t)
+        qd, tt = _relative(q0s[i], q1s[i])
+        quat_matrix(np.array(qd), R)
+        for k in range(3):
+            t[k] = tt[k]
         jlog6(R, t, J[i])
 
 
@@ -560,9 +548,9 @@ def free_flyer_layout(model: pin.Model) -> bool:
     for _ in range(3):
         q = pin.integrate(model, pin.neutral(model), rng.uniform(-1.0, 1.0, model.nv))
         dq = rng.uniform(-1.0, 1.0, model.nv)
-        out, d = np.empty(model.nq), np.empty(model.nv)
-        integrate_one(q, dq, out)
-        difference_one(q, out, d)
+        out, d, work = np.empty(model.nq), np.empty(model.nv), np.empty(7)
+        integrate_one(q, dq, out, work)
+        difference_one(q, out, d, work)
         if not (np.allclose(out, pin.integrate(model, q, dq), rtol=0.0, atol=1e-12)
                 and np.allclose(d, pin.difference(model, q, out), rtol=0.0, atol=1e-12)):
             return False

@@ -180,6 +180,7 @@ class StateMultibody(State):
         #: True when the configuration is a free flyer followed by vector spaces: the batch
         #: operations then run the compiled kernels of :mod:`ddpkit.se3`.
         self.free_flyer = not self.configuration_euclidean and se3.free_flyer_layout(pin_model)
+        self._work = np.empty(7)  # the kernels' scratch
 
     def zero(self) -> np.ndarray:
         return np.concatenate([pin.neutral(self.pin_model), np.zeros(self.nv)])
@@ -199,13 +200,28 @@ class StateMultibody(State):
 
     def diff(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
         nq = self.nq
-        return np.concatenate([pin.difference(self.pin_model, x0[:nq], x1[:nq]),
-                               x1[nq:] - x0[nq:]])
+        return np.concatenate([self.difference_q(x0[:nq], x1[:nq]), x1[nq:] - x0[nq:]])
 
     def integrate(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         nq, nv = self.nq, self.nv
-        return np.concatenate([pin.integrate(self.pin_model, x[:nq], dx[:nv]),
-                               x[nq:] + dx[nv:]])
+        return np.concatenate([self.integrate_q(x[:nq], dx[:nv]), x[nq:] + dx[nv:]])
+
+    def integrate_q(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The configuration q ⊕ dq (a new array): Pinocchio's integrate, or on a free
+        flyer its kernel (the one the batch forms run, so that both agree to the bit)."""
+        if not self.free_flyer:
+            return pin.integrate(self.pin_model, q, dq)
+        out = np.empty(self.nq)
+        se3.integrate_one(q, dq, out, self._work)
+        return out
+
+    def difference_q(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """The tangent vector q1 ⊖ q0 of two configurations (see :meth:`integrate_q`)."""
+        if not self.free_flyer:
+            return pin.difference(self.pin_model, q0, q1)
+        out = np.empty(self.nv)
+        se3.difference_one(q0, q1, out, self._work)
+        return out
 
     def Jdiff(self, x0: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self._with_v_blocks(pin.dDifference(self.pin_model, x0[:self.nq], x1[:self.nq]),

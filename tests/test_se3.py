@@ -41,10 +41,10 @@ def test_configuration_operations_match_pinocchio(extra):
     rng = np.random.default_rng(extra)
     nq, nv = model.nq, model.nv
     for q0, dq, q1 in _points(model, rng):
-        out, d = np.empty(nq), np.empty(nv)
-        se3.integrate_one(q0, dq, out)
+        out, d, work = np.empty(nq), np.empty(nv), np.empty(7)
+        se3.integrate_one(q0, dq, out, work)
         np.testing.assert_allclose(out, q1, rtol=0, atol=TOL)
-        se3.difference_one(q0, q1, d)
+        se3.difference_one(q0, q1, d, work)
         np.testing.assert_allclose(d, pin.difference(model, q0, q1), rtol=0, atol=TOL)
         Jq, Jdq, J1 = (np.full((1, nv, nv), np.nan) for _ in range(3))
         se3.dintegrate(q0[None], dq[None], Jq, Jdq)

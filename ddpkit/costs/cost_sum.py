@@ -295,6 +295,24 @@ class CostSum(OnePath):
         self._sync(stack)
         return stack.read[phase]
 
+    def body_readers(self, stack: Stack, phase: str) -> list | None:
+        """The terms' batch readers of ``phase`` on a free body's compiled kinematics:
+        ``(read_body, residual stack)`` pairs, to call as ``read_body(rstack, phase, body)``
+        in place of :meth:`readers`; None when some term reads Pinocchio's workspace
+        itself (the node then keeps Pinocchio's loop)."""
+        self._sync(stack)
+        if self._node_forms:
+            return None
+        k, out = PHASES.index(phase), []
+        for term, rstack, _ in stack.plan:
+            residual = term.residual
+            if not residual.reads_in_loop[k] or (k == 1 and residual.constant_jacobians):
+                continue
+            if residual.read_body is None:
+                return None
+            out.append((residual.read_body, rstack))
+        return out
+
     # -- evaluation --------------------------------------------------------------------------
 
     def _run(self, phase: str, stack: Stack, xs: np.ndarray, us: np.ndarray | None,

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
+from ddpkit import se3
 from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector, checked_property
 from ddpkit.costs.residual import Residual, default_nu, done_by_readers, reference_property
 from ddpkit.stack import Row, Stack
@@ -35,7 +37,7 @@ class _MultibodyResidual(Residual):
 
 class _FrameResidual(_MultibodyResidual):
     """A residual of one frame, given by name or id; its calc_diff reader keeps the frame's
-    Jacobian in ``_JACOBIAN`` (the reference frame) as rdata.J."""
+    Jacobian in ``_JACOBIAN`` (the reference frame) in the stack's field ``J`` (6, nv)."""
 
     _JACOBIAN = pin.LOCAL
 
@@ -47,6 +49,11 @@ class _FrameResidual(_MultibodyResidual):
     def __repr__(self) -> str:
         return f"{type(self).__name__}(frame={self.frame_name!r}, nu={self.nu})"
 
+    def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        stack = super().create_stack(n, pin_data, **views)
+        stack.add("J", (6, self.state.nv))
+        return stack
+
     def placement(self, pin_data: pin.Data) -> pin.SE3:
         """The frame's oMf in ``pin_data``, recomputed from oMi by
         ``pin.updateFramePlacement`` (the node need not update every frame)."""
@@ -54,22 +61,15 @@ class _FrameResidual(_MultibodyResidual):
 
     def read_calc_diff(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.J, the frame's Jacobian (6, nv), from data.J."""
-        rdata.J = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id, self._JACOBIAN)
-
-    def _log_batch(self, stack: Stack, log) -> None:
-        """r = log(E) of each node's error E = rdata.error."""
-        stack.r[:] = np.array([log(rdata.error) for rdata in stack.nodes])
-
-    def _jlog_batch(self, stack: Stack, jlog, rows: slice) -> None:
-        """Rx = [Jlog(E) J[rows], 0] of each node's error E and Jacobian J."""
-        nodes = stack.nodes
-        J = np.array([rdata.J for rdata in nodes])
-        Jlog = np.array([jlog(rdata.error) for rdata in nodes])
-        np.matmul(Jlog, J[:, rows], out=stack.Rx[:, :, :self.state.nv])
+        rdata.J[:] = pin.getFrameJacobian(self.pin_model, pin_data, self.frame_id,
+                                          self._JACOBIAN)
 
 
 class ResidualFramePlacement(_FrameResidual):
-    """r = log6(M_ref⁻¹ oMf) (6); Rx = [Jlog6(M_ref⁻¹ oMf) J_local, 0] (Crocoddyl's convention)."""
+    """r = log6(M_ref⁻¹ oMf) (6); Rx = [Jlog6(M_ref⁻¹ oMf) J_local, 0] (Crocoddyl's convention).
+
+    Its stacks keep each node's ``oMf`` and ``error`` = M_ref⁻¹ oMf as homogeneous
+    matrices (n, 4, 4), so that log6 and Jlog6 run compiled on the whole stack."""
 
     needs = frozenset({"frames", "jacobians"})
     reference_attribute = "M_ref"  # a node's row: its homogeneous matrix (4, 4)
@@ -87,19 +87,60 @@ class ResidualFramePlacement(_FrameResidual):
     def reference_of(self, row: np.ndarray) -> pin.SE3:
         return pin.SE3(row)
 
+    def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        stack = super().create_stack(n, pin_data, **views)
+        stack.add("oMf", (4, 4))
+        stack.add("error", (4, 4))
+        return stack
+
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
-        """rdata.error = M_ref⁻¹ oMf, with the node's M_ref (as a pin.SE3 kept in the row
-        while the row's reference stays the same: made anew it costs more than the rest)."""
-        key = rdata.reference.tobytes()
-        if rdata.__dict__.get("M_ref_key") != key:
-            rdata.M_ref_key, rdata.M_ref_se3 = key, pin.SE3(rdata.reference)
-        rdata.error = rdata.M_ref_se3.actInv(self.placement(pin_data))
+        """rdata.oMf, the frame's placement."""
+        rdata.oMf[:] = self.placement(pin_data).homogeneous
+
+    def read_body(self, stack: Stack, phase: str, body) -> None:
+        """The readers' work for all nodes at once from a free body's kinematics ``body``
+        (:class:`ddpkit.multibody.freeflyer.BodyKinematics`): oMf, or the constant J."""
+        if phase == "calc":
+            body.frame_placements(self.frame_id, stack.oMf)
+        else:
+            stack.J[:] = body.frame_jacobian(self.frame_id)
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        self._log_batch(stack, lambda M: pin.log6(M).vector)
+        _placement_log6(stack.reference, stack.oMf, stack.error, stack.r)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        self._jlog_batch(stack, pin.Jlog6, slice(None))
+        _jlog6_jacobian(stack.error, stack.J, stack.Rx)
+
+
+@njit(cache=True, error_model="numpy")
+def _placement_log6(M_ref, oMf, error, r):
+    """error[i] = M_ref[i]⁻¹ oMf[i] (Pinocchio's actInv: R_refᵀ R, R_refᵀ (p - p_ref)) and
+    r[i] = log6(error[i]), homogeneous matrices (n, 4, 4)."""
+    for i in range(oMf.shape[0]):
+        A, B, E = M_ref[i], oMf[i], error[i]
+        for a in range(3):
+            for b in range(3):
+                E[a, b] = A[0, a] * B[0, b] + A[1, a] * B[1, b] + A[2, a] * B[2, b]
+            E[a, 3] = (A[0, a] * (B[0, 3] - A[0, 3]) + A[1, a] * (B[1, 3] - A[1, 3])
+                       + A[2, a] * (B[2, 3] - A[2, 3]))
+            E[3, a] = 0.0
+        E[3, 3] = 1.0
+        se3.log6(E[:3, :3], E[:3, 3], r[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _jlog6_jacobian(error, J, Rx):
+    """Rx[i, :, :nv] = Jlog6(error[i]) J[i] (the frame's Jacobian (6, nv))."""
+    nv = J.shape[2]
+    Jlog = np.empty((6, 6))
+    for i in range(error.shape[0]):
+        se3.jlog6(error[i, :3, :3], error[i, :3, 3], Jlog)
+        for a in range(6):
+            for b in range(nv):
+                s = 0.0
+                for k in range(6):
+                    s += Jlog[a, k] * J[i, k, b]
+                Rx[i, a, b] = s
 
 
 class ResidualFrameTranslation(_FrameResidual):
@@ -127,7 +168,7 @@ class ResidualFrameTranslation(_FrameResidual):
                     out=stack.r)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        stack.Rx[:, :, :self.state.nv] = np.array([rdata.J[:3] for rdata in stack.nodes])
+        stack.Rx[:, :, :self.state.nv] = stack.J[:, :3]
 
 
 class ResidualFrameRotation(_FrameResidual):
@@ -147,10 +188,13 @@ class ResidualFrameRotation(_FrameResidual):
         rdata.error = self._R_ref.T @ self.placement(pin_data).rotation
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        self._log_batch(stack, pin.log3)
+        """r = log3(E) of each node's error E = rdata.error."""
+        stack.r[:] = np.array([pin.log3(rdata.error) for rdata in stack.nodes])
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        self._jlog_batch(stack, pin.Jlog3, slice(3, None))  # the angular rows of J_local
+        """Rx = [Jlog3(E) J_ang, 0], J_ang the angular rows of J_local."""
+        Jlog = np.array([pin.Jlog3(rdata.error) for rdata in stack.nodes])
+        np.matmul(Jlog, stack.J[:, 3:], out=stack.Rx[:, :, :self.state.nv])
 
 
 class ResidualFrameVelocity(_FrameResidual):

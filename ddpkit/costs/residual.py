@@ -96,6 +96,11 @@ class Residual(OnePath):
     #: stacks keep one per node, in the field ``reference`` (see
     #: :func:`reference_property`); None when it has no such reference.
     reference_attribute: str | None = None
+    #: ``read_body(stack, phase, body)``: the readers' work of ``phase`` for all nodes at
+    #: once from a free body's compiled kinematics (a
+    #: :class:`~ddpkit.multibody.freeflyer.BodyKinematics`), or None (this default: the
+    #: residual reads Pinocchio's workspace node by node, and the node keeps Pinocchio).
+    read_body = None
 
     def __init__(self, state: State, nr: int, nu: int) -> None:
         self.state = as_instance(state, State, "state", "a ddpkit State")
@@ -188,6 +193,10 @@ class Residual(OnePath):
         diff = written | ({"read_calc_diff"} & cls.__dict__.keys())
         inherited_unless(cls, diff, {"calc_diff", "calc_diff_batch", "read_calc_diff"},
                          "constant_jacobians", False)
+        # A batch reader describes the parent's readers and batch forms, not a subclass's.
+        inherited_unless(cls, written | ({"read_calc", "read_calc_diff"} & cls.__dict__.keys()),
+                         {"calc", "calc_batch", "calc_diff", "calc_diff_batch", "read_calc",
+                          "read_calc_diff"}, "read_body", None)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(nr={self.nr}, nu={self.nu})"

@@ -23,6 +23,13 @@ hands them to every cost term (the cost sum's readers, a per-node user residual 
 What is left, the costs' batch phase and the actuation chain ``Fu = Minv S``, works on the
 stacks. A node's ``data.pinocchio`` is that workspace: after a pass it holds the last
 node's kinematics; call ``model.calc(data, x, u)`` to see one node's.
+
+A free rigid body (a model whose only joint is a free flyer, without armature: the
+quadrotor) needs no Pinocchio call at all: on a stack of more than one node whose costs all
+read their kinematics in batch (:meth:`ddpkit.costs.CostSum.body_readers`), the dynamics,
+their derivatives and the body's placements are compiled kernels over the whole stack
+(:mod:`ddpkit.multibody.freeflyer`), selected automatically; a node's own data (a stack
+of one) keeps Pinocchio's workspace.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from numba import njit
 from ddpkit._checks import as_vector, unwritten
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
 from ddpkit.action import ControlledModel, constraints_after
+from ddpkit.multibody import freeflyer
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
@@ -143,6 +151,15 @@ def affine_acceleration(M, b, tau, armature, L, a):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
+def _accelerations(M, b, taus, armature, L, a):
+    """affine_acceleration at every node with one M (a free body's): a[i] from b[i] and
+    taus[i], NaN where M + diag(armature) is not positive definite."""
+    for i in range(a.shape[0]):
+        if not affine_acceleration(M, b[i], taus[i], armature, L[i], a[i]):
+            a[i, :] = np.nan
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
 def _store_derivatives(i, da_dq, da_dv, Minv, Fx, Minvs):
     """Node i's ABA derivatives into the stacks: Fx[i] = [da_dq, da_dv], Minvs[i] = Minv."""
     nv = da_dq.shape[0]
@@ -171,6 +188,8 @@ class AffinePlan:
         self.M, self.b = pdata.M, pdata.nle
         self.kinematics, self.readers = model._loop(stack, "calc", running=True)
         self.pinocchio = pdata
+        #: (FreeBody, batch readers, BodyKinematics) when the compiled free body applies.
+        self.free_body = model.free_body(stack)
 
     def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
         """After the rollout through ``xs`` (n, nx) under ``us`` (n, nu): the costs."""
@@ -202,6 +221,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         self.actuation = actuation
         self.costs = _check_costs(costs, state, actuation.nu)
         self.armature = armature
+        self._body = freeflyer.FreeBody.of(self.pin_model)
 
     @property
     def armature(self) -> np.ndarray:
@@ -233,7 +253,29 @@ class FreeFwdDynamics(DifferentialActionModel):
         identity = S is not None and S.shape == (nv, nv) and np.array_equal(S, np.eye(nv))
         stack.identity = identity
         stack.add("Minv", stack.Fu if identity else (nv, nv))
+        if self._body is not None:  # the body's placements, left by the compiled kernels
+            stack.add("body_R", (3, 3))
+            stack.add("body_p", (3,))
         return stack
+
+    def free_body(self, stack: Stack, phase: str = "calc", with_cost: bool = True
+                  ) -> tuple | None:
+        """(FreeBody, the batch readers of ``phase``, the stack's BodyKinematics) when
+        the stack's running nodes take the compiled free-body path: the model is one free
+        body without armature, the stack has more than one node, and every cost and
+        constraint reads in batch; None otherwise (Pinocchio's node loop)."""
+        body = self._body
+        if body is None or self._with_armature or stack.n < 2:
+            return None
+        readers = []
+        for part, pstack in self._parts(stack, with_cost):
+            if not part.needs <= {"frames", "jacobians"}:
+                return None
+            more = part.body_readers(pstack, phase)
+            if more is None:
+                return None
+            readers += more
+        return body, readers, freeflyer.BodyKinematics(body, stack.body_R, stack.body_p)
 
     def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
         """(calls, readers) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls for
@@ -283,11 +325,21 @@ class FreeFwdDynamics(DifferentialActionModel):
         acceleration; then the costs' batch phase."""
         if us is None:
             return self._terminal(stack, xs, "calc", with_cost)
-        nq, pdata = self.state.nq, stack.pinocchio
-        calls, readers = self._loop(stack, "calc", True, with_cost)
         self.actuation.calc_batch(stack.actuation, xs, us)
         arm, taus, Ls, accelerations = (self._armature, stack.actuation.tau, stack.chol,
                                         stack.xout)
+        compiled = self.free_body(stack, "calc", with_cost)
+        if compiled is not None:
+            body, readers, kinematics = compiled
+            b = np.empty((stack.n, self.nv))
+            freeflyer.stack_nle(body.params, xs, b, kinematics.R, kinematics.p)
+            _accelerations(body.M, b, taus, arm, Ls, accelerations)
+            for read, rstack in readers:
+                read(rstack, "calc", kinematics)
+            self._costs(stack, xs, us, "calc_batch", with_cost)
+            return
+        nq, pdata = self.state.nq, stack.pinocchio
+        calls, readers = self._loop(stack, "calc", True, with_cost)
         M, b = pdata.M, pdata.nle
         for i, x in enumerate(xs):
             calls(pdata, x[:nq], x[nq:])
@@ -304,24 +356,17 @@ class FreeFwdDynamics(DifferentialActionModel):
         phase (Gauss-Newton sums) on the stacks."""
         if us is None:
             return self._terminal(stack, xs, "calc_diff", with_cost)
-        nq, pdata = self.state.nq, stack.pinocchio
-        calls, readers = self._loop(stack, "calc_diff", True, with_cost)
-        model, actuation, armature = self.pin_model, self.actuation, self._with_armature
-        astack = stack.actuation
+        actuation, armature, astack = self.actuation, self._with_armature, stack.actuation
         actuation.calc_diff_batch(astack, xs, us)
-        S, Fx, Fu, Minv, taus = actuation.constant_dtau_du, stack.Fx, stack.Fu, stack.Minv, \
-            astack.tau
-        derivatives = pin.computeABADerivatives
-        for i, x in enumerate(xs):
-            q, v = x[:nq], x[nq:]
-            if armature:
-                self._armature_diff(stack, i, q, v)
-            else:  # views of pdata.ddq_dq, ddq_dv and Minv (symmetric), copied at once
-                _store_derivatives(i, *derivatives(model, pdata, q, v, taus[i]), Fx, Minv)
-            if calls is not None:
-                calls(pdata, q, v)
-            for fn, rows in readers:
-                fn(rows[i], i, xs, us, pdata)
+        S, Fx, Fu, Minv = actuation.constant_dtau_du, stack.Fx, stack.Fu, stack.Minv
+        compiled = self.free_body(stack, "calc_diff", with_cost)
+        if compiled is not None:
+            body, readers, kinematics = compiled
+            freeflyer.stack_derivatives(body.params, body.M, body.Minv, xs, Fx, Minv)
+            for read, rstack in readers:
+                read(rstack, "calc_diff", kinematics)
+        else:
+            self._pinocchio_diff(stack, xs, us, with_cost)
         if armature:  # da/dx = Minv (dtau/dx - d rnea/dx), Fu = Minv dtau/du
             if actuation.depends_on_x:
                 Fx += np.matmul(Minv, astack.dtau_dx)
@@ -333,6 +378,25 @@ class FreeFwdDynamics(DifferentialActionModel):
         elif not stack.identity:  # Fu = Minv S; with S = I it is Minv, written above
             np.matmul(Minv, S, out=Fu)
         self._costs(stack, xs, us, "calc_diff_batch", with_cost)
+
+    def _pinocchio_diff(self, stack: Stack, xs: np.ndarray, us: np.ndarray,
+                        with_cost: bool) -> None:
+        """Node by node the dynamics derivatives (ABA's, or RNEA's with armature) into
+        Fx and Minv, the costs' kinematics and their readers."""
+        nq, pdata, model = self.state.nq, stack.pinocchio, self.pin_model
+        calls, readers = self._loop(stack, "calc_diff", True, with_cost)
+        Fx, Minv, taus = stack.Fx, stack.Minv, stack.actuation.tau
+        derivatives, armature = pin.computeABADerivatives, self._with_armature
+        for i, x in enumerate(xs):
+            q, v = x[:nq], x[nq:]
+            if armature:
+                self._armature_diff(stack, i, q, v)
+            else:  # views of pdata.ddq_dq, ddq_dv and Minv (symmetric), copied at once
+                _store_derivatives(i, *derivatives(model, pdata, q, v, taus[i]), Fx, Minv)
+            if calls is not None:
+                calls(pdata, q, v)
+            for fn, rows in readers:
+                fn(rows[i], i, xs, us, pdata)
 
     def _armature_diff(self, stack: Stack, i: int, q: np.ndarray, v: np.ndarray) -> None:
         """Node i's ``Fx[i] = -Minv d rnea(q, v, a)/d(q, v)`` and ``Minv[i]`` with
@@ -370,6 +434,7 @@ class FreeFwdDynamics(DifferentialActionModel):
                 plan.readers is not self._loop(stack, "calc", running=True)[1]):
             plan = stack.plan = AffinePlan(self, stack)
         plan.armature = self.armature  # it may have been reassigned since
+        plan.free_body = self.free_body(stack)  # so may the costs and the armature
         return plan
 
 

@@ -15,21 +15,22 @@ chain rule above and the dt scaling to all nodes (on a Euclidean state Jintegrat
 identity and is skipped; on a configuration Lie group only ``pin.dIntegrate``'s q block is
 computed). RK4 evaluates its four stages as four stacks. The Euler forward pass
 (:meth:`IntegratedEuler.rollout`) keeps in its sequential loop only each node's Pinocchio
-calls and one compiled call for its control, acceleration and step, and evaluates the
-costs of the whole run after the loop.
+calls and one compiled call for its control, acceleration and step (on a free body the
+whole loop is one compiled call), and evaluates the costs of the whole run after the loop.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 from numba import njit
 
+from ddpkit import se3
 from ddpkit._checks import as_dt
 from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.multibody.actuation import linear_torque
 from ddpkit.multibody.free_fwd import DifferentialActionModel, affine_acceleration
+from ddpkit.multibody.freeflyer import body_nle
 from ddpkit.stack import Stack
 
 #: RK4 stage times as fractions of dt, and the weights of the stage slopes.
@@ -183,8 +184,9 @@ class _Euler(IntegratedActionModel):
         nodes (``affine_plan``), the sequential loop makes per node the Pinocchio calls of
         its dynamics and kinematics and one compiled call for the control
         ``u = us + alpha k + K (x ⊖ xs)``, the acceleration and the Euler step; on a
-        configuration Lie group Pinocchio's difference and integrate do the
-        configuration's part. A plan with ``dynamics`` (contact dynamics: tau = S u, the
+        configuration Lie group the state's difference and integrate (Pinocchio's, or the
+        SE(3) kernels on a free flyer) do the configuration's part; on a free body the
+        whole loop is compiled (:func:`_free_body_rollout`). A plan with ``dynamics`` (contact dynamics: tau = S u, the
         acceleration solved by the model) gets the loop of :meth:`_stepwise` instead. The
         costs of all nodes follow at once.
         """
@@ -213,7 +215,16 @@ class _Euler(IntegratedActionModel):
         M, b, S, arm, taus, Ls, A = (plan.M, plan.b, plan.S, plan.armature, plan.tau,
                                      plan.chol, plan.acceleration)
         dxs, xnext = stack.dx, stack.xnext
-        if state.configuration_euclidean:
+        if getattr(plan, "free_body", None) is not None:  # compiled: no Pinocchio call
+            body, body_readers, body_kinematics = plan.free_body
+            if not _free_body_rollout(body.params, body.M, S, arm, Ls, taus, xs_out, xs, d, K,
+                                      us, k, us_out, box, A, dxs, xnext, shift, flags,
+                                      np.shares_memory(xs, xs_out), body_kinematics.R,
+                                      body_kinematics.p):
+                return False
+            for read, rstack in body_readers:
+                read(rstack, "calc", body_kinematics)
+        elif state.configuration_euclidean:
             qs_out, vs_out = list(xs_out[:n, :nq]), list(xs_out[:n, nq:])
             for i in range(n):
                 kinematics(pdata, qs_out[i], vs_out[i])
@@ -222,8 +233,8 @@ class _Euler(IntegratedActionModel):
                     return False
                 for fn, rows in readers:
                     fn(rows[i], i, xs_out, us_out, pdata)
-        else:  # Pinocchio's difference and integrate on q
-            model, difference, integrate = state.pin_model, pin.difference, pin.integrate
+        else:  # the state's difference and integrate on q
+            difference, integrate = state.difference_q, state.integrate_q
             # xs may be xs_out itself (a rollout without feedback): then q ⊖ qs = 0
             aliased = np.shares_memory(xs, xs_out)
             xs_q, vs_out, dx_q = list(xs[:n, :nq]), list(xs_out[:n, nq:]), list(dxs[:, :nv])
@@ -232,7 +243,7 @@ class _Euler(IntegratedActionModel):
             q = xs_out[0, :nq].copy()
             q_next = _EMPTY1
             for i in range(n):
-                dq = zero if aliased else difference(model, xs_q[i], q)
+                dq = zero if aliased else difference(xs_q[i], q)
                 kinematics(pdata, q, vs_out[i])
                 # stores q into xs_out[i] and node i - 1's f(x, u) configuration
                 if not node(i, M, b, q, q_next, dq, S, arm, Ls[i], taus, xs_out, xs, d, K,
@@ -240,8 +251,8 @@ class _Euler(IntegratedActionModel):
                     return False
                 for fn, rows in readers:
                     fn(rows[i], i, xs_out, us_out, pdata)
-                q_next = integrate(model, q, dx_q[i])
-                q = integrate(model, q_next, shift_q[i]) if closing else q_next
+                q_next = integrate(q, dx_q[i])
+                q = integrate(q_next, shift_q[i]) if closing else q_next
             xnext[n - 1, :nq] = q_next
             xs_out[n, :nq] = q
         if not np.isfinite(xs_out[n]).all():
@@ -256,7 +267,7 @@ class _Euler(IntegratedActionModel):
         acceleration itself (``plan.dynamics(i, q, v)``, from tau = S u into
         ``plan.acceleration[i]``, with the kinematics its costs' readers need): per node a
         compiled call for the control and tau, the model's call, a compiled Euler step,
-        the readers; on a Lie group Pinocchio's difference and integrate on q."""
+        the readers; on a Lie group the state's difference and integrate on q."""
         state, n, nq, nv = self.state, us.shape[0], self.state.nq, self.nv
         closing = flags[3] != 0
         first, dynamics, step = _stepwise_node, plan.dynamics, _stepwise_euler
@@ -274,7 +285,7 @@ class _Euler(IntegratedActionModel):
                 for fn, rows in readers:
                     fn(rows[i], i, xs_out, us_out, pdata)
             return bool(np.isfinite(xs_out[n]).all())
-        model, difference, integrate = state.pin_model, pin.difference, pin.integrate
+        difference, integrate = state.difference_q, state.integrate_q
         aliased = np.shares_memory(xs, xs_out)
         xs_q, vs_out, dx_q = list(xs[:n, :nq]), list(xs_out[:n, nq:]), list(dxs[:, :nv])
         shift_q = list(shift[:, :nv]) if closing else None
@@ -282,15 +293,15 @@ class _Euler(IntegratedActionModel):
         q = xs_out[0, :nq].copy()
         q_next = _EMPTY1
         for i in range(n):
-            dq = zero if aliased else difference(model, xs_q[i], q)
+            dq = zero if aliased else difference(xs_q[i], q)
             if not first(i, q, q_next, dq, S, taus, xs_out, xs, d, K, us, k, us_out, box,
                          xnext, flags) or not dynamics(i, q, vs_out[i]):
                 return False
             step(i, xs_out, A, dxs, xnext, shift, flags, False)
             for fn, rows in readers:
                 fn(rows[i], i, xs_out, us_out, pdata)
-            q_next = integrate(model, q, dx_q[i])
-            q = integrate(model, q_next, shift_q[i]) if closing else q_next
+            q_next = integrate(q, dx_q[i])
+            q = integrate(q_next, shift_q[i]) if closing else q_next
         xnext[n - 1, :nq] = q_next
         xs_out[n, :nq] = q
         return bool(np.isfinite(xs_out[n]).all())
@@ -378,6 +389,36 @@ def _affine_node(i, M, b, q, q_prev, dq, S, armature, L, taus, xs_out, xs, d, K,
     if not affine_acceleration(M, b, taus[i], armature, L, A[i]):
         return False
     _euler_step(i, A[i], xs_out, A, dxs, xnext, dt, semi_implicit, euclidean, shift, closing)
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _free_body_rollout(params, M, S, armature, L, taus, xs_out, xs, d, K, us, k, us_out, box,
+                       A, dxs, xnext, shift, flags, aliased, R, p):
+    """The forward pass's loop of :meth:`_Euler.rollout` on a free body, compiled: per
+    node q ⊖ qs_i, b(q, v) and the body's placement into R[i], p[i]
+    (:func:`~ddpkit.multibody.freeflyer.body_nle`), _affine_node, then q ⊕ dq (and the
+    gap's shift) by the SE(3) kernels, as the state's difference and integrate in the
+    Python loop. False when a state is not finite or M not positive definite."""
+    n, nv = us.shape[0], A.shape[1]
+    nq = xs_out.shape[1] - nv
+    closing = flags[3] != 0
+    q, q_next, dq = xs_out[0, :nq].copy(), np.zeros(nq), np.zeros(nv)
+    b, a_g, h, work = np.empty(nv), np.empty(nv), np.empty(nv), np.empty(7)
+    for i in range(n):
+        if not aliased:
+            se3.difference_one(xs[i, :nq], q, dq, work)
+        body_nle(params, q, xs_out[i, nq:], b, R[i], p[i], a_g, h)
+        if not _affine_node(i, M, b, q, q_next, dq, S, armature, L[i], taus, xs_out, xs, d,
+                            K, us, k, us_out, box, A, dxs, xnext, shift, flags):
+            return False
+        se3.integrate_one(q, dxs[i, :nv], q_next, work)
+        if closing:
+            se3.integrate_one(q_next, shift[i, :nv], q, work)
+        else:
+            q[:] = q_next
+    xnext[n - 1, :nq] = q_next
+    xs_out[n, :nq] = q
     return True
 
 
