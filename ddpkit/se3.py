@@ -482,10 +482,11 @@ def integrate(qs, dqs, out):
 
 @njit(cache=True, error_model="numpy")
 def difference(q0s, q1s, out):
-    """out[i] = q1s[i] ⊖ q0s[i] for every node (q0s may be one row broadcast)."""
+    """out[i] = q1s[i] ⊖ q0s[i] for every node (q0s of one row: the same q0 for all)."""
     work = np.empty(7)
+    one = q0s.shape[0] == 1
     for i in range(q1s.shape[0]):
-        difference_one(q0s[i], q1s[i], out[i], work)
+        difference_one(q0s[0 if one else i], q1s[i], out[i], work)
 
 
 @njit(cache=True, error_model="numpy")
@@ -522,12 +523,13 @@ def dintegrate(qs, dqs, Jq, Jdq):
 @njit(cache=True, error_model="numpy")
 def ddifference1(q0s, q1s, J):
     """Pinocchio's dDifference of q1 ⊖ q0 with respect to q1 for every node: the free
-    flyer's Jlog6(M(q0)⁻¹ M(q1)), identity after it (q0s may be one row broadcast)."""
+    flyer's Jlog6(M(q0)⁻¹ M(q1)), identity after it (q0s of one row: the same q0)."""
     nv = J.shape[1]
     R, t = np.empty((3, 3)), np.empty(3)
+    one = q0s.shape[0] == 1
     for i in range(q1s.shape[0]):
         _identity_tail(J[i], nv)
-        qd, tt = _relative(q0s[i], q1s[i])
+        qd, tt = _relative(q0s[0 if one else i], q1s[i])
         quat_matrix(np.array(qd), R)
         for k in range(3):
             t[k] = tt[k]

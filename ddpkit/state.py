@@ -249,8 +249,7 @@ class StateMultibody(State):
         if self.configuration_euclidean:
             return np.subtract(x1s, x0s, out=out)
         if self.free_flyer:
-            se3.difference(np.broadcast_to(x0s[..., :nq], (len(x1s), nq)), x1s[:, :nq],
-                           out[:, :nv])
+            se3.difference(x0s[..., :nq].reshape(-1, nq), x1s[:, :nq], out[:, :nv])
             np.subtract(x1s[:, nq:], x0s[..., nq:], out=out[:, nv:])
             return out
         model, difference = self.pin_model, pin.difference
@@ -310,7 +309,7 @@ class StateMultibody(State):
         if self.configuration_euclidean:
             J[:] = np.eye(self.nv)
         elif self.free_flyer:
-            se3.ddifference1(np.broadcast_to(x0s[..., :nq], (len(x1s), nq)), x1s[:, :nq], J)
+            se3.ddifference1(x0s[..., :nq].reshape(-1, nq), x1s[:, :nq], J)
         else:
             model, ddifference = self.pin_model, pin.dDifference
             q0s = np.broadcast_to(x0s[..., :nq], (len(x1s), nq))

@@ -267,15 +267,27 @@ class FreeFwdDynamics(DifferentialActionModel):
         body = self._body
         if body is None or self._with_armature or stack.n < 2:
             return None
-        readers = []
-        for part, pstack in self._parts(stack, with_cost):
-            if not part.needs <= {"frames", "jacobians"}:
-                return None
-            more = part.body_readers(pstack, phase)
+        parts = self._parts(stack, with_cost)
+        # Kept per stack while the parts' readers are the same lists (a new layout of the
+        # costs makes new ones) and the placements the stack's own (not a view's).
+        signature = [part.readers(pstack, phase) for part, pstack in parts]
+        cache = stack.__dict__.setdefault("free_bodies", {})
+        entry = cache.get((phase, with_cost))
+        if (entry is not None and len(entry[0]) == len(signature)
+                and all(a is b for a, b in zip(entry[0], signature))
+                and (entry[1] is None or entry[1][2].R is stack.body_R)):
+            return entry[1]
+        readers, result = [], None
+        for part, pstack in parts:
+            more = (part.body_readers(pstack, phase)
+                    if part.needs <= {"frames", "jacobians"} else None)
             if more is None:
-                return None
+                break
             readers += more
-        return body, readers, freeflyer.BodyKinematics(body, stack.body_R, stack.body_p)
+        else:
+            result = body, readers, freeflyer.BodyKinematics(body, stack.body_R, stack.body_p)
+        cache[(phase, with_cost)] = (signature, result)
+        return result
 
     def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
         """(calls, readers) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls for

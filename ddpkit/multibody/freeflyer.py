@@ -41,7 +41,7 @@ class FreeBody:
             placement.rotation.ravel(), placement.translation, model.gravity.vector])
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        self._jacobians = {}
+        self._jacobians, self._frames = {}, {}
         self._data = data
 
     @staticmethod
@@ -53,6 +53,16 @@ class FreeBody:
         if np.any(np.asarray(model.armature) != 0.0):
             return None
         return FreeBody(model)
+
+    def frame(self, frame_id: int) -> tuple:
+        """(its placement in the body (4, 4), whether it is a frame of the universe) of the
+        frame ``frame_id``, kept (Pinocchio's ``model.frames`` copies them all)."""
+        entry = self._frames.get(frame_id)
+        if entry is None:
+            frame = self.model.frames[frame_id]
+            entry = self._frames[frame_id] = (frame.placement.homogeneous,
+                                              frame.parentJoint == 0)
+        return entry
 
     def frame_jacobian(self, frame_id: int) -> np.ndarray:
         """The frame's LOCAL Jacobian (6, 6), the same at every configuration."""
@@ -73,9 +83,7 @@ class BodyKinematics:
     def frame_placements(self, frame_id: int, out: np.ndarray) -> None:
         """``out[i]`` (4, 4) = the frame's placement oMf at node i (Pinocchio's
         updateFramePlacement: oMb times the frame's placement in the body)."""
-        frame = self.body.model.frames[frame_id]
-        fixed = frame.parentJoint == 0
-        _frame_placements(self.R, self.p, frame.placement.homogeneous, fixed, out)
+        _frame_placements(self.R, self.p, *self.body.frame(frame_id), out)
 
     def frame_jacobian(self, frame_id: int) -> np.ndarray:
         """The frame's LOCAL Jacobian (6, 6)."""
