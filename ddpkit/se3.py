@@ -185,22 +185,15 @@ def _theta_axis(i0, val, R, axis):
 @njit(cache=True, error_model="numpy")
 def log3(R, out):
     """The rotation vector of R (3, 3) into out (3,), Pinocchio's log3 (R renormalised
-    first, the branches near 0 and pi); returns the angle theta."""
-    Rn = np.empty((3, 3))
-    for k in range(3):
-        Rn[k, 0] = R[k, 0]
-        Rn[k, 1] = R[k, 1]
-    n0 = np.sqrt(Rn[0, 0] ** 2 + Rn[1, 0] ** 2 + Rn[2, 0] ** 2)
-    n1 = np.sqrt(Rn[0, 1] ** 2 + Rn[1, 1] ** 2 + Rn[2, 1] ** 2)
-    for k in range(3):
-        Rn[k, 0] /= n0
-        Rn[k, 1] /= n1
-    _cross(Rn[:, 0].copy(), Rn[:, 1].copy(), Rn[:, 2])
-    c0 = np.empty(3)
-    _cross(Rn[:, 1].copy(), Rn[:, 2].copy(), c0)
-    for k in range(3):
-        Rn[k, 0] = c0[k]
-    tr = Rn[0, 0] + Rn[1, 1] + Rn[2, 2]
+    first: columns c0, c1 normalised, c2 = c0 × c1, c0 = c1 × c2; the branches near 0
+    and pi); returns the angle theta."""
+    n0 = np.sqrt(R[0, 0] * R[0, 0] + R[1, 0] * R[1, 0] + R[2, 0] * R[2, 0])
+    n1 = np.sqrt(R[0, 1] * R[0, 1] + R[1, 1] * R[1, 1] + R[2, 1] * R[2, 1])
+    c0 = (R[0, 0] / n0, R[1, 0] / n0, R[2, 0] / n0)
+    c1 = (R[0, 1] / n1, R[1, 1] / n1, R[2, 1] / n1)
+    c2 = _cross3(c0[0], c0[1], c0[2], c1[0], c1[1], c1[2])
+    c0 = _cross3(c1[0], c1[1], c1[2], c2[0], c2[1], c2[2])
+    tr = c0[0] + c1[1] + c2[2]
     cos_value = (tr - 1.0) / 2.0
     prec = _PREC2
     if cos_value >= -1.0 + prec:
@@ -209,9 +202,9 @@ def log3(R, out):
                 np.pi - np.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
         else:
             theta = np.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
-        a0 = 0.5 * (Rn[2, 1] - Rn[1, 2])
-        a1 = 0.5 * (Rn[0, 2] - Rn[2, 0])
-        a2 = 0.5 * (Rn[1, 0] - Rn[0, 1])
+        a0 = 0.5 * (c1[2] - c2[1])
+        a1 = 0.5 * (c2[0] - c0[2])
+        a2 = 0.5 * (c0[1] - c1[0])
         n2 = a0 * a0 + a1 * a1 + a2 * a2
         if theta >= prec:
             t = theta / np.sin(theta)
@@ -219,6 +212,9 @@ def log3(R, out):
             t = 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0
         out[0], out[1], out[2] = t * a0, t * a1, t * a2
         return theta
+    Rn = np.empty((3, 3))  # near a half-turn
+    for k in range(3):
+        Rn[k, 0], Rn[k, 1], Rn[k, 2] = c0[k], c1[k], c2[k]
     val = np.empty(3)
     for k in range(3):
         val[k] = 2.0 * Rn[k, k] - tr + 1.0
@@ -270,8 +266,7 @@ def log6(R, p, out):
     else:
         alpha = theta * st / (2.0 * (1.0 - ct))
         beta = 1.0 / (theta * theta) - st / (2.0 * theta * (1.0 - ct))
-    wp = np.empty(3)
-    _cross(w, p, wp)
+    wp = _cross3(w[0], w[1], w[2], p[0], p[1], p[2])
     wTp = w[0] * p[0] + w[1] * p[1] + w[2] * p[2]
     for k in range(3):
         out[k] = alpha * p[k] - 0.5 * wp[k] + beta * wTp * w[k]

@@ -9,6 +9,7 @@ by ``create_stack``.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ddpkit._checks import as_count, as_number, as_vector, as_weights, unwritten
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
@@ -85,12 +86,24 @@ class ActivationQuad(Activation):
         return stack
 
     def calc_batch(self, stack: Stack, r: np.ndarray) -> None:
-        e = self._excess(r)
-        np.einsum("ij,ij->i", e, self._weighted(e), out=stack.a)
-        stack.a *= 0.5
+        _half_weighted_squares(self._excess(r), _NO_WEIGHTS if self.weights is None
+                               else self.weights, stack.a)
 
     def calc_diff_batch(self, stack: Stack, r: np.ndarray) -> None:
         stack.Ar[:] = self._weighted(self._excess(r))
+
+
+_NO_WEIGHTS = np.zeros(0)
+
+
+@njit(cache=True, error_model="numpy")
+def _half_weighted_squares(e, w, a):
+    """a[i] = ½ Σ_j e[i, j] (w[j] e[i, j]) (w empty: all ones), one compiled pass."""
+    for i in range(e.shape[0]):
+        s = 0.0
+        for j in range(e.shape[1]):
+            s += e[i, j] * (e[i, j] if w.shape[0] == 0 else w[j] * e[i, j])
+        a[i] = 0.5 * s
 
 
 class ActivationWeightedQuad(ActivationQuad):

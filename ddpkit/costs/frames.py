@@ -159,13 +159,17 @@ class ResidualFrameTranslation(_FrameResidual):
     def check_reference(self, value, name: str = "value") -> np.ndarray:
         return as_vector(value, 3, name)
 
+    def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        stack = super().create_stack(n, pin_data, **views)
+        stack.add("p", (3,))
+        return stack
+
     def read_calc(self, rdata: Row, i, xs, us, pin_data: pin.Data) -> None:
         """rdata.p, the frame's position in the world."""
-        rdata.p = self.placement(pin_data).translation
+        rdata.p[:] = self.placement(pin_data).translation
 
     def calc_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
-        np.subtract(np.array([rdata.p for rdata in stack.nodes]), stack.reference,
-                    out=stack.r)
+        np.subtract(stack.p, stack.reference, out=stack.r)
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         stack.Rx[:, :, :self.state.nv] = stack.J[:, :3]

@@ -133,14 +133,13 @@ def body_nle(params, q, v, b, R, p, a_g, h):
     twx, twy, twz = tx * w, ty * w, tz * w
     txx, txy, txz = tx * x, ty * x, tz * x
     tyy, tyz, tzz = ty * y, tz * y, tz * z
-    Rq = np.empty((3, 3))
-    Rq[0, 0], Rq[0, 1], Rq[0, 2] = 1.0 - (tyy + tzz), txy - twz, txz + twy
-    Rq[1, 0], Rq[1, 1], Rq[1, 2] = txy + twz, 1.0 - (txx + tzz), tyz - twx
-    Rq[2, 0], Rq[2, 1], Rq[2, 2] = txz - twy, tyz + twx, 1.0 - (txx + tyy)
+    Rq = ((1.0 - (tyy + tzz), txy - twz, txz + twy),
+          (txy + twz, 1.0 - (txx + tzz), tyz - twx),
+          (txz - twy, tyz + twx, 1.0 - (txx + tyy)))
     Rj, pj, g = params[13:22], params[22:25], params[25:31]
     for r in range(3):
         for c in range(3):
-            R[r, c] = Rj[3 * r] * Rq[0, c] + Rj[3 * r + 1] * Rq[1, c] + Rj[3 * r + 2] * Rq[2, c]
+            R[r, c] = Rj[3 * r] * Rq[0][c] + Rj[3 * r + 1] * Rq[1][c] + Rj[3 * r + 2] * Rq[2][c]
         p[r] = (Rj[3 * r] * q[0] + Rj[3 * r + 1] * q[1] + Rj[3 * r + 2] * q[2]) + pj[r]
     # a_g = oMb.actInv(-g) = [Rᵀ (-g_v - p × -g_w), Rᵀ (-g_w)]
     gv0 = -g[0] - (p[1] * -g[5] - p[2] * -g[4])
@@ -161,9 +160,10 @@ def body_nle(params, q, v, b, R, p, a_g, h):
 
 
 @njit(cache=True, error_model="numpy")
-def body_derivatives(params, M, Minv, q, v, Fx, a_g, h):
+def body_derivatives(params, M, Minv, q, v, Fx, a_g, h, X, D):
     """Fx (6, 12) = [da/dq, da/dv] of a = I⁻¹ (tau - b(q, v)) at (q, v), with a_g and
-    h = I v from :func:`body_nle` at the same point (see the module docstring)."""
+    h = I v from :func:`body_nle` at the same point (see the module docstring); X and D
+    are (6, 6) scratch."""
     # da/dq = -ad(a_g) = -[[ [w]x, [v]x ], [0, [w]x]] with a_g = [v, w]
     for r in range(6):
         for c in range(12):
@@ -173,11 +173,10 @@ def body_derivatives(params, M, Minv, q, v, Fx, a_g, h):
     _skew_into(Fx, 3, 3, a_g[3], a_g[4], a_g[5], -1.0)
     # db/dv = X*(v) I + F(h), X*(v) = [[ [w]x, 0 ], [ [v]x, [w]x ]],
     # F(h) = [[0, -[h_v]x], [-[h_v]x, -[h_w]x]]
-    X = np.zeros((6, 6))
+    X[:] = 0.0
     _skew_into(X, 0, 0, v[3], v[4], v[5], 1.0)
     _skew_into(X, 3, 0, v[0], v[1], v[2], 1.0)
     _skew_into(X, 3, 3, v[3], v[4], v[5], 1.0)
-    D = np.zeros((6, 6))
     for r in range(6):
         for c in range(6):
             s = 0.0
@@ -218,10 +217,10 @@ def stack_nle(params, xs, b, R, p):
 def stack_derivatives(params, M, Minv, xs, Fx, Minvs):
     """body_derivatives at every node: Fx (n, 6, 12) and Minvs[i] = I⁻¹."""
     a_g, h, b = np.empty(6), np.empty(6), np.empty(6)
-    R, p = np.empty((3, 3)), np.empty(3)
+    R, p, X, D = np.empty((3, 3)), np.empty(3), np.empty((6, 6)), np.empty((6, 6))
     for i in range(xs.shape[0]):
         body_nle(params, xs[i, :7], xs[i, 7:], b, R, p, a_g, h)
-        body_derivatives(params, M, Minv, xs[i, :7], xs[i, 7:], Fx[i], a_g, h)
+        body_derivatives(params, M, Minv, xs[i, :7], xs[i, 7:], Fx[i], a_g, h, X, D)
         for r in range(6):
             for c in range(6):
                 Minvs[i, r, c] = Minv[r, c]
