@@ -144,19 +144,30 @@ def affine_acceleration(M, b, tau, armature, L, a):
         L[r, r] += armature[r]
     if not cholesky(L, n, L):
         return False
-    for r in range(n):
-        a[r] = tau[r] - b[r]
-    cho_solve_inplace(L, n, a.reshape((n, 1)), 1)
+    factored_acceleration(L, b, tau, a)
     return True
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _accelerations(M, b, taus, armature, L, a):
-    """affine_acceleration at every node with one M (a free body's): a[i] from b[i] and
-    taus[i], NaN where M + diag(armature) is not positive definite."""
+def factored_acceleration(L, b, tau, a):
+    """a = (L L')^-1 (tau - b), L the Cholesky factor of M + diag(armature) (the solve of
+    :func:`affine_acceleration`, for a factor that is already known: a free body's)."""
+    n = a.shape[0]
+    for r in range(n):
+        a[r] = tau[r] - b[r]
+    cho_solve_inplace(L, n, a.reshape((n, 1)), 1)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _accelerations(L0, b, taus, L, a):
+    """a[i] = M⁻¹ (taus[i] - b[i]) at every node from the one factor L0 of a free body's
+    constant M (the factor affine_acceleration would make at each node), copied to L[i]."""
+    n = L0.shape[0]
     for i in range(a.shape[0]):
-        if not affine_acceleration(M, b[i], taus[i], armature, L[i], a[i]):
-            a[i, :] = np.nan
+        for r in range(n):
+            for c in range(n):
+                L[i, r, c] = L0[r, c]
+        factored_acceleration(L0, b[i], taus[i], a[i])
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -345,7 +356,7 @@ class FreeFwdDynamics(DifferentialActionModel):
             body, readers, kinematics = compiled
             b = np.empty((stack.n, self.nv))
             freeflyer.stack_nle(body.params, xs, b, kinematics.R, kinematics.p)
-            _accelerations(body.M, b, taus, arm, Ls, accelerations)
+            _accelerations(body.L, b, taus, Ls, accelerations)
             for read, rstack in readers:
                 read(rstack, "calc", kinematics)
             self._costs(stack, xs, us, "calc_batch", with_cost)

@@ -24,6 +24,8 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ddpkit._dense import cholesky
+
 
 class FreeBody:
     """The constants of ``model`` when it is one rigid body on a free flyer (joint 1, its
@@ -33,6 +35,9 @@ class FreeBody:
         data, q = model.createData(), pin.neutral(model)
         self.model = model
         self.M = np.array(pin.crba(model, data, q, pin.Convention.WORLD))
+        #: The Cholesky factor of M, as affine_acceleration makes it at every node.
+        self.L = np.zeros((6, 6))
+        cholesky(self.M, 6, self.L)
         self.Minv = np.array(pin.computeMinverse(model, data, q))
         self.Minv = np.triu(self.Minv) + np.triu(self.Minv, 1).T  # Pinocchio fills the upper
         inertia, placement = model.inertias[1], model.jointPlacements[1]

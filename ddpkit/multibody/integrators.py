@@ -29,7 +29,8 @@ from ddpkit._checks import as_dt
 from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.multibody.actuation import linear_torque
-from ddpkit.multibody.free_fwd import DifferentialActionModel, affine_acceleration
+from ddpkit.multibody.free_fwd import (DifferentialActionModel, affine_acceleration,
+                                       factored_acceleration)
 from ddpkit.multibody.freeflyer import body_nle
 from ddpkit.stack import Stack
 
@@ -217,8 +218,8 @@ class _Euler(IntegratedActionModel):
         dxs, xnext = stack.dx, stack.xnext
         if getattr(plan, "free_body", None) is not None:  # compiled: no Pinocchio call
             body, body_readers, body_kinematics = plan.free_body
-            if not _free_body_rollout(body.params, body.M, S, arm, Ls, taus, xs_out, xs, d, K,
-                                      us, k, us_out, box, A, dxs, xnext, shift, flags,
+            if not _free_body_rollout(body.params, body.M, body.L, S, arm, Ls, taus, xs_out,
+                                      xs, d, K, us, k, us_out, box, A, dxs, xnext, shift, flags,
                                       np.shares_memory(xs, xs_out), body_kinematics.R,
                                       body_kinematics.p):
                 return False
@@ -374,32 +375,36 @@ def _previous_configuration(i, q_prev, xnext):
 
 @njit(cache=True, error_model="numpy")
 def _affine_node(i, M, b, q, q_prev, dq, S, armature, L, taus, xs_out, xs, d, K, us, k, us_out,
-                 box, A, dxs, xnext, shift, flags):
+                 box, A, dxs, xnext, shift, flags, factored=False):
     """Node i of the forward pass on control-affine dynamics M a = S u - b (M, b at x_i):
     on a configuration Lie group node i - 1's f(x, u) configuration q_prev into
     xnext[i - 1], the control u_i and tau_i (_control_node), a_i = (M + diag(armature))^-1
     (tau_i - b) into A[i] (its factor into L) and the Euler step (_euler_step). Returns
-    False when x_i is not finite or M + diag(armature) not positive definite."""
+    False when x_i is not finite or M + diag(armature) not positive definite. ``factored``:
+    L holds the factor of M + diag(armature) already (a free body's constant M)."""
     dt, semi_implicit, closing = flags[0], flags[1] != 0, flags[3] != 0
     euclidean = dq.shape[0] == 0
     if not euclidean:
         _previous_configuration(i, q_prev, xnext)
     if not _control_node(i, q, dq, S, taus, xs_out, xs, d, K, us, k, us_out, box, flags):
         return False
-    if not affine_acceleration(M, b, taus[i], armature, L, A[i]):
+    if factored:
+        factored_acceleration(L, b, taus[i], A[i])
+    elif not affine_acceleration(M, b, taus[i], armature, L, A[i]):
         return False
     _euler_step(i, A[i], xs_out, A, dxs, xnext, dt, semi_implicit, euclidean, shift, closing)
     return True
 
 
 @njit(cache=True, error_model="numpy")
-def _free_body_rollout(params, M, S, armature, L, taus, xs_out, xs, d, K, us, k, us_out, box,
-                       A, dxs, xnext, shift, flags, aliased, R, p):
+def _free_body_rollout(params, M, L0, S, armature, L, taus, xs_out, xs, d, K, us, k, us_out,
+                       box, A, dxs, xnext, shift, flags, aliased, R, p):
     """The forward pass's loop of :meth:`_Euler.rollout` on a free body, compiled: per
     node q ⊖ qs_i, b(q, v) and the body's placement into R[i], p[i]
-    (:func:`~ddpkit.multibody.freeflyer.body_nle`), _affine_node, then q ⊕ dq (and the
-    gap's shift) by the SE(3) kernels, as the state's difference and integrate in the
-    Python loop. False when a state is not finite or M not positive definite."""
+    (:func:`~ddpkit.multibody.freeflyer.body_nle`), _affine_node with M's one factor L0
+    (M is constant), then q ⊕ dq (and the gap's shift) by the SE(3) kernels, as the
+    state's difference and integrate in the Python loop. False when a state is not
+    finite."""
     n, nv = us.shape[0], A.shape[1]
     nq = xs_out.shape[1] - nv
     closing = flags[3] != 0
@@ -409,8 +414,9 @@ def _free_body_rollout(params, M, S, armature, L, taus, xs_out, xs, d, K, us, k,
         if not aliased:
             se3.difference_one(xs[i, :nq], q, dq, work)
         body_nle(params, q, xs_out[i, nq:], b, R[i], p[i], a_g, h)
+        L[i, :, :] = L0
         if not _affine_node(i, M, b, q, q_next, dq, S, armature, L[i], taus, xs_out, xs, d,
-                            K, us, k, us_out, box, A, dxs, xnext, shift, flags):
+                            K, us, k, us_out, box, A, dxs, xnext, shift, flags, True):
             return False
         se3.integrate_one(q, dxs[i, :nv], q_next, work)
         if closing:
