@@ -27,7 +27,9 @@ KERNEL_MODULES = ("ddpkit._dense", "ddpkit.policy", "ddpkit.solvers.kernels",
                   "ddpkit.analytic.cartpole", "ddpkit.costs.cost_sum",
                   "ddpkit.multibody.actuation", "ddpkit.multibody.free_fwd",
                   "ddpkit.multibody.contact_fwd", "ddpkit.multibody.impulse",
-                  "ddpkit.multibody.integrators", "ddpkit.solvers.kkt")
+                  "ddpkit.multibody.integrators", "ddpkit.solvers.kkt", "ddpkit.se3",
+                  "ddpkit.multibody.freeflyer", "ddpkit.costs.frames",
+                  "ddpkit.costs.activation")
 
 #: Seconds a cold :func:`warm_up` took per kernel it compiled, measured on a 2-core
 #: machine (21 s for the whole library's 28); the notice scales it by the cold kernels.

@@ -50,6 +50,7 @@ class _FrameResidual(_MultibodyResidual):
         return f"{type(self).__name__}(frame={self.frame_name!r}, nu={self.nu})"
 
     def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        """The residual's fields and the frame's Jacobian ``J`` (n, 6, nv)."""
         stack = super().create_stack(n, pin_data, **views)
         stack.add("J", (6, self.state.nv))
         return stack
@@ -88,6 +89,7 @@ class ResidualFramePlacement(_FrameResidual):
         return pin.SE3(row)
 
     def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        """The frame residual's fields, ``oMf`` and ``error`` (n, 4, 4)."""
         stack = super().create_stack(n, pin_data, **views)
         stack.add("oMf", (4, 4))
         stack.add("error", (4, 4))
@@ -160,6 +162,7 @@ class ResidualFrameTranslation(_FrameResidual):
         return as_vector(value, 3, name)
 
     def create_stack(self, n: int, pin_data: pin.Data | None = None, **views) -> Stack:
+        """The frame residual's fields and the frame's position ``p`` (n, 3)."""
         stack = super().create_stack(n, pin_data, **views)
         stack.add("p", (3,))
         return stack

@@ -254,7 +254,9 @@ class FreeFwdDynamics(DifferentialActionModel):
         ``costs``; the constraints' stack ``constraints`` (when there are constraints);
         the actuation's stack ``actuation``; ``chol`` (n, nv, nv), the Cholesky
         factors of M + diag(armature) of the last calc; ``Minv`` (n, nv, nv) (the stack
-        ``Fu`` itself when the actuation is the identity); the workspace ``pinocchio``."""
+        ``Fu`` itself when the actuation is the identity); the workspace ``pinocchio``;
+        on a free body, its placements ``body_R`` (n, 3, 3) and ``body_p`` (n, 3) of the
+        compiled path's last pass (:meth:`free_body`)."""
         nv = self.nv
         pdata = self.pin_model.createData()
         stack = with_costs(self.costs, n, pdata, views, super().create_stack, pin_data=pdata)
@@ -453,11 +455,12 @@ class FreeFwdDynamics(DifferentialActionModel):
         if not actuation.computes_S_u or actuation.constant_dtau_du is None:
             return None
         plan = stack.__dict__.get("plan")  # a view of the stack has its own plan
-        if plan is None or plan.stack is not stack or (
-                plan.readers is not self._loop(stack, "calc", running=True)[1]):
+        free_body = self.free_body(stack)  # its readers are checked there
+        if plan is None or plan.stack is not stack or (free_body is None and (
+                plan.readers is not self._loop(stack, "calc", running=True)[1])):
             plan = stack.plan = AffinePlan(self, stack)
         plan.armature = self.armature  # it may have been reassigned since
-        plan.free_body = self.free_body(stack)  # so may the costs and the armature
+        plan.free_body = free_body  # so may the costs and the armature
         return plan
 
 
