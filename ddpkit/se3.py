@@ -11,7 +11,8 @@ each of them to Pinocchio at random points). Near a half-turn, log3 is ill-condi
 Pinocchio's own formula: there the two differ by more (1e-11 within 0.005 rad of pi).
 
 :func:`free_flyer_layout` says whether a model's configuration is a free flyer followed
-by vector-space joints, so that the state's batch operations may use these kernels.
+by vector-space joints, which these kernels handle; ``StateMultibody`` runs them for a lone
+free flyer (the quadrotor).
 """
 
 from __future__ import annotations

@@ -177,9 +177,12 @@ class StateMultibody(State):
         self.configuration_euclidean = (
             all(pin_model.joints[j].nq == pin_model.joints[j].nv
                 for j in range(1, pin_model.njoints)) and _vector_space(pin_model))
-        #: True when the configuration is a free flyer followed by vector spaces: the batch
-        #: operations then run the compiled kernels of :mod:`ddpkit.se3`.
-        self.free_flyer = not self.configuration_euclidean and se3.free_flyer_layout(pin_model)
+        #: True when the configuration is a lone free flyer (nq = 7, a free body): the
+        #: point and batch operations then run the compiled kernels of :mod:`ddpkit.se3`.
+        #: Not with joints after it: their last bits differ from Pinocchio's, which changes
+        #: the iterations of the legged gaits (Talos walking FDDP: 16 -> 18).
+        self.free_flyer = (not self.configuration_euclidean and pin_model.nq == 7
+                           and se3.free_flyer_layout(pin_model))
         self._work = np.empty(7)  # the kernels' scratch
 
     def zero(self) -> np.ndarray:

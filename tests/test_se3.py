@@ -88,30 +88,36 @@ def test_log6_and_jlog6_match_pinocchio():
 
 
 def test_state_batch_operations_use_the_kernels():
-    """StateMultibody's batch forms on a free-flyer model agree with its per-point
-    Pinocchio forms (the kernels are selected; a fixed-base model keeps Pinocchio's)."""
-    model = _free_flyer(1)
+    """StateMultibody's batch forms on a free body agree with Pinocchio's per-point forms
+    (the kernels are selected; with joints after the free flyer Pinocchio's are kept)."""
+    assert not StateMultibody(_free_flyer(1)).free_flyer
+    model = _free_flyer()
     state = StateMultibody(model)
     assert state.free_flyer
+    nq = model.nq
     rng = np.random.default_rng(4)
     n = 7
     xs = np.array([state.rand(rng) for _ in range(n)])
     dxs = rng.uniform(-1.0, 1.0, (n, state.ndx))
     out = np.empty_like(xs)
     state.integrate_batch(xs, dxs, out)
-    np.testing.assert_allclose(out, [state.integrate(x, dx) for x, dx in zip(xs, dxs)],
-                               rtol=0, atol=TOL)
+    for i in range(n):
+        np.testing.assert_allclose(out[i, :nq], pin.integrate(model, xs[i, :nq],
+                                                              dxs[i, :6]), rtol=0, atol=TOL)
+    np.testing.assert_array_equal(out, [state.integrate(x, dx) for x, dx in zip(xs, dxs)])
     d = np.empty((n, state.ndx))
     state.diff_batch(xs[0], out, d)
-    np.testing.assert_allclose(d, [state.diff(xs[0], x) for x in out], rtol=0, atol=TOL)
+    np.testing.assert_allclose(d[:, :6], [pin.difference(model, xs[0, :nq], x[:nq])
+                                          for x in out], rtol=0, atol=TOL)
+    np.testing.assert_array_equal(d, [state.diff(xs[0], x) for x in out])
     J = np.empty((n, state.nv, state.nv))
     state.ddifference_batch(xs[0], out, J)
-    np.testing.assert_allclose(J, [state.Jdiff(xs[0], x)[1][:state.nv, :state.nv]
+    np.testing.assert_allclose(J, [pin.dDifference(model, xs[0, :nq], x[:nq], pin.ARG1)
                                    for x in out], rtol=0, atol=TOL)
     Jx, Jdx = np.empty((n, state.ndx, state.ndx)), np.empty((n, state.ndx, state.ndx))
     state.Jintegrate_batch(xs, dxs, Jx, Jdx)
     for i in range(n):
-        A, B = state.Jintegrate(xs[i], dxs[i])
+        A, B = state.Jintegrate(xs[i], dxs[i])  # Pinocchio's dIntegrate
         np.testing.assert_allclose(Jx[i], A, rtol=0, atol=TOL)
         np.testing.assert_allclose(Jdx[i], B, rtol=0, atol=TOL)
 
