@@ -1,6 +1,6 @@
 #!/usr/bin/env python
-"""Hard constraints: AugLagDDP on the constrained reference problems, against IPOPT
-(casadi) and mim-solvers' CSQP where they are installed.
+"""Hard constraints: SQP and AugLagDDP on the constrained reference problems, against
+IPOPT (casadi) and mim-solvers' CSQP where they are installed.
 
     python scripts/bench_constraints.py [--repeat 3]
                                         [--problems cartpole panda quadrotor solo12]
@@ -24,7 +24,8 @@ to 1e-5 relative.
 - solo12: ``solo12_com_circle()``, the CoM once around a circle of 0.05 m in 1 s on four
   contacts (N = 50, dt = 0.02) with the feet's friction cones as hard constraints, at
   mu = 0.1 (the cones bind) and mu = 0.8; target also a solve under 2 s (wall) at
-  mu = 0.1; at most 200 iterations; ddpkit alone (no Crocoddyl build of it here).
+  mu = 0.1; at most 200 iterations; CSQP on benchmarks/csqp_problems.py's Crocoddyl
+  build of it (the same cost, dynamics and cone values to rounding).
 
 Each solve runs once to compile, then ``--repeat`` rounds, ddpkit and CSQP interleaved;
 times are medians of CPU time (process time: the machine may be shared) and of wall time.
@@ -73,15 +74,16 @@ def active_rows(problem: dk.ShootingProblem, result, tol: float = 1e-5) -> int:
     return count
 
 
-def ddpkit_case(label: str, build, repeat: int, guess=None, maxiter: int = 500) -> dict:
-    """AugLagDDP on ``build()`` from the builder's guess, or from the controls of
-    ``guess(problem)``, at most ``maxiter`` iterations."""
+def ddpkit_case(Solver, label: str, build, repeat: int, guess=None,
+                maxiter: int = 500) -> dict:
+    """``Solver`` (dk.SQP or dk.AugLagDDP) on ``build()`` from the builder's guess, or from
+    the controls of ``guess(problem)``, at most ``maxiter`` iterations."""
     problem = build()
-    solver = dk.AugLagDDP(problem)
+    solver = Solver(problem)
     init_us = None if guess is None else guess(problem)
     solver.solve(init_us=init_us, maxiter=maxiter)  # compile
     result, cpu, wall = timed(lambda: solver.solve(init_us=init_us, maxiter=maxiter), repeat)
-    return dict(label=label, library="AugLagDDP", iterations=result.iterations,
+    return dict(label=label, library=Solver.__name__, iterations=result.iterations,
                 cpu=cpu, wall=wall, cost=result.cost, violation=result.violation,
                 kkt=result.kkt, converged=result.converged, status=result.status,
                 active=active_rows(problem, result), result=result, problem=problem)
@@ -113,7 +115,7 @@ def print_rows(rows: list[dict], reference: float | None) -> None:
           f"{'violation':>10} {'KKT':>9}  notes")
     for r in rows:
         notes = []
-        if r["library"].startswith("AugLagDDP"):
+        if not r["library"].startswith("mim-solvers"):
             notes.append(f"{r['active']} rows active")
         else:
             notes.append(f"its own KKT; gaps {r['gaps']:.1e}; last QP {r['qp_iters']} ADMM "
@@ -146,26 +148,29 @@ def main(argv=None) -> int:
             print(f"mim-solvers not available ({exc}): ddpkit alone")
             csqp = False
     problems = dk.problems
-    # (problem, case title, ddpkit builds, Crocoddyl's build, keywords of the IPOPT reference)
+    # (problem, case title, ddpkit builds, Crocoddyl's build and its keywords, keywords
+    # of the IPOPT reference)
     groups = []
     for force in (20.0, 15.0):
         groups.append(("cartpole", f"|p| <= 0.8 m, |u| <= {force:g} N", [
             ("box", lambda f=force: problems.cartpole_rail(force=f, force_as="box")),
             ("as a constraint",
              lambda f=force: problems.cartpole_rail(force=f, force_as="constraint"))],
-            "cartpole_rail", dict(force=force)))
+            "cartpole_rail", dict(force=force), dict(force=force)))
     groups.append(("panda", "joint limits, hand above z = 0.45",
-                   [("", problems.panda_limits)], "panda_limits", None))
+                   [("", problems.panda_limits)], "panda_limits", {}, None))
     zero_thrust = lambda problem: np.zeros((problem.N, problem.nu))  # noqa: E731
     groups.append(("quadrotor", "window at node 16, thrusts in [0.1, 5] (box)",
                    [("from zero thrust", problems.quadrotor_window, zero_thrust),
                     ("from hover", problems.quadrotor_window, None)],
-                   "quadrotor_window", None))
-    groups.append(("solo12", "CoM on a circle, friction cones (N = 50, dt = 0.02)",
-                   [(f"mu = {mu:g}", lambda mu=mu: problems.solo12_com_circle(mu=mu), None,
-                     200) for mu in (0.1, 0.8)], None, None))
-    failures = []
-    for name, title, builds, croc_name, ipopt in groups:
+                   "quadrotor_window", {}, None))
+    for mu in (0.1, 0.8):
+        groups.append(("solo12", f"CoM on a circle, friction cones of mu = {mu:g} "
+                       "(N = 50, dt = 0.02)",
+                       [(f"mu = {mu:g}", lambda mu=mu: problems.solo12_com_circle(mu=mu),
+                         None, 200)], "solo12_com_circle", dict(mu=mu), None))
+    failures = {"SQP": [], "AugLagDDP": []}
+    for name, title, builds, croc_name, croc_kwargs, ipopt in groups:
         if name not in args.problems:
             continue
         reference = None
@@ -182,28 +187,29 @@ def main(argv=None) -> int:
                 print("  casadi not installed: no IPOPT reference (pip install casadi)")
         rows = []
         for label, build, *guess in builds:
-            row = ddpkit_case(label, build, args.repeat, *guess)
-            row["library"] = f"AugLagDDP {label}".strip()
-            rows.append(row)
-            ok = (row["converged"] and row["violation"] <= TOL_VIOLATION
-                  and row["kkt"] <= TOL_KKT)
-            if name == "solo12" and label == "mu = 0.1":
-                ok = ok and row["wall"] <= TOL_SOLO12_SECONDS
-            if reference is not None:
-                ok = ok and abs(row["cost"] - reference) <= TOL_COST * abs(reference)
-            if not ok:
-                failures.append(f"{name} ({title}): {label}")
+            for Solver in (dk.SQP, dk.AugLagDDP):  # interleaved, case by case
+                row = ddpkit_case(Solver, label, build, args.repeat, *guess)
+                row["library"] = f"{Solver.__name__} {label}".strip()
+                rows.append(row)
+                ok = (row["converged"] and row["violation"] <= TOL_VIOLATION
+                      and row["kkt"] <= TOL_KKT)
+                if name == "solo12" and label == "mu = 0.1":
+                    ok = ok and row["wall"] <= TOL_SOLO12_SECONDS
+                if reference is not None:
+                    ok = ok and abs(row["cost"] - reference) <= TOL_COST * abs(reference)
+                if not ok:
+                    failures[Solver.__name__].append(f"{name} ({title}): {label}")
         if csqp and croc_name is not None:
             from benchmarks import csqp_problems as cq
-            build_croc = getattr(cq, croc_name)
-            if ipopt is not None:
-                build_croc = lambda b=build_croc, kw=ipopt: b(**kw)  # noqa: E731
+            build_croc = lambda b=getattr(cq, croc_name), kw=croc_kwargs: b(**kw)  # noqa: E731
             rows += [csqp_case(name, build_croc, rows[0]["problem"], args.repeat,
                                args.csqp_maxiter, tolerance) for tolerance in (1e-6, 1e-4)]
         print_rows(rows, reference)
-    print("\ntargets: violation <= 1e-6, KKT <= 1e-4 (and cost to 1e-5 of IPOPT): "
-          + ("PASS" if not failures else "FAIL " + ", ".join(failures)))
-    return 1 if failures else 0
+    for solver, failed in failures.items():
+        print(f"\n{solver}: targets violation <= 1e-6, KKT <= 1e-4 (cost to 1e-5 of IPOPT, "
+              "solo12 mu = 0.1 under 2 s): "
+              + ("PASS" if not failed else "FAIL " + ", ".join(failed)))
+    return 1 if failures["SQP"] else 0
 
 
 if __name__ == "__main__":

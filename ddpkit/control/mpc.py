@@ -103,6 +103,13 @@ class MPC:
     ``converged``. If every solve fails, or a control is still not finite, the step
     returns the last finite control (clamped into the bounds for box solvers) with status
     "fallback": no control out of :meth:`step` or :meth:`feedback` is ever non-finite.
+
+    Budget. A step runs at most ``maxiter`` iterations (linearisation, backward pass, line
+    search). With a multiple-shooting solver and ``states="shift"`` the iterate reached by
+    the last of them is not linearised again (Crocoddyl's count; the next warm start does
+    not roll a policy out), so such a step is ``converged`` only when an iterate within
+    the budget passed the stop test, and the stored gains are those of the plan's last
+    linearisation.
     """
 
     def __init__(self, problem: ShootingProblem, solver=FDDP, *, maxiter: int = 10,
@@ -163,6 +170,7 @@ class MPC:
         self._no_K = np.zeros_like(self.K)
         self._xs_try, self._us_try = np.zeros_like(self.xs), np.zeros_like(self.us)
         self._u_last = np.zeros(problem.nu)  # the last control returned (always finite)
+        self._dx = np.zeros(problem.ndx)
         self._model_data = problem.running_models[0].create_data()  # for predictions
         self._initialised = False  # a plan is stored
         self._measured = None  # the last measurement given to feedback()
@@ -222,7 +230,10 @@ class MPC:
                 init_xs, init_us = self._closed_loop_guess()
             else:
                 self.xs[0] = problem.x0
-        result, cold = self._solve(init_xs, init_us)
+        # The last iterate's policy feeds only a closed-loop rollout of the next guess.
+        result, cold = self._solve(init_xs, init_us, policy=self.states == "rollout"
+                                   or not solver.multiple_shooting)
+        self._measured = None  # the plan has moved to x: no feedback measurement to replay
         if result is None:
             self._initialised = False  # no plan left: the next step starts cold
             return self._fallback(StepStats(0, 0.0, False, np.inf, FALLBACK))
@@ -233,16 +244,20 @@ class MPC:
         self._shift()
         return u
 
-    def _solve(self, init_xs, init_us) -> tuple[SolverResult | None, bool]:
+    def _solve(self, init_xs, init_us, policy: bool = True) -> tuple[SolverResult | None,
+                                                                     bool]:
         """A budgeted solve from problem.x0 and the guess, stored as the plan: (result,
         whether the guess diverged and a cold start replaced it); (None, True) if the cold
-        start failed too or left non-finite numbers (then the plan is left alone)."""
+        start failed too or left non-finite numbers (then the plan is left alone).
+        ``policy=False``: the plan's own k, K are not needed, so a solve that spends its
+        budget skips the linearisation of its last iterate (``check_last=False``)."""
         solver, cold = self.solver, False
         if init_xs is not None and not solver.multiple_shooting:
             init_xs = None  # single shooting starts from the rollout of the controls
         # A constrained solver keeps its (shifted) multipliers and penalty: a budgeted
         # solve from zero multipliers would hardly see the constraints.
-        warm = {"init_multipliers": "current"} if solver.handles_constraints else {}
+        warm = ({"init_multipliers": "current"} if solver.handles_constraints
+                else {"check_last": policy})
         try:
             result = solver.solve(init_xs=init_xs, init_us=init_us, maxiter=self.maxiter,
                                   time_limit=self.time_budget, **warm)
@@ -264,13 +279,19 @@ class MPC:
         fallback if that is not finite."""
         problem = self.problem
         u = np.empty(problem.nu)
-        dx = problem.state.diff(self.xs[0], x)
+        dx = self._deviation(x)
         if not control_law(self.us[0], self._no_k[0], self.K[0], dx, 1.0, problem.u_lb[0],
                            problem.u_ub[0], self.solver.box, u):
             self.last_stats.converged, self.last_stats.status = False, FALLBACK
             return self._fallback(self.last_stats)
         self._u_last[:] = u
         return u
+
+    def _deviation(self, x: np.ndarray) -> np.ndarray:
+        """x ⊖ x̄_0, the measurement's offset from the plan's first state (into a buffer:
+        the batch form, without a point's concatenation of its q and v parts)."""
+        self.problem.state.diff_batch(self.xs[0], x[None], self._dx[None])
+        return self._dx
 
     def _fallback(self, stats: StepStats) -> np.ndarray:
         """The last finite control, clamped into the first node's bounds for box solvers,
@@ -426,7 +447,7 @@ class MPC:
         problem = self.problem
         if not self._direction:
             return False
-        dx = problem.state.diff(self.xs[0], x)
+        dx = self._deviation(x)
         if (self.trust_radius is not None
                 and not np.abs(dx * self._inv_scale).max() <= self.trust_radius):
             return False

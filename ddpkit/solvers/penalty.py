@@ -55,15 +55,31 @@ def value(g: np.ndarray, lam: np.ndarray, rho: float, lb: np.ndarray,
 def add_derivatives(problem, nu: np.ndarray, active: np.ndarray, rho: float) -> None:
     """Add the penalty's Gauss-Newton derivatives (the module docstring) to the problem's
     stacked cost derivatives, running nodes and terminal node, from its Gx, Gu."""
+    add_rows(problem, problem.Gx, problem.Gu, nu, rho * active)
+
+
+def add_rows(problem, Gx: np.ndarray, Gu: np.ndarray, v: np.ndarray, D: np.ndarray) -> None:
+    """Add the terms v' G d + 1/2 d' G' diag(D) G d of rows G = [Gx Gu] (Gx (N+1, m, ndx),
+    Gu (N, m, nu)) to the problem's stacked cost derivatives:
+    Lx += Gx' v, Lu += Gu' v, Lxx += Gx' D Gx, Lxu += Gx' D Gu, Luu += Gu' D Gu."""
+    add_gradient_rows(problem, Gx, Gu, v)
+    add_curvature_rows(problem, Gx, Gu, D)
+
+
+def add_gradient_rows(problem, Gx: np.ndarray, Gu: np.ndarray, v: np.ndarray) -> None:
+    """The first-order part of :func:`add_rows`: Lx += Gx' v, Lu += Gu' v."""
     N = problem.N
-    Gx, Gu = problem.Gx, problem.Gu
-    D = rho * active
-    GxT = Gx.transpose(0, 2, 1)
-    problem.Lx += np.matmul(GxT, nu[:, :, None])[:, :, 0]
-    DGx = D[:, :, None] * Gx
-    problem.Lxx += np.matmul(GxT, DGx)
+    problem.Lx += np.matmul(Gx.transpose(0, 2, 1), v[:, :, None])[:, :, 0]
     if N and Gu.shape[2]:
-        GuT = Gu.transpose(0, 2, 1)
-        problem.Lu += np.matmul(GuT, nu[:N, :, None])[:, :, 0]
+        problem.Lu += np.matmul(Gu.transpose(0, 2, 1), v[:N, :, None])[:, :, 0]
+
+
+def add_curvature_rows(problem, Gx: np.ndarray, Gu: np.ndarray, D: np.ndarray) -> None:
+    """The second-order part of :func:`add_rows`: Lxx += Gx' D Gx, Lxu += Gx' D Gu,
+    Luu += Gu' D Gu."""
+    N = problem.N
+    GxT = Gx.transpose(0, 2, 1)
+    problem.Lxx += np.matmul(GxT, D[:, :, None] * Gx)
+    if N and Gu.shape[2]:
         problem.Lxu += np.matmul(GxT[:N], D[:N, :, None] * Gu)
-        problem.Luu += np.matmul(GuT, D[:N, :, None] * Gu)
+        problem.Luu += np.matmul(Gu.transpose(0, 2, 1), D[:N, :, None] * Gu)

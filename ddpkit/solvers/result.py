@@ -23,7 +23,8 @@ COLUMNS = (
 
 @dataclass
 class History:
-    """One row per backward pass, the last one at the returned iterate.
+    """One row per backward pass, the last one at the returned iterate (at the one before
+    it after ``solve(check_last=False)`` spent its iterations).
 
     Row i holds the iterate's ``cost``, its ``stop`` (|d1 + d2/2|, the expected change of
     a full step), ``qu_inf`` (max |Qu|) and ``kkt`` (the KKT residual's control part, max
@@ -58,7 +59,7 @@ class History:
     @classmethod
     def header(cls) -> str:
         """The header line of :meth:`table`."""
-        widths = {"cost": 16, "active": 6, "outer": 5}
+        widths = {"cost": 16, "active": 6, "outer": 5, "qp_iters": 5}
         return "iter " + " ".join(f"{h:>{widths.get(n, 9)}}" for n, h, _ in cls.COLUMNS)
 
     def row(self, i: int) -> str:
@@ -96,13 +97,39 @@ class ConstrainedHistory(History):
     outer: list = field(default_factory=list)
 
 
+#: The columns an SQP solve adds: the largest constraint violation, the penalty of its
+#: l1 merit and the interior point's Newton steps on the iterate's QP.
+SQP_COLUMNS = (
+    ("violation", "|viol|", "{:>9.2e}"),
+    ("penalty", "penalty", "{:>9.2e}"),
+    ("qp_iters", "QP", "{:>5d}"),
+)
+
+
+@dataclass
+class SQPHistory(History):
+    """A :class:`History` of :class:`~ddpkit.solvers.sqp.SQP`: its ``kkt`` column is the
+    whole KKT residual, as :class:`ConstrainedHistory`'s; per row also the iterate's
+    largest constraint ``violation`` (inf-norm), the ``penalty`` of the l1 merit its line
+    search used and the Newton steps ``qp_iters`` of its QP. Its ``stop`` is the cost's
+    first-order change along the QP's step, ``mu`` the backward pass's regularisation;
+    ``qu_inf`` (no Qu here) is inf and ``active`` 0."""
+
+    COLUMNS = COLUMNS + SQP_COLUMNS
+
+    violation: list = field(default_factory=list)
+    penalty: list = field(default_factory=list)
+    qp_iters: list = field(default_factory=list)
+
+
 @dataclass
 class SolverResult:
     """Outcome of ``solver.solve``.
 
     ``xs`` (N+1, nx) and ``us`` (N, nu) are the best iterate; ``k`` (N, nu) and
     ``K`` (N, nu, ndx) the feedforward and feedback terms of the backward pass at that
-    iterate, so that ``u = us[k] + K[k] @ (x ⊖ xs[k])`` is the local optimal policy;
+    iterate (the previous one after ``solve(check_last=False)`` spent its iterations),
+    so that ``u = us[k] + K[k] @ (x ⊖ xs[k])`` is the local optimal policy;
     ``cost`` its cost, ``iterations`` the number of iterations (a backward pass and a line
     search, accepted or not; the final backward pass does not count), ``converged`` and
     ``status`` why it stopped, ``history`` the per-iteration record, ``solve_time`` seconds.
