@@ -23,6 +23,13 @@ hands them to every cost term (the cost sum's readers, a per-node user residual 
 What is left, the costs' batch phase and the actuation chain ``Fu = Minv S``, works on the
 stacks. A node's ``data.pinocchio`` is that workspace: after a pass it holds the last
 node's kinematics; call ``model.calc(data, x, u)`` to see one node's.
+
+A free rigid body (a model whose only joint is a free flyer, without armature: the
+quadrotor) needs no Pinocchio call at all: on a stack of more than one node whose costs all
+read their kinematics in batch (:meth:`ddpkit.costs.CostSum.body_readers`), the dynamics,
+their derivatives and the body's placements are compiled kernels over the whole stack
+(:mod:`ddpkit.multibody.freeflyer`), selected automatically; a node's own data (a stack
+of one) keeps Pinocchio's workspace.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from ddpkit._checks import as_vector, unwritten
 from ddpkit._dense import cho_solve_inplace, cholesky, inverse_from_factor
 from ddpkit._jit import njit
 from ddpkit.action import ControlledModel, constraints_after
+from ddpkit.multibody import freeflyer
 from ddpkit.multibody.actuation import ActuationModel
 from ddpkit.multibody.kinematics import NEEDS, calc_calls, diff_calls
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
@@ -136,10 +144,30 @@ def affine_acceleration(M, b, tau, armature, L, a):
         L[r, r] += armature[r]
     if not cholesky(L, n, L):
         return False
+    factored_acceleration(L, b, tau, a)
+    return True
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def factored_acceleration(L, b, tau, a):
+    """a = (L L')^-1 (tau - b), L the Cholesky factor of M + diag(armature) (the solve of
+    :func:`affine_acceleration`, for a factor that is already known: a free body's)."""
+    n = a.shape[0]
     for r in range(n):
         a[r] = tau[r] - b[r]
     cho_solve_inplace(L, n, a.reshape((n, 1)), 1)
-    return True
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _accelerations(L0, b, taus, L, a):
+    """a[i] = M⁻¹ (taus[i] - b[i]) at every node from the one factor L0 of a free body's
+    constant M (the factor affine_acceleration would make at each node), copied to L[i]."""
+    n = L0.shape[0]
+    for i in range(a.shape[0]):
+        for r in range(n):
+            for c in range(n):
+                L[i, r, c] = L0[r, c]
+        factored_acceleration(L0, b[i], taus[i], a[i])
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -171,6 +199,8 @@ class AffinePlan:
         self.M, self.b = pdata.M, pdata.nle
         self.kinematics, self.readers = model._loop(stack, "calc", running=True)
         self.pinocchio = pdata
+        #: (FreeBody, batch readers, BodyKinematics) when the compiled free body applies.
+        self.free_body = model.free_body(stack)
 
     def finish(self, xs: np.ndarray, us: np.ndarray) -> None:
         """After the rollout through ``xs`` (n, nx) under ``us`` (n, nu): the costs."""
@@ -202,6 +232,7 @@ class FreeFwdDynamics(DifferentialActionModel):
         self.actuation = actuation
         self.costs = _check_costs(costs, state, actuation.nu)
         self.armature = armature
+        self._body = freeflyer.FreeBody.of(self.pin_model)
 
     @property
     def armature(self) -> np.ndarray:
@@ -223,7 +254,9 @@ class FreeFwdDynamics(DifferentialActionModel):
         ``costs``; the constraints' stack ``constraints`` (when there are constraints);
         the actuation's stack ``actuation``; ``chol`` (n, nv, nv), the Cholesky
         factors of M + diag(armature) of the last calc; ``Minv`` (n, nv, nv) (the stack
-        ``Fu`` itself when the actuation is the identity); the workspace ``pinocchio``."""
+        ``Fu`` itself when the actuation is the identity); the workspace ``pinocchio``;
+        on a free body, its placements ``body_R`` (n, 3, 3) and ``body_p`` (n, 3) of the
+        compiled path's last pass (:meth:`free_body`)."""
         nv = self.nv
         pdata = self.pin_model.createData()
         stack = with_costs(self.costs, n, pdata, views, super().create_stack, pin_data=pdata)
@@ -233,7 +266,41 @@ class FreeFwdDynamics(DifferentialActionModel):
         identity = S is not None and S.shape == (nv, nv) and np.array_equal(S, np.eye(nv))
         stack.identity = identity
         stack.add("Minv", stack.Fu if identity else (nv, nv))
+        if self._body is not None:  # the body's placements, left by the compiled kernels
+            stack.add("body_R", (3, 3))
+            stack.add("body_p", (3,))
         return stack
+
+    def free_body(self, stack: Stack, phase: str = "calc", with_cost: bool = True
+                  ) -> tuple | None:
+        """(FreeBody, the batch readers of ``phase``, the stack's BodyKinematics) when
+        the stack's running nodes take the compiled free-body path: the model is one free
+        body without armature, the stack has more than one node, and every cost and
+        constraint reads in batch; None otherwise (Pinocchio's node loop)."""
+        body = self._body
+        if body is None or self._with_armature or stack.n < 2:
+            return None
+        parts = self._parts(stack, with_cost)
+        # Kept per stack while the parts' readers are the same lists (a new layout of the
+        # costs makes new ones) and the placements the stack's own (not a view's).
+        signature = [part.readers(pstack, phase) for part, pstack in parts]
+        cache = stack.__dict__.setdefault("free_bodies", {})
+        entry = cache.get((phase, with_cost))
+        if (entry is not None and len(entry[0]) == len(signature)
+                and all(a is b for a, b in zip(entry[0], signature))
+                and (entry[1] is None or entry[1][2].R is stack.body_R)):
+            return entry[1]
+        readers, result = [], None
+        for part, pstack in parts:
+            more = (part.body_readers(pstack, phase)
+                    if part.needs <= {"frames", "jacobians"} else None)
+            if more is None:
+                break
+            readers += more
+        else:
+            result = body, readers, freeflyer.BodyKinematics(body, stack.body_R, stack.body_p)
+        cache[(phase, with_cost)] = (signature, result)
+        return result
 
     def _loop(self, stack: Stack, phase: str, running: bool, with_cost: bool = True):
         """(calls, readers) of a pass: ``calls(data, q, v)`` node i's Pinocchio calls for
@@ -283,11 +350,21 @@ class FreeFwdDynamics(DifferentialActionModel):
         acceleration; then the costs' batch phase."""
         if us is None:
             return self._terminal(stack, xs, "calc", with_cost)
-        nq, pdata = self.state.nq, stack.pinocchio
-        calls, readers = self._loop(stack, "calc", True, with_cost)
         self.actuation.calc_batch(stack.actuation, xs, us)
         arm, taus, Ls, accelerations = (self._armature, stack.actuation.tau, stack.chol,
                                         stack.xout)
+        compiled = self.free_body(stack, "calc", with_cost)
+        if compiled is not None:
+            body, readers, kinematics = compiled
+            b = np.empty((stack.n, self.nv))
+            freeflyer.stack_nle(body.params, xs, b, kinematics.R, kinematics.p)
+            _accelerations(body.L, b, taus, Ls, accelerations)
+            for read, rstack in readers:
+                read(rstack, "calc", kinematics)
+            self._costs(stack, xs, us, "calc_batch", with_cost)
+            return
+        nq, pdata = self.state.nq, stack.pinocchio
+        calls, readers = self._loop(stack, "calc", True, with_cost)
         M, b = pdata.M, pdata.nle
         for i, x in enumerate(xs):
             calls(pdata, x[:nq], x[nq:])
@@ -304,24 +381,17 @@ class FreeFwdDynamics(DifferentialActionModel):
         phase (Gauss-Newton sums) on the stacks."""
         if us is None:
             return self._terminal(stack, xs, "calc_diff", with_cost)
-        nq, pdata = self.state.nq, stack.pinocchio
-        calls, readers = self._loop(stack, "calc_diff", True, with_cost)
-        model, actuation, armature = self.pin_model, self.actuation, self._with_armature
-        astack = stack.actuation
+        actuation, armature, astack = self.actuation, self._with_armature, stack.actuation
         actuation.calc_diff_batch(astack, xs, us)
-        S, Fx, Fu, Minv, taus = actuation.constant_dtau_du, stack.Fx, stack.Fu, stack.Minv, \
-            astack.tau
-        derivatives = pin.computeABADerivatives
-        for i, x in enumerate(xs):
-            q, v = x[:nq], x[nq:]
-            if armature:
-                self._armature_diff(stack, i, q, v)
-            else:  # views of pdata.ddq_dq, ddq_dv and Minv (symmetric), copied at once
-                _store_derivatives(i, *derivatives(model, pdata, q, v, taus[i]), Fx, Minv)
-            if calls is not None:
-                calls(pdata, q, v)
-            for fn, rows in readers:
-                fn(rows[i], i, xs, us, pdata)
+        S, Fx, Fu, Minv = actuation.constant_dtau_du, stack.Fx, stack.Fu, stack.Minv
+        compiled = self.free_body(stack, "calc_diff", with_cost)
+        if compiled is not None:
+            body, readers, kinematics = compiled
+            freeflyer.stack_derivatives(body.params, body.M, body.Minv, xs, Fx, Minv)
+            for read, rstack in readers:
+                read(rstack, "calc_diff", kinematics)
+        else:
+            self._pinocchio_diff(stack, xs, us, with_cost)
         if armature:  # da/dx = Minv (dtau/dx - d rnea/dx), Fu = Minv dtau/du
             if actuation.depends_on_x:
                 Fx += np.matmul(Minv, astack.dtau_dx)
@@ -333,6 +403,25 @@ class FreeFwdDynamics(DifferentialActionModel):
         elif not stack.identity:  # Fu = Minv S; with S = I it is Minv, written above
             np.matmul(Minv, S, out=Fu)
         self._costs(stack, xs, us, "calc_diff_batch", with_cost)
+
+    def _pinocchio_diff(self, stack: Stack, xs: np.ndarray, us: np.ndarray,
+                        with_cost: bool) -> None:
+        """Node by node the dynamics derivatives (ABA's, or RNEA's with armature) into
+        Fx and Minv, the costs' kinematics and their readers."""
+        nq, pdata, model = self.state.nq, stack.pinocchio, self.pin_model
+        calls, readers = self._loop(stack, "calc_diff", True, with_cost)
+        Fx, Minv, taus = stack.Fx, stack.Minv, stack.actuation.tau
+        derivatives, armature = pin.computeABADerivatives, self._with_armature
+        for i, x in enumerate(xs):
+            q, v = x[:nq], x[nq:]
+            if armature:
+                self._armature_diff(stack, i, q, v)
+            else:  # views of pdata.ddq_dq, ddq_dv and Minv (symmetric), copied at once
+                _store_derivatives(i, *derivatives(model, pdata, q, v, taus[i]), Fx, Minv)
+            if calls is not None:
+                calls(pdata, q, v)
+            for fn, rows in readers:
+                fn(rows[i], i, xs, us, pdata)
 
     def _armature_diff(self, stack: Stack, i: int, q: np.ndarray, v: np.ndarray) -> None:
         """Node i's ``Fx[i] = -Minv d rnea(q, v, a)/d(q, v)`` and ``Minv[i]`` with
@@ -366,10 +455,12 @@ class FreeFwdDynamics(DifferentialActionModel):
         if not actuation.computes_S_u or actuation.constant_dtau_du is None:
             return None
         plan = stack.__dict__.get("plan")  # a view of the stack has its own plan
-        if plan is None or plan.stack is not stack or (
-                plan.readers is not self._loop(stack, "calc", running=True)[1]):
+        free_body = self.free_body(stack)  # its readers are checked there
+        if plan is None or plan.stack is not stack or (free_body is None and (
+                plan.readers is not self._loop(stack, "calc", running=True)[1])):
             plan = stack.plan = AffinePlan(self, stack)
         plan.armature = self.armature  # it may have been reassigned since
+        plan.free_body = free_body  # so may the costs and the armature
         return plan
 
 
