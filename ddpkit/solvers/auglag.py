@@ -44,7 +44,7 @@ from ddpkit._checks import as_count, as_number
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import penalty
 from ddpkit.solvers.ddp import SolverDDPFamily, _read_only
-from ddpkit.solvers.kkt import KKTResidual, kkt_from_derivatives, kkt_residual
+from ddpkit.solvers.kkt import KKTResidual, kkt_from_derivatives
 from ddpkit.solvers.multipliers import ConstraintMultipliers
 from ddpkit.solvers.result import ConstrainedHistory, SolverResult
 
@@ -294,26 +294,15 @@ class AugLagDDP(ConstraintMultipliers, SolverDDPFamily):
         return self._result(xs, us, good_k, good_K, iterations, converged, status, history,
                             start)
 
-    def _result(self, xs, us, k, K, iterations, converged, status, history,
-                start) -> SolverResult:
-        """The result at (xs, us): cost, violation and multipliers nu re-evaluated there,
-        and the KKT residual computed anew (:func:`ddpkit.solvers.kkt.kkt_residual`)."""
-        problem = self.problem
-        cost = problem.calc(xs, us)
-        viol = self.violation()
-        nu = penalty.estimate(problem.g, self.multipliers, self.rho, self._lb, self._ub)[0]
-        kkt = kkt_residual(problem, xs, us, nu, box=self.box).value
-        if converged and not (kkt <= self.tol_kkt and viol <= self.tol_constraint):
-            converged = False  # never say converged when the fresh evaluation disagrees
-            status = (f"not converged: at the returned iterate violation {viol:.2e}, "
-                      f"KKT residual {kkt:.2e}")
-        return SolverResult(xs=xs.copy(), us=problem.per_node(us), k=problem.per_node(k),
-                            K=problem.per_node(K), cost=cost, iterations=iterations,
-                            converged=converged, status=status, history=history,
-                            solve_time=time.perf_counter() - start,
-                            gaps=float(np.abs(problem.gaps(xs)).max()),
-                            multipliers=problem.per_node_constraints(nu), violation=viol,
-                            kkt=kkt)
+    def _returned_multipliers(self) -> np.ndarray:
+        """The multipliers at the returned iterate: the penalty's estimate from its
+        constraint values (:func:`penalty.estimate`)."""
+        return penalty.estimate(self.problem.g, self.multipliers, self.rho, self._lb,
+                                self._ub)[0]
+
+    @property
+    def _kkt_box(self) -> bool:
+        return self.box
 
     def _start_schedule(self, rho: float) -> None:
         """The outer loop's start: the penalty ``rho``, no violation to compare with yet,

@@ -3,11 +3,39 @@ node: their check as a warm start and their shift along a receding horizon."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
+
+from ddpkit.solvers.kkt import kkt_residual
+from ddpkit.solvers.result import SolverResult
 
 
 class ConstraintMultipliers:
-    """For a solver of the DDP family with ``problem`` and ``multipliers`` (N+1, ng)."""
+    """For a solver of the DDP family with ``problem`` and ``multipliers`` (N+1, ng);
+    the solver says which multipliers it returns (:meth:`_returned_multipliers`) and
+    whether its KKT residual projects onto the box (``_kkt_box``)."""
+
+    def _result(self, xs, us, k, K, iterations, converged, status, history,
+                start) -> SolverResult:
+        """The result at (xs, us): cost, violation and multipliers re-evaluated there,
+        and the KKT residual computed anew (:func:`ddpkit.solvers.kkt.kkt_residual`)."""
+        problem = self.problem
+        cost = problem.calc(xs, us)
+        viol = self.violation()
+        nu = self._returned_multipliers()
+        kkt = kkt_residual(problem, xs, us, nu, box=self._kkt_box).value
+        if converged and not (kkt <= self.tol_kkt and viol <= self.tol_constraint):
+            converged = False  # never say converged when the fresh evaluation disagrees
+            status = (f"not converged: at the returned iterate violation {viol:.2e}, "
+                      f"KKT residual {kkt:.2e}")
+        return SolverResult(xs=xs.copy(), us=problem.per_node(us), k=problem.per_node(k),
+                            K=problem.per_node(K), cost=cost, iterations=iterations,
+                            converged=converged, status=status, history=history,
+                            solve_time=time.perf_counter() - start,
+                            gaps=float(np.abs(problem.gaps(xs)).max()),
+                            multipliers=problem.per_node_constraints(nu), violation=viol,
+                            kkt=kkt)
 
     def shift_multipliers(self) -> None:
         """Move the running nodes' multipliers one node earlier, the last running node

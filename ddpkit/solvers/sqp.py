@@ -42,7 +42,7 @@ from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import penalty
 from ddpkit.solvers.ddp import SolverDDPFamily, _read_only
 from ddpkit.solvers.forward import forward_pass
-from ddpkit.solvers.kkt import adjoint_gradient, kkt_from_derivatives, kkt_residual
+from ddpkit.solvers.kkt import adjoint_gradient, kkt_from_derivatives
 from ddpkit.solvers.multipliers import ConstraintMultipliers
 from ddpkit.solvers.qp import QPRows, linear_rollout, solve_qp
 from ddpkit.solvers.result import SolverResult, SQPHistory
@@ -352,25 +352,13 @@ class SQP(ConstraintMultipliers, SolverDDPFamily):
         return all(cost <= c - FILTER_MARGIN * hj or h <= (1.0 - FILTER_MARGIN) * hj
                    for c, hj in self._filter)
 
-    def _result(self, xs, us, k, K, iterations, converged, status, history,
-                start) -> SolverResult:
-        """The result at (xs, us), cost, violation and KKT residual evaluated anew."""
-        problem = self.problem
-        cost = problem.calc(xs, us)
-        viol = self.violation()
-        nu = self.multipliers
-        kkt = kkt_residual(problem, xs, us, nu, box=problem.has_bounds).value
-        if converged and not (kkt <= self.tol_kkt and viol <= self.tol_constraint):
-            converged = False
-            status = (f"not converged: at the returned iterate violation {viol:.2e}, "
-                      f"KKT residual {kkt:.2e}")
-        return SolverResult(xs=xs.copy(), us=problem.per_node(us), k=problem.per_node(k),
-                            K=problem.per_node(K), cost=cost, iterations=iterations,
-                            converged=converged, status=status, history=history,
-                            solve_time=time.perf_counter() - start,
-                            gaps=float(np.abs(problem.gaps(xs)).max()),
-                            multipliers=problem.per_node_constraints(nu), violation=viol,
-                            kkt=kkt)
+    def _returned_multipliers(self) -> np.ndarray:
+        """The multipliers at the returned iterate: the last QP's."""
+        return self.multipliers
+
+    @property
+    def _kkt_box(self) -> bool:
+        return self.problem.has_bounds
 
 
 def cost_gradient(L: dict, dxs: np.ndarray, dus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
