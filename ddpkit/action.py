@@ -196,6 +196,8 @@ class ActionModel(ControlledModel, OnePath):
                          ActionModel.rollout)
         both = {"calc", "calc_batch", "calc_diff", "calc_diff_batch"}
         inherited_unless(cls, written, both, "dynamics_hessian", ActionModel.dynamics_hessian)
+        inherited_unless(cls, written, both, "second_order_batch",
+                         ActionModel.second_order_batch)
         inherited_unless(cls, written, both, "exact_cost_hessian", False)
         constraints_after(cls, written)
 
@@ -264,6 +266,16 @@ class ActionModel(ControlledModel, OnePath):
         if u is None:
             return Hxx - data.Lxx, None, None
         return Hxx - data.Lxx, Hux - data.Lxu.T, Huu - data.Luu
+
+    def second_order_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None):
+        """Exact DDP's terms of the nodes of ``stack`` at (xs, us) (us None: terminal),
+        after calc_diff there, as a function ``terms(i, lam) -> (Hxx, Hux, Huu)`` of node i
+        and its lam (None on a terminal), the values of :meth:`second_order_terms`. A
+        model may compute here, for all its nodes at once, what does not depend on lam;
+        this default leaves each node to :meth:`second_order_terms`."""
+        nodes = stack.nodes
+        return lambda i, lam: self.second_order_terms(nodes[i], xs[i],
+                                                      None if us is None else us[i], lam)
 
     def _exact_costs(self) -> bool:
         """Whether calc_diff's cost Hessian is exact (:attr:`exact_cost_hessian`)."""

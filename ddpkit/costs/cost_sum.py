@@ -338,10 +338,29 @@ class CostSum(OnePath):
             np.matmul(ZT, np.matmul(w[:, None] * stack.Arr, Z), out=H)
             np.matmul(ZT, (w * Ar)[:, :, None], out=g[:, :, None])
         if self._exact:
-            for j, (term, rstack, astack) in enumerate(stack.plan):
-                term.residual.calc_hessian_batch(rstack, xs, us, weights[j] * astack.Ar, H)
+            self._add_curvature(stack, xs, us, weights, H)
         if us is None:
             stack.Lu[:], stack.Lxu[:], stack.Luu[:] = 0.0, 0.0, 0.0
+
+    @property
+    def has_curvature(self) -> bool:
+        """Whether every term's residual writes its curvature (:meth:`curvature_batch`)."""
+        return all(term.residual.has_hessian for term in self._terms.values())
+
+    def curvature_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                        H: np.ndarray) -> None:
+        """Add to ``H`` (n, ndx + nu, ndx + nu), or its x block when ``us`` is None, the
+        curvature that the Gauss-Newton Hessian drops, Σ over active terms of
+        w Σ_i Ar_i ∇²r_i, after :meth:`calc_diff_batch` at the same points (exact DDP's
+        cost part; every term's residual must write it, :attr:`has_curvature`)."""
+        self._sync(stack)
+        weights = np.array([term.weight for term, _, _ in stack.plan])
+        self._add_curvature(stack, xs, us, weights, H)
+
+    @staticmethod
+    def _add_curvature(stack: Stack, xs, us, weights, H) -> None:
+        for j, (term, rstack, astack) in enumerate(stack.plan):
+            term.residual.calc_hessian_batch(rstack, xs, us, weights[j] * astack.Ar, H)
 
     def _node(self, cdata: Row) -> Stack:
         """``cdata``'s node as a stack of one (its stack laid out first)."""

@@ -30,6 +30,7 @@ from ddpkit.policy import control_law
 from ddpkit.action import ActionModel
 from ddpkit.multibody.actuation import linear_torque
 from ddpkit.multibody.free_fwd import DifferentialActionModel, affine_acceleration
+from ddpkit.multibody.second_order import euler_terms
 from ddpkit.stack import Stack
 
 #: RK4 stage times as fractions of dt, and the weights of the stage slopes.
@@ -172,6 +173,12 @@ class _Euler(IntegratedActionModel):
                      stack.Dx, stack.Du, stack.Fx, stack.Fu, diff.Lx, diff.Lu, diff.Lxx,
                      diff.Lxu, diff.Luu, stack.Lx, stack.Lu, stack.Lxx, stack.Lxu, stack.Luu)
         self._step_diff(stack, xs)
+
+    def second_order_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None):
+        """Exact DDP's terms without differences of whole nodes on free dynamics
+        (:func:`ddpkit.multibody.second_order.euler_terms`), else the generic ones."""
+        terms = euler_terms(self, stack, xs, us)
+        return super().second_order_batch(stack, xs, us) if terms is None else terms
 
     def rollout(self, stack: Stack, xs: np.ndarray, us: np.ndarray, k: np.ndarray,
                 K: np.ndarray, alpha: float, xs_out: np.ndarray, us_out: np.ndarray,

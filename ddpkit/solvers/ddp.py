@@ -176,14 +176,19 @@ class SolverDDPFamily:
         if not self.exact_hessian:
             return None
         problem = self.problem
+        # Each run's terms at once (what does not depend on lam), then node by node.
+        node_terms = [None] * problem.N
+        for model, a, b, stack in problem.runs:
+            run = (a, model.nu, model.second_order_batch(stack, xs[a:b], us[a:b, :model.nu]))
+            node_terms[a:b] = [run] * (b - a)
+        terminal = problem.terminal_model.second_order_batch(problem.terminal_stack,
+                                                             xs[-1:], None)
 
         def terms(t, lam):
             if t == problem.N:
-                return problem.terminal_model.second_order_terms(problem.terminal_data,
-                                                                 xs[t], None, None)
-            model, data = problem.running_models[t], problem.running_datas[t]
-            m = model.nu
-            Hxx, Hux, Huu = model.second_order_terms(data, xs[t], us[t, :m], lam)
+                return terminal(0, None)
+            a, m, run_terms = node_terms[t]
+            Hxx, Hux, Huu = run_terms(t - a, lam)
             if m == problem.nu:
                 return Hxx, Hux, Huu
             Hux_p, Huu_p = np.zeros((problem.nu, problem.ndx)), np.zeros((problem.nu,) * 2)

@@ -1,0 +1,320 @@
+"""Exact DDP's second-order terms of a free-dynamics Euler node, without differences of
+whole nodes.
+
+Exact DDP adds to a node's Q the dynamics' curvature contracted with lam = V'x at the next
+node, the Hessian at z = 0 of ``z = (dq, dv, du) -> lam' (f(x ⊕ dx, u + du) ⊖ f(x, u))``.
+For the Euler step ``v+ = v + dt a``, ``q+ = q ⊕ dt w`` (w = v+ semi-implicit, v explicit)
+of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
+
+- ``a_zz``, the second derivatives of the acceleration (:func:`acceleration_hessians`),
+  from those of RNEA at the fixed acceleration (directional differences of Pinocchio's
+  analytic RNEA derivatives: 3 nv + 1 calls a node) by differentiating RNEA(q, v, a) = tau
+  twice; a is linear in tau (a_tt = a_tv = 0). They do not depend on lam, so a whole run
+  is done before the backward pass, against 2 (ndx + nu) calc + calc_diff calls of the
+  node otherwise.
+- the weight of a_zz: ``dt lam_v + dt^2 G_eta' lam_q`` (semi-implicit; ``dt lam_v``
+  explicit), G_eta = d(q ⊕ eta)/d eta at eta0 = dt w (the identity on Euclidean joints);
+- the curvature of the configuration's Lie group, ``E' Gamma(lam_q) E`` with
+  E = d(dq, eta)/dz: zero on Euclidean joints; on a free-flyer's SE(3) block, from
+  G(dq, eta) = log6(exp6(-eta0) exp6(dq) exp6(eta)) = alpha + D + ½[alpha, D] + O(3)
+  (Baker-Campbell-Hausdorff, alpha = Ad(exp6(eta0))^-1 dq, D(eta) =
+  log6(exp6(-eta0) exp6(eta))): Gamma_q,eta[i, j] = ½ lam·[Ad^-1 e_i, Jr e_j] and
+  Gamma_eta,eta = sym(lam·dJr/deta_j e_i) (the antisymmetric part of D's second
+  derivative cancels), Jr = Jexp6(eta0), dJr by central differences of ``pin.Jexp6``.
+
+Models this does not cover (armature, an actuation that depends on x, spherical joints,
+RK4) keep the generic differences of :meth:`ddpkit.ActionModel.second_order_terms`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+#: Steps of the directional differences: along configurations (central, O(h^2)) and
+#: velocities (one-sided: exact on the affine da/dv, so any size; 1 keeps rounding low).
+H_Q = 1e-5
+H_V = 1.0
+#: Joints whose tangent map has no curvature (q ⊕ dq adds on their coordinates).
+FLAT_JOINTS = frozenset({"JointModelRX", "JointModelRY", "JointModelRZ",
+                         "JointModelRevoluteUnaligned", "JointModelPX", "JointModelPY",
+                         "JointModelPZ", "JointModelPrismaticUnaligned",
+                         "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
+                         "JointModelRevoluteUnboundedUnaligned"})
+
+
+def free_flyer_block(model: pin.Model) -> int | None:
+    """The first velocity index of the model's free-flyer if every other joint is flat
+    (:data:`FLAT_JOINTS`), -1 when all joints are flat, None when some joint's Lie group
+    curves otherwise (a spherical joint, a second free-flyer, ...)."""
+    block = -1
+    for j in range(1, model.njoints):
+        name = model.joints[j].shortname()
+        if name == "JointModelFreeFlyer" and block == -1:
+            block = model.idx_vs[j]
+        elif name not in FLAT_JOINTS:
+            return None
+    return block
+
+
+def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: np.ndarray,
+                          accelerations: np.ndarray, Fx: np.ndarray, Minvs: np.ndarray,
+                          out: np.ndarray) -> None:
+    """``out[i]`` (nv, 3 nv, 3 nv): the second derivatives of the free acceleration
+    a(q ⊕ dq, v + dv, tau) in (dq, dv, tau) at node i, from its configuration and velocity
+    (qs[i], vs[i]), acceleration a, its Jacobian ``Fx[i]`` = da/d(dq, dv) and
+    ``Minvs[i]`` = M^-1 (the node's calc_diff). ``data`` is scratch.
+
+    Differentiating RNEA(q, v, a(q, v, tau)) = tau twice (M = dRNEA/da, M_,i = dM/dz_i,
+    zero along velocities): M a_ij = -(RNEA_ij + M_,i a_j + M_,j a_i) and
+    M a_tau_i,q_j = -M_,q_j M^-1 e_i, with RNEA_ij at the fixed a. RNEA's second
+    derivatives and M_,q come from directional differences of Pinocchio's analytic
+    derivatives: central along each q ⊕ ±h e_j, one-sided along each v + s e_j (RNEA is
+    quadratic in v, so exact); 3 nv + 1 computeRNEADerivatives calls a node."""
+    n, nv = qs.shape[0], model.nv
+    plus, minus, dv = np.empty((nv, nv, 3 * nv)), np.empty((nv, nv, 3 * nv)), \
+        np.empty((nv, nv, nv))
+    base = np.empty((nv, 3 * nv))
+    derivatives, integrate = pin.computeRNEADerivatives, pin.integrate
+    steps = H_Q * np.eye(nv)
+    for i in range(n):
+        q, v, a = qs[i], vs[i], accelerations[i]
+        _put_row(base, *derivatives(model, data, q, v, a))
+        for j in range(nv):
+            for side, sign in ((plus, 1.0), (minus, -1.0)):
+                _put_row(side[j], *derivatives(model, data,
+                                               integrate(model, q, sign * steps[j]), v, a))
+            v_j = v.copy()
+            v_j[j] += H_V
+            dv[j] = derivatives(model, data, q, v_j, a)[1]
+        _assemble(plus, minus, dv, base, Fx[i], Minvs[i], H_Q, H_V, out[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _put_row(row, dtau_dq, dtau_dv, M):
+    """row (nv, 3 nv) = [dtau_dq, dtau_dv, M]."""
+    nv = M.shape[0]
+    for r in range(nv):
+        for c in range(nv):
+            row[r, c] = dtau_dq[r, c]
+            row[r, nv + c] = dtau_dv[r, c]
+            row[r, 2 * nv + c] = M[r, c]
+
+
+@njit(cache=True, error_model="numpy")
+def _assemble(plus, minus, dv, base, Fx, Minv, h, s, A):
+    """A (nv, 3nv, 3nv) from RNEA's derivatives [dtau_dq, dtau_dv, M] at q ⊕ ±h e_j
+    (plus[j], minus[j]) and at the node (base), its dtau_dv at v + s e_j (dv[j]), and
+    a's Jacobian Fx and M^-1 there (see :func:`acceleration_hessians`). The configuration
+    block of RNEA's Hessian is symmetrised: its antisymmetric part is the chart's
+    (d Jintegrate at 0 is -½ ad)."""
+    nv = Minv.shape[0]
+    nx = 2 * nv
+    R = np.zeros((nv, nx, nx))  # RNEA's second derivatives at the fixed a, then B
+    dM = np.empty((nv, nv, nv))  # dM[:, :, j] = dM/dq_j
+    for k in range(nv):
+        for j in range(nv):
+            for c in range(3 * nv):
+                d = (plus[j, k, c] - minus[j, k, c]) / (2.0 * h)
+                if c < nv:
+                    R[k, c, j] += 0.5 * d
+                    R[k, j, c] += 0.5 * d
+                elif c < nx:
+                    R[k, c, j] = d
+                    R[k, j, c] = d
+                else:
+                    dM[k, c - nx, j] = d
+            for c in range(nv):
+                d = (dv[j, k, c] - base[k, nv + c]) / s
+                R[k, nv + c, nv + j] += 0.5 * d
+                R[k, nv + j, nv + c] += 0.5 * d
+    # B_ij = R_ij + M_,i a_j + M_,j a_i (M_,i zero along velocities)
+    for k in range(nv):
+        for i in range(nv):
+            for j in range(nx):
+                acc = 0.0
+                for l in range(nv):
+                    acc += dM[k, l, i] * Fx[l, j]
+                R[k, i, j] += acc
+                R[k, j, i] += acc
+    A[:] = 0.0
+    for k in range(nv):
+        for i in range(nx):
+            for j in range(nx):
+                acc = 0.0
+                for l in range(nv):
+                    acc += Minv[k, l] * R[l, i, j]
+                A[k, i, j] = -acc
+    # a_tau_i,q_j = -(M^-1 dM/dq_j M^-1)[:, i]
+    T = np.empty((nv, nv))
+    for j in range(nv):
+        for k in range(nv):
+            for i in range(nv):
+                acc = 0.0
+                for l in range(nv):
+                    acc += dM[k, l, j] * Minv[l, i]
+                T[k, i] = acc
+        for k in range(nv):
+            for i in range(nv):
+                acc = 0.0
+                for l in range(nv):
+                    acc += Minv[k, l] * T[l, i]
+                A[k, nx + i, j] = -acc
+                A[k, j, nx + i] = -acc
+
+
+def control_hessians(A: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (n, nv, 2nv + nu, 2nv + nu): the (dq, dv, du) second derivatives of
+    a(q, v, S u) from ``A`` (n, nv, 3nv, 3nv) over (dq, dv, tau)."""
+    nv = S.shape[0]
+    x, t = slice(0, 2 * nv), slice(2 * nv, None)
+    out[:, :, x, x] = A[:, :, x, x]
+    out[:, :, t, x] = np.einsum("tu,nktx->nkux", S, A[:, :, t, x])
+    out[:, :, x, t] = out[:, :, t, x].transpose(0, 1, 3, 2)
+    out[:, :, t, t] = 0.0
+
+
+def exp_jacobian_derivatives(etas: np.ndarray, out: np.ndarray) -> None:
+    """``out[i]`` (6, 6, 6): [:, c, j] = d Jexp6(eta)[:, c] / d eta_j at etas[i] (6), by
+    central differences of Pinocchio's Jexp6."""
+    steps = H_Q * np.eye(6)
+    for i, eta in enumerate(etas):
+        for j in range(6):
+            out[i, :, :, j] = (pin.Jexp6(eta + steps[j]) - pin.Jexp6(eta - steps[j])) / (2 * H_Q)
+
+
+@njit(cache=True, error_model="numpy")
+def euler_contraction(A, lam, dt, semi, Fx, Fu, ff, Jq, Jdq, dJr, H):
+    """H (nz, nz) = the Hessian of lam' (f(x ⊕ dx, u + du) ⊖ f(x, u)) of one Euler node,
+    nz = 2nv + nu: A (nv, nz, nz) the acceleration's second derivatives, lam (2nv), Fx
+    (nv, 2nv), Fu (nv, nu) da/dx and da/du, ``semi`` the semi-implicit step; ``ff`` the
+    free-flyer's first velocity index (-1: none), with Jq = d(q ⊕ eta)/dq, Jdq = d/deta and
+    dJr = d Jexp6/d eta of its block at eta0 (see the module docstring)."""
+    nv, nz = Fx.shape[0], A.shape[1]
+    w = np.empty(nv)
+    for k in range(nv):
+        w[k] = dt * lam[nv + k]
+    if semi:
+        if ff < 0:
+            for k in range(nv):
+                w[k] += dt * dt * lam[k]
+        else:
+            for k in range(nv):
+                acc = 0.0
+                for r in range(nv):
+                    acc += Jdq[r, k] * lam[r]
+                w[k] += dt * dt * acc
+    for a in range(nz):
+        for b in range(nz):
+            acc = 0.0
+            for k in range(nv):
+                acc += w[k] * A[k, a, b]
+            H[a, b] = acc
+    if ff < 0:
+        return
+    # E = d(dq, eta)/dz on the free-flyer block: dq rows select z; eta rows dt (dv + dt da)
+    E = np.zeros((12, nz))
+    for r in range(6):
+        E[r, ff + r] = 1.0
+        E[6 + r, nv + ff + r] = dt
+        if semi:
+            for c in range(2 * nv):
+                E[6 + r, c] += dt * dt * Fx[ff + r, c]
+            for c in range(nz - 2 * nv):
+                E[6 + r, 2 * nv + c] += dt * dt * Fu[ff + r, c]
+    l6 = lam[ff:ff + 6]
+    G = np.zeros((12, 12))
+    for i in range(6):
+        # Ad^-1 e_i = Jq[:, i] and Jr e_j = Jdq[:, j]: ½ lam·[Ad^-1 e_i, Jr e_j]
+        for j in range(6):
+            x = Jq[ff:ff + 6, ff + i]
+            y = Jdq[ff:ff + 6, ff + j]
+            g = 0.5 * _bracket_dot(l6, x, y)
+            G[i, 6 + j] += g
+            G[6 + j, i] += g
+            acc = 0.0
+            for r in range(6):
+                acc += l6[r] * (dJr[r, i, j] + dJr[r, j, i])
+            G[6 + i, 6 + j] += 0.5 * acc
+    for a in range(nz):
+        for b in range(nz):
+            acc = 0.0
+            for r in range(12):
+                er = E[r, a]
+                if er != 0.0:
+                    for c in range(12):
+                        acc += er * G[r, c] * E[c, b]
+            H[a, b] += acc
+
+
+@njit(cache=True, error_model="numpy")
+def _bracket_dot(l, x, y):
+    """l·[x, y] for twists [linear; angular]: [x, y] = (wx × vy + vx × wy, wx × wy)."""
+    vx, wx, vy, wy = x[:3], x[3:], y[:3], y[3:]
+    lin = np.cross(wx, vy) + np.cross(vx, wy)
+    ang = np.cross(wx, wy)
+    return l[0] * lin[0] + l[1] * lin[1] + l[2] * lin[2] + l[3] * ang[0] + l[4] * ang[1] \
+        + l[5] * ang[2]
+
+
+def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
+    """Exact DDP's terms of the nodes of an Euler integrator's ``stack`` at (xs, us) (us
+    None: a terminal node), after calc_diff there, as ``terms(i, lam) -> (Hxx, Hux,
+    Huu)`` (see :meth:`ddpkit.ActionModel.second_order_batch`); None when the node is not
+    free dynamics of a linear actuation without armature on joints this module covers, or
+    its cost sum has a residual without curvature."""
+    from ddpkit.multibody.free_fwd import FreeFwdDynamics  # imports this module's layer
+    diff, dstack = integrator.differential, stack.differential
+    if type(diff) is not FreeFwdDynamics or diff._with_armature:
+        return None
+    actuation, costs = diff.actuation, diff.costs
+    S = actuation.constant_dtau_du
+    if S is None or actuation.depends_on_x:
+        return None
+    ff = free_flyer_block(diff.pin_model)
+    if ff is None or (costs is not None and not (costs.exact_hessian or costs.has_curvature)):
+        return None
+    n, ndx, nq = xs.shape[0], integrator.state.ndx, integrator.state.nq
+    running = us is not None
+    nz = ndx + (integrator.nu if running else 0)
+    work = _workspace(stack, diff.pin_model, n, nz)
+    Hc = work["Hc"]
+    Hc[:] = 0.0
+    if costs is not None and not costs.exact_hessian:
+        costs.curvature_batch(dstack.costs, xs, us, Hc)
+        if running:
+            Hc *= integrator.dt
+    if not running:
+        return lambda i, lam: (Hc[i], None, None)
+    A, T = work["A"], work["T"]
+    acceleration_hessians(diff.pin_model, work["data"], xs[:, :nq], xs[:, nq:], dstack.xout,
+                          dstack.Fx, dstack.Minv, A)
+    control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
+    if ff >= 0:
+        Jq, Jdq, dJr = stack.Jq, stack.Jdq, work["dJr"]
+        exp_jacobian_derivatives(stack.dx[:, ff:ff + 6], dJr)
+    else:
+        Jq = Jdq = np.zeros((n, 0, 0))
+        dJr = np.zeros((n, 0, 0, 0))
+    dt, semi, Fx, Fu, H = integrator.dt, integrator.semi_implicit, dstack.Fx, dstack.Fu, \
+        work["H"]
+
+    def terms(i: int, lam: np.ndarray):
+        euler_contraction(T[i], lam, dt, semi, Fx[i], Fu[i], ff, Jq[i], Jdq[i], dJr[i], H)
+        np.add(H, Hc[i], out=H)
+        return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
+
+    return terms
+
+
+def _workspace(stack, model: pin.Model, n: int, nz: int) -> dict:
+    """The stack's scratch arrays of these terms (made once) and a Pinocchio workspace."""
+    work = stack.__dict__.get("second_order")
+    if work is None or work["Hc"].shape != (n, nz, nz):
+        nv = model.nv
+        work = stack.second_order = dict(
+            Hc=np.zeros((n, nz, nz)), A=np.zeros((n, nv, 3 * nv, 3 * nv)),
+            T=np.zeros((n, nv, nz, nz)), dJr=np.zeros((n, 6, 6, 6)), H=np.zeros((nz, nz)),
+            data=model.createData())
+    return work
