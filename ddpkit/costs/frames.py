@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector, checked_property
+from ddpkit.costs.curvature import column_ancestors, log6_hessian, translation_hessian
 from ddpkit.costs.residual import Residual, default_nu, done_by_readers, reference_property
 from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
@@ -101,6 +101,25 @@ class ResidualFramePlacement(_FrameResidual):
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         self._jlog_batch(stack, pin.Jlog6, slice(None))
+
+    @property
+    def has_hessian(self) -> bool:
+        """When the frame moves with a free-flyer alone (a base frame): then
+        oMf(q ⊕ d) = oMf exp6(J d), J the LOCAL Jacobian, and r = log6(E exp6(J d))."""
+        model = self.pin_model
+        support = list(model.supports[model.frames[self.frame_id].parentJoint])
+        return (len(support) == 2 and model.joints[support[1]].shortname()
+                == "JointModelFreeFlyer")
+
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """Jᵀ (w·∂²log6(E exp6(d))/∂d²) J at each node (see :attr:`has_hessian`)."""
+        if not self.has_hessian:
+            super().calc_hessian_batch(stack, xs, us, w, H)
+        nv = self.state.nv
+        for i, rdata in enumerate(stack.nodes):
+            J = rdata.J
+            H[i, :nv, :nv] += J.T @ log6_hessian(rdata.error, w[i]) @ J
 
 
 class ResidualFrameTranslation(_FrameResidual):
@@ -257,54 +276,3 @@ class ResidualCoMPosition(_MultibodyResidual):
 
     calc_batch = calc_diff_batch = done_by_readers
 
-
-def column_ancestors(model: pin.Model) -> np.ndarray:
-    """(nv, nv) booleans: [j, i] when velocity column j's joint is a strict ancestor of
-    column i's (moving q_j then moves the axis of column i)."""
-    joint = np.zeros(model.nv, dtype=int)
-    for j in range(1, model.njoints):
-        joint[model.idx_vs[j]:model.idx_vs[j] + model.nvs[j]] = j
-    support = [set(model.supports[j]) for j in range(model.njoints)]
-    return np.array([[joint[j] != joint[i] and joint[j] in support[joint[i]]
-                      for i in range(model.nv)] for j in range(model.nv)])
-
-
-@njit(cache=True, error_model="numpy")
-def translation_hessian(J, p, ancestors, w, H):
-    """Add Σ_k w[i, k] ∂²p_k/∂q² to the q block of H[i] for each node i: p (n, 3) a
-    frame's position and J (n, 6, nv) its LOCAL_WORLD_ALIGNED Jacobian on joints of one
-    degree of freedom. With the world twists (at the origin) of the columns,
-    S_c = [J_lin,c + p × J_ang,c; J_ang,c], column i moves with an ancestor's q_j as
-    dS_i/dq_j = S_j × S_i (the motion cross product) and not otherwise, so
-    ∂²p/∂q_i∂q_j = (dS_i/dq_j)_lin + (dS_i/dq_j)_ang × p + J_ang,i × J_lin,j."""
-    n, nv = J.shape[0], J.shape[2]
-    S = np.empty((6, nv))
-    for node in range(n):
-        px, py, pz = p[node, 0], p[node, 1], p[node, 2]
-        wx, wy, wz = w[node, 0], w[node, 1], w[node, 2]
-        for c in range(nv):
-            ax, ay, az = J[node, 3, c], J[node, 4, c], J[node, 5, c]
-            S[0, c] = J[node, 0, c] + py * az - pz * ay
-            S[1, c] = J[node, 1, c] + pz * ax - px * az
-            S[2, c] = J[node, 2, c] + px * ay - py * ax
-            S[3, c], S[4, c], S[5, c] = ax, ay, az
-        for i in range(nv):
-            ax, ay, az = S[3, i], S[4, i], S[5, i]
-            for j in range(nv):
-                # J_ang,i × J_lin,j
-                lx, ly, lz = J[node, 0, j], J[node, 1, j], J[node, 2, j]
-                hx = ay * lz - az * ly
-                hy = az * lx - ax * lz
-                hz = ax * ly - ay * lx
-                if ancestors[j, i]:
-                    bx, by, bz = S[3, j], S[4, j], S[5, j]  # S_j × S_i: angular, linear
-                    cx = by * az - bz * ay
-                    cy = bz * ax - bx * az
-                    cz = bx * ay - by * ax
-                    vx, vy, vz = S[0, i], S[1, i], S[2, i]
-                    ux, uy, uz = S[0, j], S[1, j], S[2, j]
-                    hx += by * vz - bz * vy + uy * az - uz * ay + cy * pz - cz * py
-                    hy += bz * vx - bx * vz + uz * ax - ux * az + cz * px - cx * pz
-                    hz += bx * vy - by * vx + ux * ay - uy * ax + cx * py - cy * px
-                H[node, i, j] += 0.5 * (wx * hx + wy * hy + wz * hz)
-                H[node, j, i] += 0.5 * (wx * hx + wy * hy + wz * hz)

@@ -31,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_count, as_instance, as_vector, checked_property, unwritten
+from ddpkit.costs.curvature import free_flyer_joint, log6_hessian
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
@@ -237,6 +238,13 @@ class ResidualState(Residual):
         # For a plain StateMultibody only the q block of Rx varies: pin.dDifference gives it
         # alone. On a Euclidean state Rx = I, written once by create_stack.
         self._multibody, self._euclidean = type(state) is StateMultibody, state.euclidean
+        # The free-flyer's (q, v) indices when it is the only curved joint, else None.
+        self._free_flyer = None
+        if self._multibody and not self._euclidean:
+            model = state.pin_model
+            joint = free_flyer_joint(model)
+            if joint:
+                self._free_flyer = (model.idx_qs[joint], model.idx_vs[joint])
 
     @property
     def constant_jacobians(self) -> bool:
@@ -244,15 +252,25 @@ class ResidualState(Residual):
 
     @property
     def has_hessian(self) -> bool:
-        """On a Euclidean state x - x_ref is affine (no curvature); a Lie group's
-        difference curves, and its Hessian is not written."""
-        return self._euclidean
+        """On a Euclidean state x - x_ref is affine (no curvature); on a multibody state
+        whose joints are flat but for a free-flyer, only the free-flyer's log6 curves
+        (:func:`~ddpkit.costs.curvature.log6_hessian`); other Lie groups are not written."""
+        return self._euclidean or self._free_flyer is not None
 
     def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
                            w: np.ndarray, H: np.ndarray) -> None:
-        """x - x_ref on a Euclidean state: no curvature."""
-        if not self._euclidean:
+        """The free-flyer block's curvature, w·∂²log6(M_ref⁻¹ M exp6(d))/∂d² (none on a
+        Euclidean state)."""
+        if self._euclidean:
+            return
+        if self._free_flyer is None:
             super().calc_hessian_batch(stack, xs, us, w, H)
+        iq, iv = self._free_flyer
+        M_ref_inv = pin.XYZQUATToSE3(self._x_ref[iq:iq + 7]).inverse()
+        block = slice(iv, iv + 6)
+        for i, x in enumerate(xs):
+            H[i, block, block] += log6_hessian(M_ref_inv * pin.XYZQUATToSE3(x[iq:iq + 7]),
+                                               w[i, block])
 
     x_ref = checked_property("x_ref", lambda self, value: self.state.check(value, "x_ref"),
                              "The reference state (a point of the manifold).")

@@ -8,7 +8,8 @@ of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
 
 - ``a_zz``, the second derivatives of the acceleration (:func:`acceleration_hessians`),
   from those of RNEA at the fixed acceleration (directional differences of Pinocchio's
-  analytic RNEA derivatives: 3 nv + 1 calls a node) by differentiating RNEA(q, v, a) = tau
+  analytic RNEA derivatives: 2 nv + 1 calls a node on Euclidean coordinates, 3 nv + 1 with
+  a free-flyer) by differentiating RNEA(q, v, a) = tau
   twice; a is linear in tau (a_tt = a_tv = 0). They do not depend on lam, so a whole run
   is done before the backward pass, against 2 (ndx + nu) calc + calc_diff calls of the
   node otherwise.
@@ -20,10 +21,11 @@ of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
   (Baker-Campbell-Hausdorff, alpha = Ad(exp6(eta0))^-1 dq, D(eta) =
   log6(exp6(-eta0) exp6(eta))): Gamma_q,eta[i, j] = ½ lam·[Ad^-1 e_i, Jr e_j] and
   Gamma_eta,eta = sym(lam·dJr/deta_j e_i) (the antisymmetric part of D's second
-  derivative cancels), Jr = Jexp6(eta0), dJr by central differences of ``pin.Jexp6``.
+  derivative cancels), Jr = Jexp6(eta0), dJr from Jr's series.
 
-Models this does not cover (armature, an actuation that depends on x, spherical joints,
-RK4) keep the generic differences of :meth:`ddpkit.ActionModel.second_order_terms`.
+Models this does not cover (an actuation that depends on x, spherical joints, contact
+dynamics, RK4, residuals without curvature) keep the generic differences of
+:meth:`ddpkit.ActionModel.second_order_terms`.
 """
 
 from __future__ import annotations
@@ -32,35 +34,26 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ddpkit.costs.curvature import free_flyer_joint
+
 #: Steps of the directional differences: along configurations (central, O(h^2)) and
 #: velocities (one-sided: exact on the affine da/dv, so any size; 1 keeps rounding low).
 H_Q = 1e-5
 H_V = 1.0
-#: Joints whose tangent map has no curvature (q ⊕ dq adds on their coordinates).
-FLAT_JOINTS = frozenset({"JointModelRX", "JointModelRY", "JointModelRZ",
-                         "JointModelRevoluteUnaligned", "JointModelPX", "JointModelPY",
-                         "JointModelPZ", "JointModelPrismaticUnaligned",
-                         "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
-                         "JointModelRevoluteUnboundedUnaligned"})
 
 
 def free_flyer_block(model: pin.Model) -> int | None:
-    """The first velocity index of the model's free-flyer if every other joint is flat
-    (:data:`FLAT_JOINTS`), -1 when all joints are flat, None when some joint's Lie group
-    curves otherwise (a spherical joint, a second free-flyer, ...)."""
-    block = -1
-    for j in range(1, model.njoints):
-        name = model.joints[j].shortname()
-        if name == "JointModelFreeFlyer" and block == -1:
-            block = model.idx_vs[j]
-        elif name not in FLAT_JOINTS:
-            return None
-    return block
+    """The first velocity index of the model's free-flyer when every other joint is flat,
+    -1 when all joints are flat, None otherwise (:func:`free_flyer_joint`)."""
+    joint = free_flyer_joint(model)
+    if joint is None:
+        return None
+    return model.idx_vs[joint] if joint else -1
 
 
 def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: np.ndarray,
                           accelerations: np.ndarray, Fx: np.ndarray, Minvs: np.ndarray,
-                          out: np.ndarray) -> None:
+                          out: np.ndarray, euclidean: bool = False) -> None:
     """``out[i]`` (nv, 3 nv, 3 nv): the second derivatives of the free acceleration
     a(q ⊕ dq, v + dv, tau) in (dq, dv, tau) at node i, from its configuration and velocity
     (qs[i], vs[i]), acceleration a, its Jacobian ``Fx[i]`` = da/d(dq, dv) and
@@ -71,10 +64,13 @@ def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: 
     M a_tau_i,q_j = -M_,q_j M^-1 e_i, with RNEA_ij at the fixed a. RNEA's second
     derivatives and M_,q come from directional differences of Pinocchio's analytic
     derivatives: central along each q ⊕ ±h e_j, one-sided along each v + s e_j (RNEA is
-    quadratic in v, so exact); 3 nv + 1 computeRNEADerivatives calls a node."""
+    quadratic in v, so exact); 3 nv + 1 computeRNEADerivatives calls a node. With
+    ``euclidean`` coordinates (v = dq/dt: revolute and prismatic joints) RNEA's velocity
+    terms are Lagrange's, whose second derivatives are the Christoffel sums
+    RNEA_vv[k, a, b] = dM_ka/dq_b + dM_kb/dq_a - dM_ab/dq_k: 2 nv + 1 calls."""
     n, nv = qs.shape[0], model.nv
-    plus, minus, dv = np.empty((nv, nv, 3 * nv)), np.empty((nv, nv, 3 * nv)), \
-        np.empty((nv, nv, nv))
+    plus, minus = np.empty((nv, nv, 3 * nv)), np.empty((nv, nv, 3 * nv))
+    dv = np.empty((0 if euclidean else nv, nv, nv))
     base = np.empty((nv, 3 * nv))
     derivatives, integrate = pin.computeRNEADerivatives, pin.integrate
     steps = H_Q * np.eye(nv)
@@ -82,13 +78,17 @@ def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: 
         q, v, a = qs[i], vs[i], accelerations[i]
         _put_row(base, *derivatives(model, data, q, v, a))
         for j in range(nv):
-            for side, sign in ((plus, 1.0), (minus, -1.0)):
-                _put_row(side[j], *derivatives(model, data,
-                                               integrate(model, q, sign * steps[j]), v, a))
-            v_j = v.copy()
-            v_j[j] += H_V
-            dv[j] = derivatives(model, data, q, v_j, a)[1]
-        _assemble(plus, minus, dv, base, Fx[i], Minvs[i], H_Q, H_V, out[i])
+            if euclidean:
+                q_plus, q_minus = q + steps[j], q - steps[j]
+            else:
+                q_plus, q_minus = integrate(model, q, steps[j]), integrate(model, q, -steps[j])
+            _put_row(plus[j], *derivatives(model, data, q_plus, v, a))
+            _put_row(minus[j], *derivatives(model, data, q_minus, v, a))
+            if not euclidean:
+                v_j = v.copy()
+                v_j[j] += H_V
+                dv[j] = derivatives(model, data, q, v_j, a)[1]
+        _assemble(plus, minus, dv, base, Fx[i], Minvs[i], H_Q, H_V, euclidean, out[i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -103,10 +103,11 @@ def _put_row(row, dtau_dq, dtau_dv, M):
 
 
 @njit(cache=True, error_model="numpy")
-def _assemble(plus, minus, dv, base, Fx, Minv, h, s, A):
+def _assemble(plus, minus, dv, base, Fx, Minv, h, s, euclidean, A):
     """A (nv, 3nv, 3nv) from RNEA's derivatives [dtau_dq, dtau_dv, M] at q ⊕ ±h e_j
-    (plus[j], minus[j]) and at the node (base), its dtau_dv at v + s e_j (dv[j]), and
-    a's Jacobian Fx and M^-1 there (see :func:`acceleration_hessians`). The configuration
+    (plus[j], minus[j]) and at the node (base), its dtau_dv at v + s e_j (dv[j], unless
+    ``euclidean``: Christoffel sums), and a's Jacobian Fx and M^-1 there (see
+    :func:`acceleration_hessians`). The configuration
     block of RNEA's Hessian is symmetrised: its antisymmetric part is the chart's
     (d Jintegrate at 0 is -½ ad)."""
     nv = Minv.shape[0]
@@ -125,10 +126,16 @@ def _assemble(plus, minus, dv, base, Fx, Minv, h, s, A):
                     R[k, j, c] = d
                 else:
                     dM[k, c - nx, j] = d
-            for c in range(nv):
-                d = (dv[j, k, c] - base[k, nv + c]) / s
-                R[k, nv + c, nv + j] += 0.5 * d
-                R[k, nv + j, nv + c] += 0.5 * d
+            if not euclidean:
+                for c in range(nv):
+                    d = (dv[j, k, c] - base[k, nv + c]) / s
+                    R[k, nv + c, nv + j] += 0.5 * d
+                    R[k, nv + j, nv + c] += 0.5 * d
+    if euclidean:
+        for k in range(nv):
+            for a in range(nv):
+                for b in range(nv):
+                    R[k, nv + a, nv + b] = dM[k, a, b] + dM[k, b, a] - dM[a, b, k]
     # B_ij = R_ij + M_,i a_j + M_,j a_i (M_,i zero along velocities)
     for k in range(nv):
         for i in range(nv):
@@ -175,13 +182,53 @@ def control_hessians(A: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
     out[:, :, t, t] = 0.0
 
 
-def exp_jacobian_derivatives(etas: np.ndarray, out: np.ndarray) -> None:
-    """``out[i]`` (6, 6, 6): [:, c, j] = d Jexp6(eta)[:, c] / d eta_j at etas[i] (6), by
-    central differences of Pinocchio's Jexp6."""
-    steps = H_Q * np.eye(6)
-    for i, eta in enumerate(etas):
+@njit(cache=True, error_model="numpy")
+def exp_jacobian_derivatives(etas, out):
+    """``out[i]`` (6, 6, 6): [:, c, j] = d Jr(eta)[:, c] / d eta_j at etas[i] (6), Jr the
+    right Jacobian of SE(3)'s exp6 (Pinocchio's Jexp6), by its series
+    Jr = Σ_k (-ad eta)^k / (k + 1)! and d(ad^(k+1)) = ad(e_j) ad^k + ad d(ad^k), summed
+    until the terms vanish (Jexp6's closed form loses digits at small eta, which its
+    differences would amplify)."""
+    n = etas.shape[0]
+    ad, adj = np.zeros((6, 6)), np.zeros((6, 6))
+    P, D, Pn, Dn = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    e = np.zeros(6)
+    for i in range(n):
+        _ad(etas[i], ad)
+        norm = max(np.abs(ad).sum(axis=1).max(), 1.0)  # bounds |ad^k| by norm^k
         for j in range(6):
-            out[i, :, :, j] = (pin.Jexp6(eta + steps[j]) - pin.Jexp6(eta - steps[j])) / (2 * H_Q)
+            e[:] = 0.0
+            e[j] = 1.0
+            _ad(e, adj)
+            P[:] = np.eye(6)  # ad^k
+            D[:] = 0.0  # d(ad^k)/d eta_j
+            out[i, :, :, j] = 0.0
+            c, bound = 1.0, 1.0  # (-1)^k / (k + 1)!, and a bound of k |ad|^(k-1) / (k+1)!
+            for k in range(200):
+                out[i, :, :, j] += c * D
+                if k > 0 and bound < 1e-18:
+                    break
+                np.dot(adj, P, out=Pn)
+                np.dot(ad, D, out=Dn)
+                D[:] = Pn + Dn
+                np.dot(ad, P, out=Pn)
+                P[:] = Pn
+                c = -c / (k + 2)
+                bound = (k + 1) * norm ** k * abs(c)
+
+
+@njit(cache=True, error_model="numpy")
+def _ad(x, out):
+    """out (6, 6) = ad(x) of a twist x = [v; w]: [[w×, v×], [0, w×]]."""
+    v0, v1, v2, w0, w1, w2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    out[:] = 0.0
+    for b in (0, 3):
+        out[b, b + 1], out[b, b + 2] = -w2, w1
+        out[b + 1, b], out[b + 1, b + 2] = w2, -w0
+        out[b + 2, b], out[b + 2, b + 1] = -w1, w0
+    out[0, 4], out[0, 5] = -v2, v1
+    out[1, 3], out[1, 5] = v2, -v0
+    out[2, 3], out[2, 4] = -v1, v0
 
 
 @njit(cache=True, error_model="numpy")
@@ -263,10 +310,14 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
     None: a terminal node), after calc_diff there, as ``terms(i, lam) -> (Hxx, Hux,
     Huu)`` (see :meth:`ddpkit.ActionModel.second_order_batch`); None when the node is not
     free dynamics of a linear actuation without armature on joints this module covers, or
-    its cost sum has a residual without curvature."""
+    its cost sum has a residual without curvature.
+
+    Armature (M + diag(armature)) a = tau - b adds a term linear in a to RNEA, so the
+    second derivatives of RNEA and M are unchanged and M^-1 is the node's
+    (M + diag(armature))^-1."""
     from ddpkit.multibody.free_fwd import FreeFwdDynamics  # imports this module's layer
     diff, dstack = integrator.differential, stack.differential
-    if type(diff) is not FreeFwdDynamics or diff._with_armature:
+    if type(diff) is not FreeFwdDynamics:
         return None
     actuation, costs = diff.actuation, diff.costs
     S = actuation.constant_dtau_du
@@ -289,11 +340,11 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
         return lambda i, lam: (Hc[i], None, None)
     A, T = work["A"], work["T"]
     acceleration_hessians(diff.pin_model, work["data"], xs[:, :nq], xs[:, nq:], dstack.xout,
-                          dstack.Fx, dstack.Minv, A)
+                          dstack.Fx, dstack.Minv, A, integrator.state.configuration_euclidean)
     control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
     if ff >= 0:
         Jq, Jdq, dJr = stack.Jq, stack.Jdq, work["dJr"]
-        exp_jacobian_derivatives(stack.dx[:, ff:ff + 6], dJr)
+        exp_jacobian_derivatives(np.ascontiguousarray(stack.dx[:, ff:ff + 6]), dJr)
     else:
         Jq = Jdq = np.zeros((n, 0, 0))
         dJr = np.zeros((n, 0, 0, 0))

@@ -1,0 +1,123 @@
+"""Exact DDP's second-order terms on free-dynamics Euler nodes (ddpkit.multibody.second_order)
+against the generic central differences of whole nodes (ActionModel.second_order_terms), and
+the residuals' curvature kernels against differences of their Jacobians."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ddpkit as dk
+from ddpkit.costs.curvature import column_ancestors, log6_hessian, translation_hessian
+from ddpkit.multibody.second_order import euler_terms, exp_jacobian_derivatives
+
+
+def random_point(problem, rng, spread=0.3):
+    state = problem.state
+    xs = np.array([state.integrate(problem.x0, spread * rng.standard_normal(state.ndx))
+                   for _ in range(problem.N + 1)])
+    us = problem.initial_us() + 0.5 * rng.standard_normal((problem.N, problem.nu))
+    return xs, us
+
+
+def assert_terms_match_differences(problem, rng, nodes=(0, 7)):
+    """Every run's batch terms (not the generic fallback) equal the central differences of
+    whole nodes at random points and multipliers, running and terminal nodes."""
+    xs, us = random_point(problem, rng)
+    problem.calc_diff(xs, us)
+    model, a, b, stack = problem.runs[0]
+    terms = euler_terms(model, stack, xs[a:b], us[a:b])
+    assert terms is not None
+    for i in nodes:
+        lam = rng.standard_normal(problem.ndx)
+        exact = [t.copy() for t in terms(i, lam)]
+        reference = dk.ActionModel.second_order_terms(model, problem.running_datas[a + i],
+                                                      xs[a + i], us[a + i], lam)
+        for name, e, r in zip(("Hxx", "Hux", "Huu"), exact, reference):
+            assert np.abs(e - r).max() <= 1e-6 * max(1.0, np.abs(r).max()), (i, name)
+    terminal = euler_terms(problem.terminal_model, problem.terminal_stack, xs[-1:], None)
+    reference = dk.ActionModel.second_order_terms(problem.terminal_model, problem.terminal_data,
+                                                  xs[-1], None, None)[0]
+    assert np.abs(terminal(0, None)[0] - reference).max() <= 1e-6 * max(1.0, np.abs(reference).max())
+
+
+@pytest.mark.parametrize("integrator", ["semi-implicit", "euler"])
+def test_panda_terms_match_differences(integrator, rng):
+    assert_terms_match_differences(dk.problems.panda_reaching(N=10, integrator=integrator), rng)
+
+
+@pytest.mark.parametrize("integrator", ["semi-implicit", "euler"])
+def test_quadrotor_terms_match_differences(integrator, rng):
+    """A free-flyer: the SE(3) curvature of the step and of the state and placement costs."""
+    assert_terms_match_differences(dk.problems.quadrotor(N=10, integrator=integrator), rng)
+
+
+def test_panda_with_armature_terms_match_differences(rng):
+    problem = dk.problems.panda_reaching(N=10)
+    problem.running_models[0].differential.armature = np.linspace(0.1, 0.4, 7)
+    assert_terms_match_differences(problem, rng)
+
+
+def test_models_outside_the_closed_forms_keep_the_generic_terms(rng):
+    """RK4 has no batch terms (the generic per-node ones are used); a residual without
+    curvature (a frame translation on a free-flyer) sends its node to the generic ones."""
+    rk4 = dk.problems.panda_reaching(N=3, integrator="rk4")
+    xs, us = random_point(rk4, rng)
+    rk4.calc_diff(xs, us)
+    model, a, b, stack = rk4.runs[0]
+    lam = rng.standard_normal(rk4.ndx)
+    batch = model.second_order_batch(stack, xs[a:b], us[a:b])(1, lam)
+    generic = model.second_order_terms(rk4.running_datas[1], xs[1], us[1], lam)
+    assert all(np.array_equal(p, q) for p, q in zip(batch, generic))
+    quad = dk.problems.quadrotor(N=3)
+    costs = quad.running_models[0].differential.costs
+    costs.add("window", dk.costs.ResidualFrameTranslation(quad.state, quad.info.frame_id,
+                                                          np.zeros(3), quad.nu), 1.0)
+    xs, us = random_point(quad, rng)
+    quad.calc_diff(xs, us)
+    model, a, b, stack = quad.runs[0]
+    assert euler_terms(model, stack, xs[a:b], us[a:b]) is None
+
+
+def test_translation_hessian_matches_jacobian_differences(rng):
+    problem = dk.problems.panda_reaching(N=1)
+    model, fid = problem.info.robot_model, problem.info.frame_id
+    data = model.createData()
+
+    def jacobian(q):
+        pin.computeJointJacobians(model, data, q)
+        pin.framesForwardKinematics(model, data, q)
+        return pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED).copy()
+
+    q, w, h = pin.randomConfiguration(model), rng.standard_normal(3), 1e-6
+    J, p = jacobian(q), data.oMf[fid].translation.copy()
+    H = np.zeros((1, model.nv, model.nv))
+    translation_hessian(J[None], p[None], column_ancestors(model), w[None], H)
+    steps = h * np.eye(model.nv)
+    reference = np.array([w @ (jacobian(q + e)[:3] - jacobian(q - e)[:3]) / (2 * h)
+                          for e in steps]).T
+    np.testing.assert_allclose(H[0], 0.5 * (reference + reference.T), atol=1e-8)
+
+
+def test_log6_hessian_matches_value_differences(rng):
+    E, w, h = pin.SE3.Random(), rng.standard_normal(6), 1e-3
+
+    def phi(d):
+        return w @ pin.log6(E * pin.exp6(d)).vector
+
+    steps = h * np.eye(6)
+    reference = np.array([[(phi(a + b) - phi(a - b) - phi(b - a) + phi(-a - b)) / (4 * h * h)
+                           for b in steps] for a in steps])
+    np.testing.assert_allclose(log6_hessian(E, w), reference, atol=1e-5)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-2, 0.0])
+def test_exp_jacobian_derivatives_match_differences(scale, rng):
+    """Against Jexp6's differences at a moderate step (its closed form loses digits near 0,
+    where the series is used instead)."""
+    eta = scale * rng.standard_normal(6)
+    out = np.zeros((1, 6, 6, 6))
+    exp_jacobian_derivatives(eta[None].copy(), out)
+    h = 1e-3
+    reference = np.stack([(pin.Jexp6(eta + e) - pin.Jexp6(eta - e)) / (2 * h)
+                          for e in h * np.eye(6)], axis=-1)
+    np.testing.assert_allclose(out[0], reference, atol=1e-6)
