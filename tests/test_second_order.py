@@ -7,8 +7,9 @@ import pinocchio as pin
 import pytest
 
 import ddpkit as dk
-from ddpkit.costs.curvature import column_ancestors, log6_hessian, translation_hessian
-from ddpkit.multibody.second_order import euler_terms, exp_jacobian_derivatives
+from ddpkit.costs.curvature import (column_ancestors, exp_jacobian_derivatives,
+                                    log6_hessian, translation_hessian)
+from ddpkit.multibody.second_order import euler_terms
 
 
 def random_point(problem, rng, spread=0.3):

@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit.costs.curvature import free_flyer_joint
+from ddpkit.costs.curvature import exp_jacobian_derivatives, free_flyer_joint
 
 #: Steps of the directional differences: along configurations (central, O(h^2)) and
 #: velocities (one-sided: exact on the affine da/dv, so any size; 1 keeps rounding low).
@@ -180,55 +180,6 @@ def control_hessians(A: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
     out[:, :, t, x] = np.einsum("tu,nktx->nkux", S, A[:, :, t, x])
     out[:, :, x, t] = out[:, :, t, x].transpose(0, 1, 3, 2)
     out[:, :, t, t] = 0.0
-
-
-@njit(cache=True, error_model="numpy")
-def exp_jacobian_derivatives(etas, out):
-    """``out[i]`` (6, 6, 6): [:, c, j] = d Jr(eta)[:, c] / d eta_j at etas[i] (6), Jr the
-    right Jacobian of SE(3)'s exp6 (Pinocchio's Jexp6), by its series
-    Jr = Σ_k (-ad eta)^k / (k + 1)! and d(ad^(k+1)) = ad(e_j) ad^k + ad d(ad^k), summed
-    until the terms vanish (Jexp6's closed form loses digits at small eta, which its
-    differences would amplify)."""
-    n = etas.shape[0]
-    ad, adj = np.zeros((6, 6)), np.zeros((6, 6))
-    P, D, Pn, Dn = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
-    e = np.zeros(6)
-    for i in range(n):
-        _ad(etas[i], ad)
-        norm = max(np.abs(ad).sum(axis=1).max(), 1.0)  # bounds |ad^k| by norm^k
-        for j in range(6):
-            e[:] = 0.0
-            e[j] = 1.0
-            _ad(e, adj)
-            P[:] = np.eye(6)  # ad^k
-            D[:] = 0.0  # d(ad^k)/d eta_j
-            out[i, :, :, j] = 0.0
-            c, bound = 1.0, 1.0  # (-1)^k / (k + 1)!, and a bound of k |ad|^(k-1) / (k+1)!
-            for k in range(200):
-                out[i, :, :, j] += c * D
-                if k > 0 and bound < 1e-18:
-                    break
-                np.dot(adj, P, out=Pn)
-                np.dot(ad, D, out=Dn)
-                D[:] = Pn + Dn
-                np.dot(ad, P, out=Pn)
-                P[:] = Pn
-                c = -c / (k + 2)
-                bound = (k + 1) * norm ** k * abs(c)
-
-
-@njit(cache=True, error_model="numpy")
-def _ad(x, out):
-    """out (6, 6) = ad(x) of a twist x = [v; w]: [[w×, v×], [0, w×]]."""
-    v0, v1, v2, w0, w1, w2 = x[0], x[1], x[2], x[3], x[4], x[5]
-    out[:] = 0.0
-    for b in (0, 3):
-        out[b, b + 1], out[b, b + 2] = -w2, w1
-        out[b + 1, b], out[b + 1, b + 2] = w2, -w0
-        out[b + 2, b], out[b + 2, b + 1] = -w1, w0
-    out[0, 4], out[0, 5] = -v2, v1
-    out[1, 3], out[1, 5] = v2, -v0
-    out[2, 3], out[2, 4] = -v1, v0
 
 
 @njit(cache=True, error_model="numpy")
