@@ -7,8 +7,8 @@ import pinocchio as pin
 import pytest
 
 import ddpkit as dk
-from ddpkit.costs.curvature import (column_ancestors, exp_jacobian_derivatives,
-                                    log6_hessian, translation_hessian)
+from ddpkit.costs.curvature import (column_ancestors, exp_jacobian_contraction, log6_hessian,
+                                    translation_hessian)
 from ddpkit.multibody.second_order import euler_terms
 
 
@@ -111,14 +111,14 @@ def test_log6_hessian_matches_value_differences(rng):
     np.testing.assert_allclose(log6_hessian(E, w), reference, atol=1e-5)
 
 
-@pytest.mark.parametrize("scale", [1.0, 1e-2, 0.0])
-def test_exp_jacobian_derivatives_match_differences(scale, rng):
+@pytest.mark.parametrize("scale", [3.0, 1.0, 1e-2, 0.0])
+def test_exp_jacobian_contraction_matches_differences(scale, rng):
     """Against Jexp6's differences at a moderate step (its closed form loses digits near 0,
     where the series is used instead)."""
-    eta = scale * rng.standard_normal(6)
-    out = np.zeros((1, 6, 6, 6))
-    exp_jacobian_derivatives(eta[None].copy(), out)
+    eta, u = scale * rng.standard_normal(6), rng.standard_normal(6)
+    Y = np.zeros((6, 6))
+    exp_jacobian_contraction(eta, u, Y)
     h = 1e-3
-    reference = np.stack([(pin.Jexp6(eta + e) - pin.Jexp6(eta - e)) / (2 * h)
+    reference = np.stack([u @ (pin.Jexp6(eta + e) - pin.Jexp6(eta - e)) / (2 * h)
                           for e in h * np.eye(6)], axis=-1)
-    np.testing.assert_allclose(out[0], reference, atol=1e-6)
+    np.testing.assert_allclose(Y, reference, atol=1e-6 * max(1.0, scale ** 2))

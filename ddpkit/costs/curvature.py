@@ -5,7 +5,7 @@ Jacobians, never differences of whole residuals.
 - A frame's position on joints of one degree of freedom: :func:`translation_hessian`.
 - The SE(3) log of a free-flyer's placement error (a state residual's base block, the
   placement of a frame on the base): :func:`log6_hessian`, from the derivatives of the
-  right Jacobian of exp6 (:func:`exp_jacobian_derivatives`, also the Euler step's).
+  right Jacobian of exp6 (:func:`exp_jacobian_contraction`, also the Euler step's).
 """
 
 from __future__ import annotations
@@ -40,74 +40,89 @@ def log6_hessian(E: pin.SE3, w: np.ndarray) -> np.ndarray:
     With l(d) = log6(E exp6(d)), l0 = l(0) and Jr the right Jacobian of exp6 (its inverse
     at l0 is Jlog6(E)): dl/dd = Jr(l)^-1 Jr(d), and differentiating once more at 0,
     d²l/dd_i dd_j = -Jr^-1 (Σ_m dJr/dl_m Jr^-1[m, j]) Jr^-1 e_i plus Jr^-1 dJr(0)/dd_j e_i,
-    antisymmetric in (i, j) (dJr(0) = -½ ad), which the symmetric Hessian drops. dJr
-    at l0 comes from Jr's series (:func:`exp_jacobian_derivatives`)."""
+    antisymmetric in (i, j) (dJr(0) = -½ ad), which the symmetric Hessian drops. The
+    contraction of dJr at l0 comes from Jr's series (:func:`exp_jacobian_contraction`)."""
     l0 = pin.log6(E).vector
     Jinv = pin.Jlog6(E)
-    dJr = np.empty((1, 6, 6, 6))
-    exp_jacobian_derivatives(l0[None], dJr)
-    K = np.einsum("r,rcm->cm", Jinv.T @ w, dJr[0])
-    H = -Jinv.T @ K @ Jinv
+    Y = np.empty((6, 6))
+    exp_jacobian_contraction(l0, Jinv.T @ w, Y)
+    H = -Jinv.T @ Y @ Jinv
     return 0.5 * (H + H.T)
 
 
 @njit(cache=True, error_model="numpy")
-def exp_jacobian_derivatives(etas, out):
-    """``out[i]`` (6, 6, 6): [:, c, j] = d Jr(eta)[:, c] / d eta_j at etas[i] (6), Jr the
-    right Jacobian of SE(3)'s exp6 (Pinocchio's Jexp6), by its series
-    Jr = Σ_k (-ad eta)^k / (k + 1)! and d(ad^(k+1)) = ad(e_j) ad^k + ad d(ad^k), summed
-    until the terms vanish (Jexp6's closed form loses digits at small eta, which its
-    differences would amplify)."""
-    n = etas.shape[0]
-    ad, adj = np.zeros((6, 6)), np.zeros((6, 6))
-    P, D, Pn, Dn = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
-    e = np.zeros(6)
-    for i in range(n):
-        _ad(etas[i], ad)
-        norm = 1.0  # bounds |ad^k| (row sums) by norm^k
+def exp_jacobian_contraction(eta, u, Y):
+    """Y (6, 6): Y[c, j] = u · dJr(eta)[:, c]/d eta_j, Jr the right Jacobian of SE(3)'s
+    exp6 (Pinocchio's Jexp6) at the twist eta (6), from its series
+    Jr = Σ_k c_k A^k (A = ad eta, c_k = (-1)^k / (k + 1)!), whose derivative along
+    B = ad e_j is Σ_k c_k Σ_{m<k} A^m B A^(k-1-m): so u'(dJr/d eta_j) = Σ_m r_m' B Q_m with
+    r_m = (A')^m u and Q_m = Σ_p c_(m+1+p) A^p = c_(m+1) I + A Q_(m+1), summed until the
+    terms vanish (Jexp6's closed form loses digits at small eta, which differences of it
+    would amplify)."""
+    A = np.empty((6, 6))
+    _ad(eta, A)
+    norm = 1.0  # bounds the row sums of A^k by norm^k
+    for r in range(6):
+        row = 0.0
+        for c in range(6):
+            row += abs(A[r, c])
+        norm = max(norm, row)
+    K, c, term = 1, 1.0, 1.0  # terms k < K kept: c_k norm^k k below 1e-17 after
+    while K < 200:
+        c = -c / (K + 1)
+        term = abs(c) * norm ** K * K
+        if term < 1e-17:
+            break
+        K += 1
+    coef = np.empty(K + 1)
+    coef[0] = 1.0
+    for k in range(1, K + 1):
+        coef[k] = -coef[k - 1] / (k + 1)
+    Q = np.zeros((K, 6, 6))
+    for r in range(6):
+        Q[K - 1, r, r] = coef[K]
+    for m in range(K - 2, -1, -1):
         for r in range(6):
-            row = 0.0
-            for c in range(6):
-                row += abs(ad[r, c])
-            norm = max(norm, row)
+            for s in range(6):
+                acc = 0.0
+                for t in range(6):
+                    acc += A[r, t] * Q[m + 1, t, s]
+                Q[m, r, s] = acc
+            Q[m, r, r] += coef[m + 1]
+    rm = u.copy()
+    nxt = np.empty(6)
+    rB = np.empty(6)
+    Y[:] = 0.0
+    for m in range(K):
         for j in range(6):
-            e[:] = 0.0
-            e[j] = 1.0
-            _ad(e, adj)
-            P[:] = 0.0  # ad^k
-            for r in range(6):
-                P[r, r] = 1.0
-            D[:] = 0.0  # d(ad^k)/d eta_j
-            out[i, :, :, j] = 0.0
-            c = 1.0  # (-1)^k / (k + 1)!
-            for k in range(200):
-                if k > 0:
-                    for r in range(6):
-                        for s in range(6):
-                            out[i, r, s, j] += c * D[r, s]
-                    if (k + 1) * norm ** k * abs(c) < 1e-18:
-                        break
-                _matmul6(adj, P, Pn)
-                _matmul6(ad, D, Dn)
-                for r in range(6):
-                    for s in range(6):
-                        D[r, s] = Pn[r, s] + Dn[r, s]
-                _matmul6(ad, P, Pn)
-                P[:] = Pn
-                c = -c / (k + 2)
+            _row_times_ad_unit(rm, j, rB)  # r_m' ad(e_j)
+            for s in range(6):
+                acc = 0.0
+                for t in range(6):
+                    acc += rB[t] * Q[m, t, s]
+                Y[s, j] += acc
+        for s in range(6):  # r_(m+1) = A' r_m
+            acc = 0.0
+            for t in range(6):
+                acc += A[t, s] * rm[t]
+            nxt[s] = acc
+        rm[:] = nxt
 
 
 @njit(cache=True, error_model="numpy")
-def _matmul6(A, B, out):
-    """out = A B for 6 x 6 matrices, skipping A's zeros (ad matrices are sparse)."""
-    for r in range(6):
-        for s in range(6):
-            out[r, s] = 0.0
-        for m in range(6):
-            a = A[r, m]
-            if a != 0.0:
-                for s in range(6):
-                    out[r, s] += a * B[m, s]
+def _row_times_ad_unit(r, j, out):
+    """out = r' ad(e_j): ad(e_j) = [[0, [e_j]x], [0, 0]] for j < 3 (linear), else
+    [[[e]x, 0], [0, [e]x]] with e = e_(j-3) (angular)."""
+    out[:] = 0.0
+    k = j % 3
+    a, b = (k + 1) % 3, (k + 2) % 3  # [e_k]x: (a, b) entry -1, (b, a) entry +1
+    if j < 3:  # rows 0..2 of [e_k]x placed in columns 3..5
+        out[3 + b] += -r[a]
+        out[3 + a] += r[b]
+    else:
+        for base in (0, 3):
+            out[base + b] += -r[base + a]
+            out[base + a] += r[base + b]
 
 
 @njit(cache=True, error_model="numpy")

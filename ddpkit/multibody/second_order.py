@@ -21,7 +21,8 @@ of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
   (Baker-Campbell-Hausdorff, alpha = Ad(exp6(eta0))^-1 dq, D(eta) =
   log6(exp6(-eta0) exp6(eta))): Gamma_q,eta[i, j] = ½ lam·[Ad^-1 e_i, Jr e_j] and
   Gamma_eta,eta = sym(lam·dJr/deta_j e_i) (the antisymmetric part of D's second
-  derivative cancels), Jr = Jexp6(eta0), dJr from Jr's series.
+  derivative cancels), Jr = Jexp6(eta0), lam·dJr from Jr's series
+  (:func:`~ddpkit.costs.curvature.exp_jacobian_contraction`).
 
 Models this does not cover (an actuation that depends on x, spherical joints, contact
 dynamics, RK4, residuals without curvature) keep the generic differences of
@@ -34,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit.costs.curvature import exp_jacobian_derivatives, free_flyer_joint
+from ddpkit.costs.curvature import exp_jacobian_contraction, free_flyer_joint
 
 #: Steps of the directional differences: along configurations (central, O(h^2)) and
 #: velocities (one-sided: exact on the affine da/dv, so any size; 1 keeps rounding low).
@@ -183,12 +184,12 @@ def control_hessians(A: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def euler_contraction(A, lam, dt, semi, Fx, Fu, ff, Jq, Jdq, dJr, H):
+def euler_contraction(A, lam, dt, semi, Fx, Fu, ff, Jq, Jdq, eta0, H):
     """H (nz, nz) = the Hessian of lam' (f(x ⊕ dx, u + du) ⊖ f(x, u)) of one Euler node,
     nz = 2nv + nu: A (nv, nz, nz) the acceleration's second derivatives, lam (2nv), Fx
     (nv, 2nv), Fu (nv, nu) da/dx and da/du, ``semi`` the semi-implicit step; ``ff`` the
-    free-flyer's first velocity index (-1: none), with Jq = d(q ⊕ eta)/dq, Jdq = d/deta and
-    dJr = d Jexp6/d eta of its block at eta0 (see the module docstring)."""
+    free-flyer's first velocity index (-1: none), with Jq = d(q ⊕ eta)/dq, Jdq = d/deta at
+    the step eta0 = dt w (nv) (see the module docstring)."""
     nv, nz = Fx.shape[0], A.shape[1]
     w = np.empty(nv)
     for k in range(nv):
@@ -221,39 +222,47 @@ def euler_contraction(A, lam, dt, semi, Fx, Fu, ff, Jq, Jdq, dJr, H):
                 E[6 + r, c] += dt * dt * Fx[ff + r, c]
             for c in range(nz - 2 * nv):
                 E[6 + r, 2 * nv + c] += dt * dt * Fu[ff + r, c]
-    l6 = lam[ff:ff + 6]
+    l6 = lam[ff:ff + 6].copy()
+    Y = np.empty((6, 6))
+    exp_jacobian_contraction(eta0[ff:ff + 6].copy(), l6, Y)
     G = np.zeros((12, 12))
     for i in range(6):
-        # Ad^-1 e_i = Jq[:, i] and Jr e_j = Jdq[:, j]: ½ lam·[Ad^-1 e_i, Jr e_j]
         for j in range(6):
-            x = Jq[ff:ff + 6, ff + i]
-            y = Jdq[ff:ff + 6, ff + j]
-            g = 0.5 * _bracket_dot(l6, x, y)
+            # ½ lam·[Ad^-1 e_i, Jr e_j], Ad^-1 e_i = Jq[:, i], Jr e_j = Jdq[:, j]
+            g = 0.5 * _bracket_dot(l6, Jq, Jdq, ff, ff + i, ff + j)
             G[i, 6 + j] += g
             G[6 + j, i] += g
-            acc = 0.0
-            for r in range(6):
-                acc += l6[r] * (dJr[r, i, j] + dJr[r, j, i])
-            G[6 + i, 6 + j] += 0.5 * acc
+            G[6 + i, 6 + j] = 0.5 * (Y[i, j] + Y[j, i])
+    GE = np.zeros((12, nz))
+    for r in range(12):
+        for c in range(12):
+            g = G[r, c]
+            if g != 0.0:
+                for b in range(nz):
+                    GE[r, b] += g * E[c, b]
     for a in range(nz):
-        for b in range(nz):
-            acc = 0.0
-            for r in range(12):
-                er = E[r, a]
-                if er != 0.0:
-                    for c in range(12):
-                        acc += er * G[r, c] * E[c, b]
-            H[a, b] += acc
+        for r in range(12):
+            e = E[r, a]
+            if e != 0.0:
+                for b in range(nz):
+                    H[a, b] += e * GE[r, b]
 
 
 @njit(cache=True, error_model="numpy")
-def _bracket_dot(l, x, y):
-    """l·[x, y] for twists [linear; angular]: [x, y] = (wx × vy + vx × wy, wx × wy)."""
-    vx, wx, vy, wy = x[:3], x[3:], y[:3], y[3:]
-    lin = np.cross(wx, vy) + np.cross(vx, wy)
-    ang = np.cross(wx, wy)
-    return l[0] * lin[0] + l[1] * lin[1] + l[2] * lin[2] + l[3] * ang[0] + l[4] * ang[1] \
-        + l[5] * ang[2]
+def _bracket_dot(l, X, Y, o, i, j):
+    """l·[x, y] for the twists x = X[o:o+6, i], y = Y[o:o+6, j] ([linear; angular]):
+    [x, y] = (wx × vy + vx × wy, wx × wy)."""
+    vx0, vx1, vx2, wx0, wx1, wx2 = X[o, i], X[o + 1, i], X[o + 2, i], X[o + 3, i], \
+        X[o + 4, i], X[o + 5, i]
+    vy0, vy1, vy2, wy0, wy1, wy2 = Y[o, j], Y[o + 1, j], Y[o + 2, j], Y[o + 3, j], \
+        Y[o + 4, j], Y[o + 5, j]
+    a0 = wx1 * wy2 - wx2 * wy1
+    a1 = wx2 * wy0 - wx0 * wy2
+    a2 = wx0 * wy1 - wx1 * wy0
+    b0 = wx1 * vy2 - wx2 * vy1 + vx1 * wy2 - vx2 * wy1
+    b1 = wx2 * vy0 - wx0 * vy2 + vx2 * wy0 - vx0 * wy2
+    b2 = wx0 * vy1 - wx1 * vy0 + vx0 * wy1 - vx1 * wy0
+    return l[0] * b0 + l[1] * b1 + l[2] * b2 + l[3] * a0 + l[4] * a1 + l[5] * a2
 
 
 def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
@@ -294,16 +303,15 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
                           dstack.Fx, dstack.Minv, A, integrator.state.configuration_euclidean)
     control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
     if ff >= 0:
-        Jq, Jdq, dJr = stack.Jq, stack.Jdq, work["dJr"]
-        exp_jacobian_derivatives(np.ascontiguousarray(stack.dx[:, ff:ff + 6]), dJr)
+        Jq, Jdq, etas = stack.Jq, stack.Jdq, stack.dx
     else:
         Jq = Jdq = np.zeros((n, 0, 0))
-        dJr = np.zeros((n, 0, 0, 0))
+        etas = np.zeros((n, 0))
     dt, semi, Fx, Fu, H = integrator.dt, integrator.semi_implicit, dstack.Fx, dstack.Fu, \
         work["H"]
 
     def terms(i: int, lam: np.ndarray):
-        euler_contraction(T[i], lam, dt, semi, Fx[i], Fu[i], ff, Jq[i], Jdq[i], dJr[i], H)
+        euler_contraction(T[i], lam, dt, semi, Fx[i], Fu[i], ff, Jq[i], Jdq[i], etas[i], H)
         np.add(H, Hc[i], out=H)
         return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
 
@@ -317,6 +325,6 @@ def _workspace(stack, model: pin.Model, n: int, nz: int) -> dict:
         nv = model.nv
         work = stack.second_order = dict(
             Hc=np.zeros((n, nz, nz)), A=np.zeros((n, nv, 3 * nv, 3 * nv)),
-            T=np.zeros((n, nv, nz, nz)), dJr=np.zeros((n, 6, 6, 6)), H=np.zeros((nz, nz)),
+            T=np.zeros((n, nv, nz, nz)), H=np.zeros((nz, nz)),
             data=model.createData())
     return work
