@@ -7,6 +7,7 @@ import pinocchio as pin
 import pytest
 
 import ddpkit as dk
+from conftest import robot_model
 from ddpkit.costs.curvature import (column_ancestors, exp_jacobian_contraction, log6_hessian,
                                     translation_hessian)
 from ddpkit.multibody.second_order import euler_terms
@@ -38,7 +39,8 @@ def assert_terms_match_differences(problem, rng, nodes=(0, 7)):
     terminal = euler_terms(problem.terminal_model, problem.terminal_stack, xs[-1:], None)
     reference = dk.ActionModel.second_order_terms(problem.terminal_model, problem.terminal_data,
                                                   xs[-1], None, None)[0]
-    assert np.abs(terminal(0, None)[0] - reference).max() <= 1e-6 * max(1.0, np.abs(reference).max())
+    scale = max(1.0, np.abs(reference).max())
+    assert np.abs(terminal(0, None)[0] - reference).max() <= 1e-6 * scale
 
 
 @pytest.mark.parametrize("integrator", ["semi-implicit", "euler"])
@@ -56,6 +58,23 @@ def test_panda_with_armature_terms_match_differences(rng):
     problem = dk.problems.panda_reaching(N=10)
     problem.running_models[0].differential.armature = np.linspace(0.1, 0.4, 7)
     assert_terms_match_differences(problem, rng)
+
+
+def test_floating_base_with_joints_terms_match_differences(rng):
+    """solo12: a free-flyer and 12 revolute joints (Hamel's velocity terms couple them)."""
+    model = robot_model("solo12")
+    state = dk.StateMultibody(model)
+    actuation = dk.ActuationFloatingBase(state)
+    x0 = np.concatenate([model.referenceConfigurations["standing"], np.zeros(model.nv)])
+    costs = dk.CostSum(state, actuation.nu)
+    costs.add("state", dk.costs.ResidualState(state, x0, actuation.nu), 1.0)
+    costs.add("control", dk.costs.ResidualControl(state, actuation.nu), 1e-3)
+    terminal = dk.CostSum(state, actuation.nu)
+    terminal.add("state", dk.costs.ResidualState(state, x0, actuation.nu), 10.0)
+    running = dk.IntegratedSemiImplicitEuler(dk.FreeFwdDynamics(state, actuation, costs), 0.01)
+    last = dk.IntegratedSemiImplicitEuler(dk.FreeFwdDynamics(state, actuation, terminal), 0.01)
+    problem = dk.ShootingProblem(x0, [running] * 3, last)
+    assert_terms_match_differences(problem, rng, nodes=(0, 2))
 
 
 def test_models_outside_the_closed_forms_keep_the_generic_terms(rng):

@@ -95,7 +95,7 @@ def exp_jacobian_contraction(eta, u, Y):
     Y[:] = 0.0
     for m in range(K):
         for j in range(6):
-            _row_times_ad_unit(rm, j, rB)  # r_m' ad(e_j)
+            row_times_ad_unit(rm, j, rB)  # r_m' ad(e_j)
             for s in range(6):
                 acc = 0.0
                 for t in range(6):
@@ -110,7 +110,7 @@ def exp_jacobian_contraction(eta, u, Y):
 
 
 @njit(cache=True, error_model="numpy")
-def _row_times_ad_unit(r, j, out):
+def row_times_ad_unit(r, j, out):
     """out = r' ad(e_j): ad(e_j) = [[0, [e_j]x], [0, 0]] for j < 3 (linear), else
     [[[e]x, 0], [0, [e]x]] with e = e_(j-3) (angular)."""
     out[:] = 0.0

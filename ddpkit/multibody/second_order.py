@@ -7,9 +7,9 @@ For the Euler step ``v+ = v + dt a``, ``q+ = q ⊕ dt w`` (w = v+ semi-implicit,
 of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
 
 - ``a_zz``, the second derivatives of the acceleration (:func:`acceleration_hessians`),
-  from those of RNEA at the fixed acceleration (directional differences of Pinocchio's
-  analytic RNEA derivatives: 2 nv + 1 calls a node on Euclidean coordinates, 3 nv + 1 with
-  a free-flyer) by differentiating RNEA(q, v, a) = tau
+  from those of RNEA at the fixed acceleration (central differences of Pinocchio's
+  analytic RNEA derivatives along the configuration: 2 nv + 1 calls a node; the velocity
+  Hessian from dM/dq, Hamel's equations) by differentiating RNEA(q, v, a) = tau
   twice; a is linear in tau (a_tt = a_tv = 0). They do not depend on lam, so a whole run
   is done before the backward pass, against 2 (ndx + nu) calc + calc_diff calls of the
   node otherwise.
@@ -35,12 +35,10 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit.costs.curvature import exp_jacobian_contraction, free_flyer_joint
+from ddpkit.costs.curvature import exp_jacobian_contraction, free_flyer_joint, row_times_ad_unit
 
-#: Steps of the directional differences: along configurations (central, O(h^2)) and
-#: velocities (one-sided: exact on the affine da/dv, so any size; 1 keeps rounding low).
+#: Step of the central differences along configurations (O(h^2)).
 H_Q = 1e-5
-H_V = 1.0
 
 
 def free_flyer_block(model: pin.Model) -> int | None:
@@ -54,24 +52,25 @@ def free_flyer_block(model: pin.Model) -> int | None:
 
 def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: np.ndarray,
                           accelerations: np.ndarray, Fx: np.ndarray, Minvs: np.ndarray,
-                          out: np.ndarray, euclidean: bool = False) -> None:
+                          out: np.ndarray, ff: int = -1, euclidean: bool = False) -> None:
     """``out[i]`` (nv, 3 nv, 3 nv): the second derivatives of the free acceleration
     a(q ⊕ dq, v + dv, tau) in (dq, dv, tau) at node i, from its configuration and velocity
     (qs[i], vs[i]), acceleration a, its Jacobian ``Fx[i]`` = da/d(dq, dv) and
-    ``Minvs[i]`` = M^-1 (the node's calc_diff). ``data`` is scratch.
+    ``Minvs[i]`` = M^-1 (the node's calc_diff), on a model of flat joints and a free-flyer
+    at velocity index ``ff`` (-1: none); ``euclidean`` when q ⊕ dq = q + dq. ``data`` is
+    scratch.
 
     Differentiating RNEA(q, v, a(q, v, tau)) = tau twice (M = dRNEA/da, M_,i = dM/dz_i,
     zero along velocities): M a_ij = -(RNEA_ij + M_,i a_j + M_,j a_i) and
-    M a_tau_i,q_j = -M_,q_j M^-1 e_i, with RNEA_ij at the fixed a. RNEA's second
-    derivatives and M_,q come from directional differences of Pinocchio's analytic
-    derivatives: central along each q ⊕ ±h e_j, one-sided along each v + s e_j (RNEA is
-    quadratic in v, so exact); 3 nv + 1 computeRNEADerivatives calls a node. With
-    ``euclidean`` coordinates (v = dq/dt: revolute and prismatic joints) RNEA's velocity
-    terms are Lagrange's, whose second derivatives are the Christoffel sums
-    RNEA_vv[k, a, b] = dM_ka/dq_b + dM_kb/dq_a - dM_ab/dq_k: 2 nv + 1 calls."""
+    M a_tau_i,q_j = -M_,q_j M^-1 e_i, with RNEA_ij at the fixed a. RNEA_qq, RNEA_qv and
+    M_,q come from central differences of Pinocchio's analytic RNEA derivatives along each
+    q ⊕ ±h e_j (2 nv + 1 calls a node with the node's own). RNEA's velocity terms are
+    Hamel's (Lagrange's in the joint rates, plus the free-flyer's body twist's Lie bracket),
+    whose Hessian RNEA_vv[k, a, b] = dM_ka/dq_b + dM_kb/dq_a - dM_ab/dq_k
+    - [ad(e_a)' (M e_b) + ad(e_b)' (M e_a)]_k (the bracket on the free-flyer's rows and
+    columns only) needs no further call."""
     n, nv = qs.shape[0], model.nv
     plus, minus = np.empty((nv, nv, 3 * nv)), np.empty((nv, nv, 3 * nv))
-    dv = np.empty((0 if euclidean else nv, nv, nv))
     base = np.empty((nv, 3 * nv))
     derivatives, integrate = pin.computeRNEADerivatives, pin.integrate
     steps = H_Q * np.eye(nv)
@@ -85,11 +84,7 @@ def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: 
                 q_plus, q_minus = integrate(model, q, steps[j]), integrate(model, q, -steps[j])
             _put_row(plus[j], *derivatives(model, data, q_plus, v, a))
             _put_row(minus[j], *derivatives(model, data, q_minus, v, a))
-            if not euclidean:
-                v_j = v.copy()
-                v_j[j] += H_V
-                dv[j] = derivatives(model, data, q, v_j, a)[1]
-        _assemble(plus, minus, dv, base, Fx[i], Minvs[i], H_Q, H_V, euclidean, out[i])
+        _assemble(plus, minus, base, Fx[i], Minvs[i], H_Q, ff, out[i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -104,13 +99,12 @@ def _put_row(row, dtau_dq, dtau_dv, M):
 
 
 @njit(cache=True, error_model="numpy")
-def _assemble(plus, minus, dv, base, Fx, Minv, h, s, euclidean, A):
+def _assemble(plus, minus, base, Fx, Minv, h, ff, A):
     """A (nv, 3nv, 3nv) from RNEA's derivatives [dtau_dq, dtau_dv, M] at q ⊕ ±h e_j
-    (plus[j], minus[j]) and at the node (base), its dtau_dv at v + s e_j (dv[j], unless
-    ``euclidean``: Christoffel sums), and a's Jacobian Fx and M^-1 there (see
-    :func:`acceleration_hessians`). The configuration
-    block of RNEA's Hessian is symmetrised: its antisymmetric part is the chart's
-    (d Jintegrate at 0 is -½ ad)."""
+    (plus[j], minus[j]) and at the node (base), and a's Jacobian Fx and M^-1 there, the
+    free-flyer at velocity index ``ff`` (-1: none) (see :func:`acceleration_hessians`).
+    The configuration block of RNEA's Hessian is symmetrised: its antisymmetric part is
+    the chart's (d Jintegrate at 0 is -½ ad)."""
     nv = Minv.shape[0]
     nx = 2 * nv
     R = np.zeros((nv, nx, nx))  # RNEA's second derivatives at the fixed a, then B
@@ -127,16 +121,20 @@ def _assemble(plus, minus, dv, base, Fx, Minv, h, s, euclidean, A):
                     R[k, j, c] = d
                 else:
                     dM[k, c - nx, j] = d
-            if not euclidean:
-                for c in range(nv):
-                    d = (dv[j, k, c] - base[k, nv + c]) / s
-                    R[k, nv + c, nv + j] += 0.5 * d
-                    R[k, nv + j, nv + c] += 0.5 * d
-    if euclidean:
-        for k in range(nv):
-            for a in range(nv):
-                for b in range(nv):
-                    R[k, nv + a, nv + b] = dM[k, a, b] + dM[k, b, a] - dM[a, b, k]
+    for k in range(nv):  # Hamel's velocity Hessian
+        for a in range(nv):
+            for b in range(nv):
+                R[k, nv + a, nv + b] = dM[k, a, b] + dM[k, b, a] - dM[a, b, k]
+    if ff >= 0:
+        m, col = np.empty(6), np.empty(6)
+        for a in range(6):
+            for b in range(nv):
+                for r in range(6):
+                    m[r] = base[ff + r, nx + b]
+                row_times_ad_unit(m, a, col)  # ad(e_a)' (M e_b)
+                for r in range(6):
+                    R[ff + r, nv + ff + a, nv + b] -= col[r]
+                    R[ff + r, nv + b, nv + ff + a] -= col[r]
     # B_ij = R_ij + M_,i a_j + M_,j a_i (M_,i zero along velocities)
     for k in range(nv):
         for i in range(nv):
@@ -300,7 +298,8 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
         return lambda i, lam: (Hc[i], None, None)
     A, T = work["A"], work["T"]
     acceleration_hessians(diff.pin_model, work["data"], xs[:, :nq], xs[:, nq:], dstack.xout,
-                          dstack.Fx, dstack.Minv, A, integrator.state.configuration_euclidean)
+                          dstack.Fx, dstack.Minv, A, ff,
+                          integrator.state.configuration_euclidean)
     control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
     if ff >= 0:
         Jq, Jdq, etas = stack.Jq, stack.Jdq, stack.dx
