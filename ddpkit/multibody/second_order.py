@@ -170,15 +170,27 @@ def _assemble(plus, minus, base, Fx, Minv, h, ff, A):
                 A[k, j, nx + i] = -acc
 
 
-def control_hessians(A: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:
+@njit(cache=True, error_model="numpy")
+def control_hessians(A, S, out):
     """``out`` (n, nv, 2nv + nu, 2nv + nu): the (dq, dv, du) second derivatives of
-    a(q, v, S u) from ``A`` (n, nv, 3nv, 3nv) over (dq, dv, tau)."""
-    nv = S.shape[0]
-    x, t = slice(0, 2 * nv), slice(2 * nv, None)
-    out[:, :, x, x] = A[:, :, x, x]
-    out[:, :, t, x] = np.einsum("tu,nktx->nkux", S, A[:, :, t, x])
-    out[:, :, x, t] = out[:, :, t, x].transpose(0, 1, 3, 2)
-    out[:, :, t, t] = 0.0
+    a(q, v, S u) from ``A`` (n, nv, 3nv, 3nv) over (dq, dv, tau): the x block as it is,
+    the (u, x) block S' A_tau,x and its mirror, a zero (u, u) block (a is linear in tau)."""
+    n, nv, nu = A.shape[0], A.shape[1], S.shape[1]
+    nx = 2 * nv
+    for i in range(n):
+        for k in range(nv):
+            for a in range(nx):
+                for b in range(nx):
+                    out[i, k, a, b] = A[i, k, a, b]
+            for u in range(nu):
+                for b in range(nx):
+                    acc = 0.0
+                    for t in range(nv):
+                        acc += S[t, u] * A[i, k, nx + t, b]
+                    out[i, k, nx + u, b] = acc
+                    out[i, k, b, nx + u] = acc
+                for w in range(nu):
+                    out[i, k, nx + u, nx + w] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
