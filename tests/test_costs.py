@@ -597,16 +597,24 @@ def test_exact_hessian_adds_the_residual_curvature():
 
 
 def test_exact_hessian_needs_every_residual_to_write_it():
+    """Revolute joints' frame translations and a free-flyer's state residual write their
+    curvature; a frame rotation, or a translation on a free-flyer's chain, do not."""
     state = dk.StateMultibody(pin.buildSampleModelManipulator())
     costs = dk.CostSum(state, state.nv, exact_hessian=True)
     costs.add("u", dk.ResidualControl(state, state.nv))  # affine: no curvature
     frame = state.pin_model.nframes - 1
-    with pytest.raises(ValueError, match="residual: ResidualFrameTranslation writes no "
+    costs.add("hand", dk.ResidualFrameTranslation(state, frame, np.zeros(3)))
+    with pytest.raises(ValueError, match="residual: ResidualFrameRotation writes no "
                                          "calc_hessian_batch"):
-        costs.add("hand", dk.ResidualFrameTranslation(state, frame, np.zeros(3)))
+        costs.add("tilt", dk.ResidualFrameRotation(state, frame, np.eye(3)))
     humanoid = dk.StateMultibody(pin.buildSampleModelHumanoid())  # a free flyer
     loose = dk.CostSum(humanoid, humanoid.nv)
-    loose.add("q", dk.ResidualState(humanoid))  # a Lie group's difference: not written
-    with pytest.raises(ValueError, match="ResidualState writes no"):
+    loose.add("q", dk.ResidualState(humanoid))  # the free-flyer's log6: written
+    loose.add("hand", dk.ResidualFrameTranslation(humanoid, humanoid.pin_model.nframes - 1,
+                                                  np.zeros(3)))
+    with pytest.raises(ValueError, match="ResidualFrameTranslation writes no"):
         loose.exact_hessian = True
     assert not loose.exact_hessian
+    loose.remove("hand")
+    loose.exact_hessian = True
+    assert loose.exact_hessian

@@ -566,9 +566,9 @@ class ILQR(SolverDDPFamily):
 class DDP(SolverDDPFamily):
     """DDP with the exact Hessian, single shooting, free controls: Q adds the dynamics'
     lambda·f_xx, lambda·f_ux, lambda·f_uu with lambda = V'x and, where a cost's Hessian is
-    Gauss-Newton, the curvature it drops (each model's ``second_order_terms``). Newton's
-    method on the controls: quadratic convergence near a minimum, also where the residual
-    does not vanish."""
+    Gauss-Newton, the curvature it drops (each run's ``second_order_batch``, by default
+    each node's ``second_order_terms``). Newton's method on the controls: quadratic
+    convergence near a minimum, also where the residual does not vanish."""
 
     exact_hessian = True
 
