@@ -7,8 +7,8 @@ For the Euler step ``v+ = v + dt a``, ``q+ = q ⊕ dt w`` (w = v+ semi-implicit,
 of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
 
 - ``a_zz``, the second derivatives of the acceleration (:func:`acceleration_hessians`),
-  from those of RNEA at the fixed acceleration (central differences of Pinocchio's
-  analytic RNEA derivatives along the configuration: 2 nv + 1 calls a node; the velocity
+  from those of RNEA at the fixed acceleration (one-sided differences of Pinocchio's
+  analytic RNEA derivatives along the configuration: nv + 1 calls a node; the velocity
   Hessian from dM/dq, Hamel's equations) by differentiating RNEA(q, v, a) = tau
   twice; a is linear in tau (a_tt = a_tv = 0). They do not depend on lam, so a whole run
   is done before the backward pass, against 2 (ndx + nu) calc + calc_diff calls of the
@@ -37,8 +37,11 @@ from numba import njit
 
 from ddpkit.costs.curvature import exp_jacobian_contraction, free_flyer_joint, row_times_ad_unit
 
-#: Step of the central differences along configurations (O(h^2)).
-H_Q = 1e-5
+#: Step of the one-sided differences along configurations, near the square root of the
+#: machine epsilon, where truncation (O(h)) and rounding (O(eps / h)) errors balance: the
+#: contraction then agrees with central differences of whole nodes to about 2e-7 relative
+#: (central differences here would give 1e-9 at twice the Pinocchio calls).
+H_Q = 4e-8
 
 
 def free_flyer_block(model: pin.Model) -> int | None:
@@ -63,28 +66,25 @@ def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: 
     Differentiating RNEA(q, v, a(q, v, tau)) = tau twice (M = dRNEA/da, M_,i = dM/dz_i,
     zero along velocities): M a_ij = -(RNEA_ij + M_,i a_j + M_,j a_i) and
     M a_tau_i,q_j = -M_,q_j M^-1 e_i, with RNEA_ij at the fixed a. RNEA_qq, RNEA_qv and
-    M_,q come from central differences of Pinocchio's analytic RNEA derivatives along each
-    q ⊕ ±h e_j (2 nv + 1 calls a node with the node's own). RNEA's velocity terms are
+    M_,q come from one-sided differences of Pinocchio's analytic RNEA derivatives along
+    each q ⊕ h e_j (:data:`H_Q`; nv + 1 calls a node with the node's own). RNEA's
+    velocity terms are
     Hamel's (Lagrange's in the joint rates, plus the free-flyer's body twist's Lie bracket),
     whose Hessian RNEA_vv[k, a, b] = dM_ka/dq_b + dM_kb/dq_a - dM_ab/dq_k
     - [ad(e_a)' (M e_b) + ad(e_b)' (M e_a)]_k (the bracket on the free-flyer's rows and
     columns only) needs no further call."""
     n, nv = qs.shape[0], model.nv
-    plus, minus = np.empty((nv, nv, 3 * nv)), np.empty((nv, nv, 3 * nv))
+    plus = np.empty((nv, nv, 3 * nv))
     base = np.empty((nv, 3 * nv))
     derivatives, integrate = pin.computeRNEADerivatives, pin.integrate
     steps = H_Q * np.eye(nv)
     for i in range(n):
         q, v, a = qs[i], vs[i], accelerations[i]
         _put_row(base, *derivatives(model, data, q, v, a))
+        q_plus = q + steps if euclidean else [integrate(model, q, step) for step in steps]
         for j in range(nv):
-            if euclidean:
-                q_plus, q_minus = q + steps[j], q - steps[j]
-            else:
-                q_plus, q_minus = integrate(model, q, steps[j]), integrate(model, q, -steps[j])
-            _put_row(plus[j], *derivatives(model, data, q_plus, v, a))
-            _put_row(minus[j], *derivatives(model, data, q_minus, v, a))
-        _assemble(plus, minus, base, Fx[i], Minvs[i], H_Q, ff, out[i])
+            _put_row(plus[j], *derivatives(model, data, q_plus[j], v, a))
+        _assemble(plus, base, Fx[i], Minvs[i], H_Q, ff, out[i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -99,9 +99,9 @@ def _put_row(row, dtau_dq, dtau_dv, M):
 
 
 @njit(cache=True, error_model="numpy")
-def _assemble(plus, minus, base, Fx, Minv, h, ff, A):
-    """A (nv, 3nv, 3nv) from RNEA's derivatives [dtau_dq, dtau_dv, M] at q ⊕ ±h e_j
-    (plus[j], minus[j]) and at the node (base), and a's Jacobian Fx and M^-1 there, the
+def _assemble(plus, base, Fx, Minv, h, ff, A):
+    """A (nv, 3nv, 3nv) from RNEA's derivatives [dtau_dq, dtau_dv, M] at q ⊕ h e_j
+    (plus[j]) and at the node (base), and a's Jacobian Fx and M^-1 there, the
     free-flyer at velocity index ``ff`` (-1: none) (see :func:`acceleration_hessians`).
     The configuration block of RNEA's Hessian is symmetrised: its antisymmetric part is
     the chart's (d Jintegrate at 0 is -½ ad)."""
@@ -112,7 +112,7 @@ def _assemble(plus, minus, base, Fx, Minv, h, ff, A):
     for k in range(nv):
         for j in range(nv):
             for c in range(3 * nv):
-                d = (plus[j, k, c] - minus[j, k, c]) / (2.0 * h)
+                d = (plus[j, k, c] - base[k, c]) / h
                 if c < nv:
                     R[k, c, j] += 0.5 * d
                     R[k, j, c] += 0.5 * d
