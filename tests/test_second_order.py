@@ -141,3 +141,29 @@ def test_exp_jacobian_contraction_matches_differences(scale, rng):
     reference = np.stack([u @ (pin.Jexp6(eta + e) - pin.Jexp6(eta - e)) / (2 * h)
                           for e in h * np.eye(6)], axis=-1)
     np.testing.assert_allclose(Y, reference, atol=1e-6 * max(1.0, scale ** 2))
+
+
+def test_compiled_exact_sweep_equals_the_node_by_node_one(rng):
+    """Terms linear in lambda (Panda) go through kernels.exact_sweep in one call: the same
+    gains and value function as the node-by-node sweep with the same terms, with and
+    without gaps."""
+    from ddpkit.solvers.backward import BackwardPass
+    problem = dk.problems.panda_reaching(N=10)
+    us = problem.initial_us() + 0.3 * rng.standard_normal((problem.N, problem.nu))
+    xs = problem.rollout(us)
+    solver = dk.DDP(problem)
+    problem.calc_diff(xs, us)
+    terms = solver._hessian_terms(xs, us)
+    assert terms.linear is not None
+    per_node = lambda t, lam: terms(t, lam)  # noqa: E731 (no ``linear``: node by node)
+    for gaps in (None, 1e-2 * rng.standard_normal((problem.N + 1, problem.ndx))):
+        runs = []
+        for callback in (terms, per_node):
+            sweep = BackwardPass(problem.N, problem.ndx, problem.nu)
+            assert sweep.run(problem, 1.0, gaps, callback)
+            runs.append(sweep)
+        compiled, reference = runs
+        for name in ("k", "K", "Vx", "Vxx", "Quu"):
+            np.testing.assert_allclose(getattr(compiled, name), getattr(reference, name),
+                                       rtol=1e-10, atol=1e-10, err_msg=name)
+        assert compiled.d1 == pytest.approx(reference.d1, rel=1e-10)

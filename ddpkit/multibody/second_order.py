@@ -307,19 +307,22 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
         if running:
             Hc *= integrator.dt
     if not running:
-        return lambda i, lam: (Hc[i], None, None)
+        return LinearTerms(Hc, ndx)
     A, T = work["A"], work["T"]
     acceleration_hessians(diff.pin_model, work["data"], xs[:, :nq], xs[:, nq:], dstack.xout,
                           dstack.Fx, dstack.Minv, A, ff,
                           integrator.state.configuration_euclidean)
     control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
-    if ff >= 0:
-        Jq, Jdq, etas = stack.Jq, stack.Jdq, stack.dx
-    else:
-        Jq = Jdq = np.zeros((n, 0, 0))
-        etas = np.zeros((n, 0))
-    dt, semi, Fx, Fu, H = integrator.dt, integrator.semi_implicit, dstack.Fx, dstack.Fu, \
-        work["H"]
+    dt, semi = integrator.dt, integrator.semi_implicit
+    if ff < 0:  # lam' f_zz = Σ_k w_k a_zz[k], w = dt lam_v (+ dt² lam_q)
+        nv = diff.nv
+        W = work["W"]
+        W[:] = 0.0
+        W[:, :, nv:] = dt * np.eye(nv)
+        if semi:
+            W[:, :, :nv] = dt * dt * np.eye(nv)
+        return LinearTerms(Hc, ndx, W, T)
+    Jq, Jdq, etas, Fx, Fu, H = stack.Jq, stack.Jdq, stack.dx, dstack.Fx, dstack.Fu, work["H"]
 
     def terms(i: int, lam: np.ndarray):
         euler_contraction(T[i], lam, dt, semi, Fx[i], Fu[i], ff, Jq[i], Jdq[i], etas[i], H)
@@ -327,6 +330,25 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
         return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
 
     return terms
+
+
+class LinearTerms:
+    """Exact DDP's terms of a run's nodes when they are linear in lam,
+    H_i(lam) = H0[i] + Σ_k (W[i] lam)_k T[i, k] (H0 (n, nz, nz), W (n, nv, ndx),
+    T (n, nv, nz, nz); a terminal run has H0 alone): called as ``terms(i, lam)``, or
+    swept whole by :func:`ddpkit.solvers.kernels.exact_sweep` (``linear``)."""
+
+    def __init__(self, H0: np.ndarray, ndx: int, W: np.ndarray | None = None,
+                 T: np.ndarray | None = None) -> None:
+        self.linear, self.ndx = (H0, W, T), ndx
+
+    def __call__(self, i: int, lam: np.ndarray | None):
+        H0, W, T = self.linear
+        ndx = self.ndx
+        if W is None:
+            return H0[i][:ndx, :ndx], None, None
+        H = H0[i] + np.tensordot(W[i] @ lam, T[i], axes=1)
+        return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
 
 
 def _workspace(stack, model: pin.Model, n: int, nz: int) -> dict:
@@ -337,5 +359,5 @@ def _workspace(stack, model: pin.Model, n: int, nz: int) -> dict:
         work = stack.second_order = dict(
             Hc=np.zeros((n, nz, nz)), A=np.zeros((n, nv, 3 * nv, 3 * nv)),
             T=np.zeros((n, nv, nz, nz)), H=np.zeros((nz, nz)),
-            data=model.createData())
+            W=np.zeros((n, nv, 2 * nv)), data=model.createData())
     return work

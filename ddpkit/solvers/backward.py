@@ -21,7 +21,9 @@ the options of :meth:`BackwardPass.run` select the members of the family:
   giving the dynamics' second-order terms lambda·fxx, lambda·fux, lambda·fuu and the cost
   curvature a Gauss-Newton cost Hessian drops (``ActionModel.second_order_terms``);
   ``(N, None)`` gives the terminal node's. They are added to Lxx, Lxu, Luu, so the sweep
-  runs node by node; without them the whole horizon is one kernel call.
+  runs node by node; without them the whole horizon is one kernel call, and so it is when
+  the callback's ``linear`` = (H0, W, T) gives them as H0 + Σ_k (W lambda)_k T_k
+  (:func:`ddpkit.solvers.kernels.exact_sweep`).
 """
 
 from __future__ import annotations
@@ -68,8 +70,11 @@ class BackwardPass:
         (N+1, ndx), the DDP ``hessian_terms`` callback and step ``bounds`` (lower, upper)
         (N, nu), each None when unused. False if some Quu is not positive definite
         (``failed_node`` says where), in which case the caller raises mu."""
+        linear = getattr(hessian_terms, "linear", None)
         if hessian_terms is None:
             ok, node, d1, d2, active = self._sweep(problem, slice(0, self.N), mu, gaps, bounds)
+        elif linear is not None:
+            ok, node, d1, d2, active = self._sweep_linear(problem, mu, gaps, bounds, *linear)
         else:
             ok, node, d1, d2, active = self._sweep_exact(problem, mu, gaps, bounds,
                                                          hessian_terms)
@@ -95,6 +100,17 @@ class BackwardPass:
             with_box, self.k[s], self.K[s], self.Vx[s1], self.Vxx[s1], self.Qu[s],
             self.Quu[s])
         return ok, (node + a if node >= 0 else -1), d1, d2, active
+
+    def _sweep_linear(self, problem, mu, gaps, bounds, H0, W, T):
+        """:meth:`_sweep_exact` in one kernel call, for terms H0 + Σ_k (W lambda)_k T_k
+        (:func:`ddpkit.solvers.kernels.exact_sweep`)."""
+        with_gaps, with_box = gaps is not None, bounds is not None
+        return kernels.exact_sweep(
+            problem.Fx, problem.Fu, problem.Lx, problem.Lu, problem.Lxx, problem.Lxu,
+            problem.Luu, H0, W, T, float(mu), self.regularisation == "control",
+            gaps if with_gaps else _EMPTY, with_gaps, bounds[0] if with_box else _EMPTY,
+            bounds[1] if with_box else _EMPTY, with_box, self.k, self.K, self.Vx, self.Vxx,
+            self.Qu, self.Quu)
 
     def _sweep_exact(self, problem, mu, gaps, bounds, hessian_terms):
         """Node by node with the exact-Hessian terms; where they make Quu indefinite, that

@@ -177,10 +177,11 @@ class SolverDDPFamily:
             return None
         problem = self.problem
         # Each run's terms at once (what does not depend on lam), then node by node.
-        node_terms = [None] * problem.N
+        node_terms, runs = [None] * problem.N, []
         for model, a, b, stack in problem.runs:
             run = (a, model.nu, model.second_order_batch(stack, xs[a:b], us[a:b, :model.nu]))
             node_terms[a:b] = [run] * (b - a)
+            runs.append(run)
         terminal = problem.terminal_model.second_order_batch(problem.terminal_stack,
                                                              xs[-1:], None)
 
@@ -195,6 +196,7 @@ class SolverDDPFamily:
             Hux_p[:m], Huu_p[:m, :m] = Hux, Huu  # none on the padding
             return Hxx, Hux_p, Huu_p
 
+        terms.linear = _linear_terms(runs, terminal, problem)  # then one compiled sweep
         return terms
 
     def step_bounds(self, us: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -595,3 +597,22 @@ class BoxFDDP(SolverDDPFamily):
 
     multiple_shooting = True
     box = True
+
+
+def _linear_terms(runs, terminal, problem):
+    """(H0 (N+1, nz, nz), W, T) over the horizon for :func:`kernels.exact_sweep` when the
+    terms of every run, given as (start, nu, terms), and the terminal's are linear in
+    lambda (a ``linear`` attribute) and every run has all of the problem's controls; else
+    None."""
+    if any(getattr(terms, "linear", None) is None for _, _, terms in runs) or \
+            getattr(terminal, "linear", None) is None:
+        return None
+    if any(m != problem.nu for _, m, _ in runs):
+        return None
+    parts = [terms.linear for _, _, terms in runs]  # problem.runs are in node order
+    H0 = np.concatenate([H0 for H0, _, _ in parts] + [np.zeros((1,) + parts[0][0].shape[1:])])
+    H0[-1, :problem.ndx, :problem.ndx] = terminal.linear[0][0]
+    if len(parts) == 1:
+        return H0, parts[0][1], parts[0][2]
+    return (H0, np.concatenate([W for _, W, _ in parts]),
+            np.concatenate([T for _, _, T in parts]))

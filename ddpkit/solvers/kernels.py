@@ -523,3 +523,78 @@ def warm_up() -> None:
     expected_terms(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, k, K, gaps)
     predicted_violations(Fx, Fu, k, K, gaps, True, k, lower, upper, lower,
                          np.zeros((N, nu), dtype=np.bool_))
+
+
+# -- exact DDP with terms linear in lambda ---------------------------------------------------
+
+@njit(**_JIT)
+def exact_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, H0, W, T, mu, control_reg, gaps, use_gaps,
+                lower, upper, use_box, k, K, Vx, Vxx, Qu, Quu):
+    """``BackwardPass._sweep_exact`` in one call, for exact-DDP terms of the form
+    H_t(lam) = H0[t] + Σ_k (W[t] lam)_k T[t, k] (nz = ndx + nu; H0 (N+1, nz, nz), the
+    terminal's x block in H0[N]; W (N, nv, ndx); T (N, nv, nz, nz)), lam = Vx' (+ Vxx'
+    gap'). Node by node from N-1 down to 0, its blocks Lxx + Hxx, Lxu + Hux', Luu + Huu
+    go through :func:`backward_sweep` on the one-node window; where they make Quu
+    indefinite, the node's Gauss-Newton blocks instead. Returns ``(ok, failed_node, d1,
+    d2, active)`` as backward_sweep."""
+    N, ndx, nu = Fx.shape[0], Fx.shape[1], Fu.shape[2]
+    nv = W.shape[1]
+    Lx2 = np.empty((2, ndx))
+    Lxx2 = np.empty((2, ndx, ndx))
+    Lxu1 = np.empty((1, ndx, nu))
+    Luu1 = np.empty((1, nu, nu))
+    lam = np.empty(ndx)
+    w = np.empty(nv)
+    for i in range(ndx):
+        Vx[N, i] = Lx[N, i]
+        for j in range(ndx):
+            Vxx[N, i, j] = Lxx[N, i, j] + H0[N, i, j]
+    d1 = 0.0
+    d2 = 0.0
+    active = 0
+    for t in range(N - 1, -1, -1):
+        for i in range(ndx):
+            lam[i] = Vx[t + 1, i]
+        if use_gaps:
+            for i in range(ndx):
+                for j in range(ndx):
+                    lam[i] += Vxx[t + 1, i, j] * gaps[t + 1, j]
+        for a in range(nv):
+            s = 0.0
+            for i in range(ndx):
+                s += W[t, a, i] * lam[i]
+            w[a] = s
+        for i in range(ndx):
+            Lx2[0, i] = Lx[t, i]
+            Lx2[1, i] = Vx[t + 1, i]
+            for j in range(ndx):
+                Lxx2[1, i, j] = Vxx[t + 1, i, j]
+        for attempt in range(2):
+            exact = attempt == 0
+            for a in range(ndx + nu):
+                for b in range(ndx + nu):
+                    h = 0.0
+                    if exact:
+                        h = H0[t, a, b]
+                        for c in range(nv):
+                            h += w[c] * T[t, c, a, b]
+                    if a < ndx and b < ndx:
+                        Lxx2[0, a, b] = Lxx[t, a, b] + h
+                    elif a >= ndx and b < ndx:
+                        Lxu1[0, b, a - ndx] = Lxu[t, b, a - ndx] + h
+                    elif a >= ndx:
+                        Luu1[0, a - ndx, b - ndx] = Luu[t, a - ndx, b - ndx] + h
+            ok, node, d1_t, d2_t, active_t = backward_sweep(
+                Fx[t:t + 1], Fu[t:t + 1], Lx2, Lu[t:t + 1], Lxx2, Lxu1, Luu1, mu, control_reg,
+                gaps[t:t + 2] if use_gaps else gaps, use_gaps,
+                lower[t:t + 1] if use_box else lower, upper[t:t + 1] if use_box else upper,
+                use_box, k[t:t + 1], K[t:t + 1], Vx[t:t + 2], Vxx[t:t + 2], Qu[t:t + 1],
+                Quu[t:t + 1])
+            if ok:
+                break
+        if not ok:
+            return False, t, d1, d2, active
+        d1 += d1_t
+        d2 += d2_t
+        active += active_t
+    return True, -1, d1, d2, active
