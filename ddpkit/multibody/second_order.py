@@ -135,23 +135,27 @@ def _assemble(plus, base, Fx, Minv, h, ff, A):
                 for r in range(6):
                     R[ff + r, nv + ff + a, nv + b] -= col[r]
                     R[ff + r, nv + b, nv + ff + a] -= col[r]
-    # B_ij = R_ij + M_,i a_j + M_,j a_i (M_,i zero along velocities)
+    # B_ij = R_ij + M_,i a_j + M_,j a_i (M_,i zero along velocities); loops ordered so
+    # that the innermost runs along contiguous rows
+    P = np.zeros((nv, nv, nx))  # P[k, i, j] = Σ_l dM[k, l, i] Fx[l, j]
+    for k in range(nv):
+        for i in range(nv):
+            for l in range(nv):
+                c = dM[k, l, i]
+                for j in range(nx):
+                    P[k, i, j] += c * Fx[l, j]
     for k in range(nv):
         for i in range(nv):
             for j in range(nx):
-                acc = 0.0
-                for l in range(nv):
-                    acc += dM[k, l, i] * Fx[l, j]
-                R[k, i, j] += acc
-                R[k, j, i] += acc
+                R[k, i, j] += P[k, i, j]
+                R[k, j, i] += P[k, i, j]
     A[:] = 0.0
     for k in range(nv):
-        for i in range(nx):
-            for j in range(nx):
-                acc = 0.0
-                for l in range(nv):
-                    acc += Minv[k, l] * R[l, i, j]
-                A[k, i, j] = -acc
+        for l in range(nv):
+            c = Minv[k, l]
+            for i in range(nx):
+                for j in range(nx):
+                    A[k, i, j] -= c * R[l, i, j]
     # a_tau_i,q_j = -(M^-1 dM/dq_j M^-1)[:, i]
     T = np.empty((nv, nv))
     for j in range(nv):
