@@ -68,9 +68,8 @@ def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: 
     M a_tau_i,q_j = -M_,q_j M^-1 e_i, with RNEA_ij at the fixed a. RNEA_qq, RNEA_qv and
     M_,q come from one-sided differences of Pinocchio's analytic RNEA derivatives along
     each q ⊕ h e_j (:data:`H_Q`; nv + 1 calls a node with the node's own). RNEA's
-    velocity terms are
-    Hamel's (Lagrange's in the joint rates, plus the free-flyer's body twist's Lie bracket),
-    whose Hessian RNEA_vv[k, a, b] = dM_ka/dq_b + dM_kb/dq_a - dM_ab/dq_k
+    velocity terms are Hamel's (Lagrange's in the joint rates, plus the free-flyer's body
+    twist's Lie bracket), whose Hessian RNEA_vv[k, a, b] = dM_ka/dq_b + dM_kb/dq_a - dM_ab/dq_k
     - [ad(e_a)' (M e_b) + ad(e_b)' (M e_a)]_k (the bracket on the free-flyer's rows and
     columns only) needs no further call."""
     n, nv = qs.shape[0], model.nv
