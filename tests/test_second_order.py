@@ -143,12 +143,63 @@ def test_exp_jacobian_contraction_matches_differences(scale, rng):
     np.testing.assert_allclose(Y, reference, atol=1e-6 * max(1.0, scale ** 2))
 
 
-def test_compiled_exact_sweep_equals_the_node_by_node_one(rng):
-    """Terms linear in lambda (Panda) go through kernels.exact_sweep in one call: the same
-    gains and value function as the node-by-node sweep with the same terms, with and
-    without gaps."""
+def reference_contraction(A, lam, dt, semi, Fx, Fu, ff, Jq, Jdq, eta0):
+    """Plain numpy: the Hessian (nz, nz) of lam' (f(x ⊕ dx, u + du) ⊖ f(x, u)) of one Euler
+    node from the acceleration's second derivatives A (nv, nz, nz), as the node-by-node
+    contraction had it before the tensors (ddpkit.multibody.second_order's docstring)."""
+    nv, nz = Fx.shape[0], A.shape[1]
+    w = dt * lam[nv:] + (dt * dt * Jdq.T @ lam[:nv] if semi else 0.0)
+    H = np.tensordot(w, A, axes=1)
+    if ff < 0:
+        return H
+    s, t = slice(ff, ff + 6), slice(nv + ff, nv + ff + 6)
+    E = np.zeros((12, nz))
+    E[:6, s], E[6:, t] = np.eye(6), dt * np.eye(6)
+    if semi:
+        E[6:, :2 * nv] += dt * dt * Fx[s]
+        E[6:, 2 * nv:] += dt * dt * Fu[s]
+
+    def bracket(x, y):  # [x, y] of twists [linear; angular]
+        return np.concatenate([np.cross(x[3:], y[:3]) + np.cross(x[:3], y[3:]),
+                               np.cross(x[3:], y[3:])])
+
+    l6, Y = lam[s], np.empty((6, 6))
+    exp_jacobian_contraction(eta0[s].copy(), l6.copy(), Y)
+    G = np.zeros((12, 12))
+    G[:6, 6:] = [[0.5 * l6 @ bracket(Jq[s, ff + i], Jdq[s, ff + j]) for j in range(6)]
+                 for i in range(6)]
+    G[6:, :6] = G[:6, 6:].T
+    G[6:, 6:] = 0.5 * (Y + Y.T)
+    return H + E.T @ G @ E
+
+
+@pytest.mark.parametrize("integrator", ["semi-implicit", "euler"])
+def test_quadrotor_tensors_equal_the_node_contraction(integrator, rng):
+    """The free-flyer's terms as tensors linear in lambda (free_flyer_tensors) equal the
+    node-by-node contraction of the same acceleration derivatives."""
+    problem = dk.problems.quadrotor(N=6, integrator=integrator)
+    xs, us = random_point(problem, rng)
+    problem.calc_diff(xs, us)
+    model, a, b, stack = problem.runs[0]
+    terms = euler_terms(model, stack, xs[a:b], us[a:b])
+    H0, W, T = terms.linear
+    nv, ndx, dstack = model.state.nv, model.state.ndx, stack.differential
+    for i in range(b - a):
+        lam = rng.standard_normal(ndx)
+        H = np.block([[terms(i, lam)[0], terms(i, lam)[1].T], list(terms(i, lam)[1:])])
+        reference = H0[i] + reference_contraction(
+            T[i, :nv], lam, model.dt, model.semi_implicit, dstack.Fx[i], dstack.Fu[i], 0,
+            stack.Jq[i], stack.Jdq[i], stack.dx[i])
+        np.testing.assert_allclose(H, reference, rtol=1e-10, atol=1e-10 * np.abs(H).max())
+
+
+@pytest.mark.parametrize("builder", [dk.problems.panda_reaching, dk.problems.quadrotor])
+def test_compiled_exact_sweep_equals_the_node_by_node_one(builder, rng):
+    """Terms linear in lambda (Panda, the quadrotor's free-flyer) go through
+    kernels.exact_sweep in one call: the same gains and value function as the node-by-node
+    sweep with the same terms, with and without gaps."""
     from ddpkit.solvers.backward import BackwardPass
-    problem = dk.problems.panda_reaching(N=10)
+    problem = builder(N=10)
     us = problem.initial_us() + 0.3 * rng.standard_normal((problem.N, problem.nu))
     xs = problem.rollout(us)
     solver = dk.DDP(problem)

@@ -59,9 +59,18 @@ def exp_jacobian_contraction(eta, u, Y):
     r_m = (A')^m u and Q_m = Σ_p c_(m+1+p) A^p = c_(m+1) I + A Q_(m+1), summed until the
     terms vanish (Jexp6's closed form loses digits at small eta, which differences of it
     would amplify)."""
+    A, Q = exp_jacobian_series(eta)
+    series_contraction(A, Q, u, Y)
+
+
+@njit(cache=True, error_model="numpy")
+def exp_jacobian_series(eta):
+    """(A, Q): A = ad eta and the Horner terms Q (K, 6, 6) of Jr's series, Q_m =
+    c_(m+1) I + A Q_(m+1), as many as keep c_k |A|^k k above 1e-17 (|A| its largest
+    row sum; see :func:`exp_jacobian_contraction`)."""
     A = np.empty((6, 6))
     _ad(eta, A)
-    norm = 1.0  # bounds the row sums of A^k by norm^k
+    norm = 0.0  # bounds the row sums of A^k by norm^k
     for r in range(6):
         row = 0.0
         for c in range(6):
@@ -89,6 +98,13 @@ def exp_jacobian_contraction(eta, u, Y):
                     acc += A[r, t] * Q[m + 1, t, s]
                 Q[m, r, s] = acc
             Q[m, r, r] += coef[m + 1]
+    return A, Q
+
+
+@njit(cache=True, error_model="numpy")
+def series_contraction(A, Q, u, Y):
+    """Y[c, j] = u · dJr/d eta_j [:, c] from :func:`exp_jacobian_series`'s (A, Q)."""
+    K = Q.shape[0]
     rm = u.copy()
     nxt = np.empty(6)
     rB = np.empty(6)

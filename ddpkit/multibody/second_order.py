@@ -24,6 +24,11 @@ of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
   derivative cancels), Jr = Jexp6(eta0), lam·dJr from Jr's series
   (:func:`~ddpkit.costs.curvature.exp_jacobian_contraction`).
 
+Every piece is linear in lam, so a run's terms are tensors made once a backward pass,
+H(lam) = H0 + Σ_k (W lam)_k T_k (:class:`LinearTerms`): the nv acceleration terms, and
+on a free-flyer the 6 of Gamma(e_p) (:func:`free_flyer_tensors`), which the compiled
+sweep contracts node by node (:func:`ddpkit.solvers.kernels.exact_sweep`).
+
 Models this does not cover (an actuation that depends on x, spherical joints, contact
 dynamics, RK4, residuals without curvature) keep the generic differences of
 :meth:`ddpkit.ActionModel.second_order_terms`.
@@ -35,7 +40,8 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ddpkit.costs.curvature import exp_jacobian_contraction, free_flyer_joint, row_times_ad_unit
+from ddpkit.costs.curvature import (exp_jacobian_series, free_flyer_joint, row_times_ad_unit,
+                                    series_contraction)
 
 #: Step of the one-sided differences along configurations, near the square root of the
 #: machine epsilon, where truncation (O(h)) and rounding (O(eps / h)) errors balance: the
@@ -197,85 +203,96 @@ def control_hessians(A, S, out):
 
 
 @njit(cache=True, error_model="numpy")
-def euler_contraction(A, lam, dt, semi, Fx, Fu, ff, Jq, Jdq, eta0, H):
-    """H (nz, nz) = the Hessian of lam' (f(x ⊕ dx, u + du) ⊖ f(x, u)) of one Euler node,
-    nz = 2nv + nu: A (nv, nz, nz) the acceleration's second derivatives, lam (2nv), Fx
-    (nv, 2nv), Fu (nv, nu) da/dx and da/du, ``semi`` the semi-implicit step; ``ff`` the
-    free-flyer's first velocity index (-1: none), with Jq = d(q ⊕ eta)/dq, Jdq = d/deta at
-    the step eta0 = dt w (nv) (see the module docstring)."""
-    nv, nz = Fx.shape[0], A.shape[1]
-    w = np.empty(nv)
-    for k in range(nv):
-        w[k] = dt * lam[nv + k]
-    if semi:
-        if ff < 0:
-            for k in range(nv):
-                w[k] += dt * dt * lam[k]
-        else:
-            for k in range(nv):
-                acc = 0.0
-                for r in range(nv):
-                    acc += Jdq[r, k] * lam[r]
-                w[k] += dt * dt * acc
-    for a in range(nz):
-        for b in range(nz):
-            acc = 0.0
-            for k in range(nv):
-                acc += w[k] * A[k, a, b]
-            H[a, b] = acc
-    if ff < 0:
-        return
-    # E = d(dq, eta)/dz on the free-flyer block: dq rows select z; eta rows dt (dv + dt da)
-    E = np.zeros((12, nz))
-    for r in range(6):
-        E[r, ff + r] = 1.0
-        E[6 + r, nv + ff + r] = dt
-        if semi:
-            for c in range(2 * nv):
-                E[6 + r, c] += dt * dt * Fx[ff + r, c]
-            for c in range(nz - 2 * nv):
-                E[6 + r, 2 * nv + c] += dt * dt * Fu[ff + r, c]
-    l6 = lam[ff:ff + 6].copy()
+def free_flyer_tensors(Fx, Fu, Jq, Jdq, etas, dt, semi, ff, W, T):
+    """The Euler chain of free-flyer nodes in the form linear in lam,
+    H(lam) = Σ_k (W lam)_k T_k (see the module docstring): on entry T[:, :nv] holds the
+    acceleration's second derivatives a_zz (n, nv, nz, nz); written are W (n, nv + 6, 2nv),
+    its first nv rows the weights of a_zz (dt lam_v, plus dt² Jdq' lam_q semi-implicit),
+    its last 6 selecting lam's free-flyer block, and T[:, nv + p] = E' Gamma(e_p) E, the
+    Lie group's curvature along each of them. Fx (n, nv, 2nv), Fu (n, nv, nu) da/dx,
+    da/du; ``ff`` the free-flyer's first velocity index, Jq = d(q ⊕ eta)/dq and
+    Jdq = d/deta at the steps eta0 = etas[i] (n, nv); ``semi`` the semi-implicit step."""
+    n, nv, nz = Fx.shape[0], Fx.shape[1], T.shape[2]
+    nu = nz - 2 * nv
+    E = np.zeros((12, nz))  # d(dq, eta)/dz on the free-flyer block
+    G = np.zeros((6, 12, 12))  # Gamma(e_p)
+    CE, SE = np.empty((6, nz)), np.empty((6, nz))
     Y = np.empty((6, 6))
-    exp_jacobian_contraction(eta0[ff:ff + 6].copy(), l6, Y)
-    G = np.zeros((12, 12))
-    for i in range(6):
-        for j in range(6):
-            # ½ lam·[Ad^-1 e_i, Jr e_j], Ad^-1 e_i = Jq[:, i], Jr e_j = Jdq[:, j]
-            g = 0.5 * _bracket_dot(l6, Jq, Jdq, ff, ff + i, ff + j)
-            G[i, 6 + j] += g
-            G[6 + j, i] += g
-            G[6 + i, 6 + j] = 0.5 * (Y[i, j] + Y[j, i])
-    GE = np.zeros((12, nz))
-    for r in range(12):
-        for c in range(12):
-            g = G[r, c]
-            if g != 0.0:
+    unit = np.zeros(6)
+    br = np.empty(6)
+    for i in range(n):
+        W[i] = 0.0
+        for k in range(nv):
+            W[i, k, nv + k] = dt
+            if semi:
+                for r in range(nv):
+                    W[i, k, r] = dt * dt * Jdq[i, r, k]
+        for p in range(6):
+            W[i, nv + p, ff + p] = 1.0
+        E[:] = 0.0
+        for r in range(6):  # dq rows select z; eta rows dt (dv + dt da)
+            E[r, ff + r] = 1.0
+            E[6 + r, nv + ff + r] = dt
+            if semi:
+                for c in range(2 * nv):
+                    E[6 + r, c] += dt * dt * Fx[i, ff + r, c]
+                for c in range(nu):
+                    E[6 + r, 2 * nv + c] += dt * dt * Fu[i, ff + r, c]
+        eta0 = etas[i, ff:ff + 6].copy()
+        G[:] = 0.0
+        for a in range(6):
+            for b in range(6):
+                # ½ [Ad^-1 e_a, Jr e_b], Ad^-1 e_a = Jq[:, a], Jr e_b = Jdq[:, b]
+                _bracket(Jq[i], Jdq[i], ff, ff + a, ff + b, br)
+                for p in range(6):
+                    G[p, a, 6 + b] += 0.5 * br[p]
+                    G[p, 6 + b, a] += 0.5 * br[p]
+        A, Q = exp_jacobian_series(eta0)
+        for p in range(6):
+            unit[:] = 0.0
+            unit[p] = 1.0
+            series_contraction(A, Q, unit, Y)
+            for a in range(6):
+                for b in range(6):
+                    G[p, 6 + a, 6 + b] = 0.5 * (Y[a, b] + Y[b, a])
+        for p in range(6):  # E' G E = Sel' C Ee + (Sel' C Ee)' + Ee' S Ee, G = [[0, C], [C', S]]
+            Tp = T[i, nv + p]
+            Tp[:] = 0.0
+            for a in range(6):
                 for b in range(nz):
-                    GE[r, b] += g * E[c, b]
-    for a in range(nz):
-        for r in range(12):
-            e = E[r, a]
-            if e != 0.0:
+                    ce = 0.0
+                    se = 0.0
+                    for c in range(6):
+                        ce += G[p, a, 6 + c] * E[6 + c, b]
+                        se += G[p, 6 + a, 6 + c] * E[6 + c, b]
+                    CE[a, b] = ce
+                    SE[a, b] = se
+            for a in range(6):
                 for b in range(nz):
-                    H[a, b] += e * GE[r, b]
+                    Tp[ff + a, b] += CE[a, b]
+                    Tp[b, ff + a] += CE[a, b]
+            for r in range(6):
+                for a in range(nz):
+                    e = E[6 + r, a]
+                    if e != 0.0:
+                        for b in range(nz):
+                            Tp[a, b] += e * SE[r, b]
 
 
 @njit(cache=True, error_model="numpy")
-def _bracket_dot(l, X, Y, o, i, j):
-    """l·[x, y] for the twists x = X[o:o+6, i], y = Y[o:o+6, j] ([linear; angular]):
+def _bracket(X, Y, o, i, j, out):
+    """out = [x, y] for the twists x = X[o:o+6, i], y = Y[o:o+6, j] ([linear; angular]):
     [x, y] = (wx × vy + vx × wy, wx × wy)."""
     vx0, vx1, vx2, wx0, wx1, wx2 = X[o, i], X[o + 1, i], X[o + 2, i], X[o + 3, i], \
         X[o + 4, i], X[o + 5, i]
     vy0, vy1, vy2, wy0, wy1, wy2 = Y[o, j], Y[o + 1, j], Y[o + 2, j], Y[o + 3, j], \
         Y[o + 4, j], Y[o + 5, j]
-    a0 = wx1 * wy2 - wx2 * wy1
-    a1 = wx2 * wy0 - wx0 * wy2
-    a2 = wx0 * wy1 - wx1 * wy0
-    b0 = wx1 * vy2 - wx2 * vy1 + vx1 * wy2 - vx2 * wy1
-    b1 = wx2 * vy0 - wx0 * vy2 + vx2 * wy0 - vx0 * wy2
-    b2 = wx0 * vy1 - wx1 * vy0 + vx0 * wy1 - vx1 * wy0
-    return l[0] * b0 + l[1] * b1 + l[2] * b2 + l[3] * a0 + l[4] * a1 + l[5] * a2
+    out[3] = wx1 * wy2 - wx2 * wy1
+    out[4] = wx2 * wy0 - wx0 * wy2
+    out[5] = wx0 * wy1 - wx1 * wy0
+    out[0] = wx1 * vy2 - wx2 * vy1 + vx1 * wy2 - vx2 * wy1
+    out[1] = wx2 * vy0 - wx0 * vy2 + vx2 * wy0 - vx0 * wy2
+    out[2] = wx0 * vy1 - wx1 * vy0 + vx0 * wy1 - vx1 * wy0
 
 
 def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
@@ -302,7 +319,7 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
     n, ndx, nq = xs.shape[0], integrator.state.ndx, integrator.state.nq
     running = us is not None
     nz = ndx + (integrator.nu if running else 0)
-    work = _workspace(stack, diff.pin_model, n, nz)
+    work = _workspace(stack, diff.pin_model, n, nz, ff)
     Hc = work["Hc"]
     Hc[:] = 0.0
     if costs is not None and not costs.exact_hessian:
@@ -316,29 +333,23 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
                           dstack.Fx, dstack.Minv, A, ff,
                           integrator.state.configuration_euclidean)
     control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
-    dt, semi = integrator.dt, integrator.semi_implicit
+    dt, semi, nv = integrator.dt, integrator.semi_implicit, diff.nv
+    W = work["W"]
     if ff < 0:  # lam' f_zz = Σ_k w_k a_zz[k], w = dt lam_v (+ dt² lam_q)
-        nv = diff.nv
-        W = work["W"]
         W[:] = 0.0
         W[:, :, nv:] = dt * np.eye(nv)
         if semi:
             W[:, :, :nv] = dt * dt * np.eye(nv)
-        return LinearTerms(Hc, ndx, W, T)
-    Jq, Jdq, etas, Fx, Fu, H = stack.Jq, stack.Jdq, stack.dx, dstack.Fx, dstack.Fu, work["H"]
-
-    def terms(i: int, lam: np.ndarray):
-        euler_contraction(T[i], lam, dt, semi, Fx[i], Fu[i], ff, Jq[i], Jdq[i], etas[i], H)
-        np.add(H, Hc[i], out=H)
-        return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
-
-    return terms
+    else:
+        free_flyer_tensors(dstack.Fx, dstack.Fu, stack.Jq, stack.Jdq, stack.dx, dt, semi, ff,
+                           W, T)
+    return LinearTerms(Hc, ndx, W, T)
 
 
 class LinearTerms:
     """Exact DDP's terms of a run's nodes when they are linear in lam,
-    H_i(lam) = H0[i] + Σ_k (W[i] lam)_k T[i, k] (H0 (n, nz, nz), W (n, nv, ndx),
-    T (n, nv, nz, nz); a terminal run has H0 alone): called as ``terms(i, lam)``, or
+    H_i(lam) = H0[i] + Σ_k (W[i] lam)_k T[i, k] (H0 (n, nz, nz), W (n, nk, ndx),
+    T (n, nk, nz, nz), nk = nv, plus 6 with a free-flyer; a terminal run has H0 alone): called as ``terms(i, lam)``, or
     swept whole by :func:`ddpkit.solvers.kernels.exact_sweep` (``linear``)."""
 
     def __init__(self, H0: np.ndarray, ndx: int, W: np.ndarray | None = None,
@@ -354,13 +365,15 @@ class LinearTerms:
         return H[:ndx, :ndx], H[ndx:, :ndx], H[ndx:, ndx:]
 
 
-def _workspace(stack, model: pin.Model, n: int, nz: int) -> dict:
-    """The stack's scratch arrays of these terms (made once) and a Pinocchio workspace."""
+def _workspace(stack, model: pin.Model, n: int, nz: int, ff: int) -> dict:
+    """The stack's scratch arrays of these terms (made once) and a Pinocchio workspace:
+    nv terms of the acceleration, and 6 of the Lie group with a free-flyer."""
     work = stack.__dict__.get("second_order")
-    if work is None or work["Hc"].shape != (n, nz, nz):
-        nv = model.nv
+    nv = model.nv
+    nk = nv + (6 if ff >= 0 else 0)
+    if work is None or work["T"].shape != (n, nk, nz, nz):
         work = stack.second_order = dict(
             Hc=np.zeros((n, nz, nz)), A=np.zeros((n, nv, 3 * nv, 3 * nv)),
-            T=np.zeros((n, nv, nz, nz)), H=np.zeros((nz, nz)),
-            W=np.zeros((n, nv, 2 * nv)), data=model.createData())
+            T=np.zeros((n, nk, nz, nz)), W=np.zeros((n, nk, 2 * nv)),
+            data=model.createData())
     return work

@@ -614,5 +614,7 @@ def _linear_terms(runs, terminal, problem):
     H0[-1, :problem.ndx, :problem.ndx] = terminal.linear[0][0]
     if len(parts) == 1:
         return H0, parts[0][1], parts[0][2]
-    return (H0, np.concatenate([W for _, W, _ in parts]),
-            np.concatenate([T for _, _, T in parts]))
+    nk = max(W.shape[1] for _, W, _ in parts)  # runs with fewer terms padded with zeros
+    pad = [(0, 0), (0, nk - W.shape[1])]
+    return (H0, np.concatenate([np.pad(W, pad + [(0, 0)]) for _, W, _ in parts]),
+            np.concatenate([np.pad(T, pad + [(0, 0)] * 2) for _, _, T in parts]))

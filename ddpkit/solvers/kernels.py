@@ -532,7 +532,7 @@ def exact_sweep(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, H0, W, T, mu, control_reg, gaps, 
                 lower, upper, use_box, k, K, Vx, Vxx, Qu, Quu):
     """``BackwardPass._sweep_exact`` in one call, for exact-DDP terms of the form
     H_t(lam) = H0[t] + Σ_k (W[t] lam)_k T[t, k] (nz = ndx + nu; H0 (N+1, nz, nz), the
-    terminal's x block in H0[N]; W (N, nv, ndx); T (N, nv, nz, nz)), lam = Vx' (+ Vxx'
+    terminal's x block in H0[N]; W (N, nk, ndx); T (N, nk, nz, nz)), lam = Vx' (+ Vxx'
     gap'). Node by node from N-1 down to 0, its blocks Lxx + Hxx, Lxu + Hux', Luu + Huu
     go through :func:`backward_sweep` on the one-node window; where they make Quu
     indefinite, the node's Gauss-Newton blocks instead. Returns ``(ok, failed_node, d1,
