@@ -218,3 +218,25 @@ def test_compiled_exact_sweep_equals_the_node_by_node_one(builder, rng):
             np.testing.assert_allclose(getattr(compiled, name), getattr(reference, name),
                                        rtol=1e-10, atol=1e-10, err_msg=name)
         assert compiled.d1 == pytest.approx(reference.d1, rel=1e-10)
+
+
+def test_runs_with_fewer_linear_terms_are_padded_with_zeros():
+    """Runs with nv and nv + 6 terms (a free-flyer) join one horizon: the shorter's
+    missing terms are zero, so its H(lambda) is unchanged."""
+    from types import SimpleNamespace
+    from ddpkit.solvers.ddp import _linear_terms
+    rng = np.random.default_rng(0)
+    nz, ndx = 5, 4
+    short = (rng.standard_normal((2, nz, nz)), rng.standard_normal((2, 3, ndx)),
+             rng.standard_normal((2, 3, nz, nz)))
+    long = (rng.standard_normal((2, nz, nz)), rng.standard_normal((2, 5, ndx)),
+            rng.standard_normal((2, 5, nz, nz)))
+    terminal = SimpleNamespace(linear=(rng.standard_normal((1, ndx, ndx)), None, None))
+    runs = [(0, 1, SimpleNamespace(linear=short)), (2, 1, SimpleNamespace(linear=long))]
+    H0, W, T = _linear_terms(runs, terminal, SimpleNamespace(nu=1, ndx=ndx))
+    lam = rng.standard_normal(ndx)
+    for t, (part, i) in enumerate([(short, 0), (short, 1), (long, 0), (long, 1)]):
+        expected = part[0][i] + np.tensordot(part[1][i] @ lam, part[2][i], axes=1)
+        np.testing.assert_allclose(H0[t] + np.tensordot(W[t] @ lam, T[t], axes=1), expected,
+                                   rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(H0[-1, :ndx, :ndx], terminal.linear[0][0])

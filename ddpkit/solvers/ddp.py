@@ -615,6 +615,8 @@ def _linear_terms(runs, terminal, problem):
     if len(parts) == 1:
         return H0, parts[0][1], parts[0][2]
     nk = max(W.shape[1] for _, W, _ in parts)  # runs with fewer terms padded with zeros
-    pad = [(0, 0), (0, nk - W.shape[1])]
-    return (H0, np.concatenate([np.pad(W, pad + [(0, 0)]) for _, W, _ in parts]),
-            np.concatenate([np.pad(T, pad + [(0, 0)] * 2) for _, _, T in parts]))
+
+    def padded(X):
+        return np.pad(X, [(0, 0), (0, nk - X.shape[1])] + [(0, 0)] * (X.ndim - 2))
+    return (H0, np.concatenate([padded(W) for _, W, _ in parts]),
+            np.concatenate([padded(T) for _, _, T in parts]))
