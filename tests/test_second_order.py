@@ -60,6 +60,13 @@ def test_panda_with_armature_terms_match_differences(rng):
     assert_terms_match_differences(problem, rng)
 
 
+def test_quadrotor_with_armature_terms_match_differences(rng):
+    """The free body's closed form with M = I + diag(armature)."""
+    problem = dk.problems.quadrotor(N=10)
+    problem.running_models[0].differential.armature = np.linspace(0.01, 0.06, 6)
+    assert_terms_match_differences(problem, rng)
+
+
 def test_floating_base_with_joints_terms_match_differences(rng):
     """solo12: a free-flyer and 12 revolute joints (Hamel's velocity terms couple them)."""
     model = robot_model("solo12")
@@ -240,3 +247,33 @@ def test_runs_with_fewer_linear_terms_are_padded_with_zeros():
         np.testing.assert_allclose(H0[t] + np.tensordot(W[t] @ lam, T[t], axes=1), expected,
                                    rtol=1e-14, atol=1e-14)
     np.testing.assert_array_equal(H0[-1, :ndx, :ndx], terminal.linear[0][0])
+
+
+@pytest.mark.parametrize("armature", [0.0, 0.3])
+def test_free_body_hessians_match_differences_of_aba_derivatives(armature, rng):
+    """The free body's closed form against central differences of Pinocchio's analytic
+    ABA derivatives (with armature in the model's own), at random points."""
+    from ddpkit.multibody.second_order import free_body_hessians, is_free_body
+    model = dk.problems.quadrotor(N=1).info.robot_model.copy()
+    assert is_free_body(model)
+    model.armature = armature * np.arange(1.0, 7.0)
+    data = model.createData()
+
+    def jacobian(q, v, tau):
+        pin.computeABADerivatives(model, data, q, v, tau)
+        return np.hstack([data.ddq_dq, data.ddq_dv]).copy()
+
+    for _ in range(3):
+        q, v, tau = pin.randomConfiguration(model), rng.standard_normal(6), rng.standard_normal(6)
+        M = pin.crba(model, data, q)  # with the armature
+        Minv = np.linalg.inv(np.triu(M) + np.triu(M, 1).T)
+        A = np.zeros((1, 6, 18, 18))
+        free_body_hessians(model, jacobian(q, v, tau)[None], Minv, A)
+        h, reference = 1e-5, np.zeros((6, 12, 12))
+        for j, e in enumerate(h * np.eye(6)):
+            reference[:, :, j] = (jacobian(pin.integrate(model, q, e), v, tau)
+                                  - jacobian(pin.integrate(model, q, -e), v, tau)) / (2 * h)
+            reference[:, :, 6 + j] = (jacobian(q, v + e, tau) - jacobian(q, v - e, tau)) / (2 * h)
+        reference = 0.5 * (reference + reference.transpose(0, 2, 1))  # the chart's part goes
+        np.testing.assert_allclose(A[0, :, :12, :12], reference, atol=1e-7)
+        assert not A[0, :, 12:].any() and not A[0, :, :, 12:].any()  # M is constant

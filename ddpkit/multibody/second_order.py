@@ -92,6 +92,76 @@ def acceleration_hessians(model: pin.Model, data: pin.Data, qs: np.ndarray, vs: 
         _assemble(plus, base, Fx[i], Minvs[i], H_Q, ff, out[i])
 
 
+def is_free_body(model: pin.Model) -> bool:
+    """Whether ``model`` is one rigid body on a free-flyer (joint 1, its only joint)."""
+    return model.njoints == 2 and model.joints[1].shortname() == "JointModelFreeFlyer"
+
+
+def free_body_hessians(model: pin.Model, Fx: np.ndarray, Minv: np.ndarray,
+                       out: np.ndarray, cache: dict | None = None) -> None:
+    """:func:`acceleration_hessians` of a free body (:func:`is_free_body`) in closed form,
+    without Pinocchio calls: ``out[i]`` (6, 18, 18) from the nodes' da/d(dq, dv) ``Fx``
+    (n, 6, 12) and M^-1 = (I + diag(armature))^-1 (6, 6), constant.
+
+    With I the body's spatial inertia, a = M^-1 (tau - I a_g(q) - v ×* (I v)), a_g the
+    gravity as a body acceleration: a_g(q ⊕ dq) = exp(-ad dq) a_g, so
+    d a_g = -ad(dq) a_g and d² a_g/dq_i dq_j = ½ (ad(e_i) C_j + ad(e_j) C_i) with
+    C_j = ad(e_j) a_g = B^-1 Fx[:, j] (B = M^-1 I, Fx_q = -B ad(a_g)); the velocity term
+    is quadratic, a_vv[:, a, b] = -M^-1 (e_a ×* I e_b + e_b ×* I e_a); M is constant, so
+    every other block is zero. ``cache`` (a dict) keeps the constants between calls
+    with the same M^-1."""
+    cache = {} if cache is None else cache
+    if "Minv" not in cache or not np.array_equal(cache["Minv"], Minv):
+        inertia = np.array(model.inertias[1].matrix())
+        B = Minv @ inertia
+        cache.update(Minv=Minv.copy(), B=B, Binv=np.linalg.inv(B),
+                     Avv=_velocity_hessian(Minv, inertia))
+    _free_body(Fx, cache["B"], cache["Binv"], cache["Avv"], out)
+
+
+def _velocity_hessian(Minv: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    """(6, 6, 6): -M^-1 (e_a ×* I e_b + e_b ×* I e_a) over (a, b)."""
+    def cross_dual(v, f):  # v ×* f = [w × f_v, w × f_w + v_v × f_v]
+        return np.concatenate([np.cross(v[3:], f[:3]),
+                               np.cross(v[3:], f[3:]) + np.cross(v[:3], f[:3])])
+    e = np.eye(6)
+    b = np.array([[cross_dual(e[a], inertia[:, c]) + cross_dual(e[c], inertia[:, a])
+                   for c in range(6)] for a in range(6)])  # (a, b, k)
+    return -np.einsum("kl,abl->kab", Minv, b)
+
+
+@njit(cache=True, error_model="numpy")
+def _free_body(Fx, B, Binv, Avv, out):
+    """out[i] from Fx[i], B = M^-1 I, its inverse and the velocity block Avv (see
+    :func:`free_body_hessians`)."""
+    C = np.empty((6, 6))
+    S = np.empty(6)
+    unit = np.eye(6)
+    D = np.empty((6, 6, 6))  # D[:, i, j] = ad(e_i) C_j
+    for n in range(Fx.shape[0]):
+        A = out[n]
+        A[:] = 0.0
+        for r in range(6):
+            for j in range(6):
+                acc = 0.0
+                for t in range(6):
+                    acc += Binv[r, t] * Fx[n, t, j]
+                C[r, j] = acc
+        for i in range(6):
+            for j in range(6):
+                _bracket(unit, C, 0, i, j, S)
+                for r in range(6):
+                    D[r, i, j] = S[r]
+        for k in range(6):
+            for i in range(6):
+                for j in range(6):
+                    acc = 0.0
+                    for r in range(6):
+                        acc += B[k, r] * (D[r, i, j] + D[r, j, i])
+                    A[k, i, j] = -0.5 * acc
+                    A[k, 6 + i, 6 + j] = Avv[k, i, j]
+
+
 @njit(cache=True, error_model="numpy")
 def _put_row(row, dtau_dq, dtau_dv, M):
     """row (nv, 3 nv) = [dtau_dq, dtau_dv, M]."""
@@ -329,9 +399,12 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
     if not running:
         return LinearTerms(Hc, ndx)
     A, T = work["A"], work["T"]
-    acceleration_hessians(diff.pin_model, work["data"], xs[:, :nq], xs[:, nq:], dstack.xout,
-                          dstack.Fx, dstack.Minv, A, ff,
-                          integrator.state.configuration_euclidean)
+    if is_free_body(diff.pin_model):
+        free_body_hessians(diff.pin_model, dstack.Fx, dstack.Minv[0], A, work["free_body"])
+    else:
+        acceleration_hessians(diff.pin_model, work["data"], xs[:, :nq], xs[:, nq:],
+                              dstack.xout, dstack.Fx, dstack.Minv, A, ff,
+                              integrator.state.configuration_euclidean)
     control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
     dt, semi, nv = integrator.dt, integrator.semi_implicit, diff.nv
     W = work["W"]
@@ -375,5 +448,5 @@ def _workspace(stack, model: pin.Model, n: int, nz: int, ff: int) -> dict:
         work = stack.second_order = dict(
             Hc=np.zeros((n, nz, nz)), A=np.zeros((n, nv, 3 * nv, 3 * nv)),
             T=np.zeros((n, nk, nz, nz)), W=np.zeros((n, nk, 2 * nv)),
-            data=model.createData())
+            data=model.createData(), free_body={})
     return work
