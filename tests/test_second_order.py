@@ -8,8 +8,8 @@ import pytest
 
 import ddpkit as dk
 from conftest import robot_model
-from ddpkit.costs.curvature import (column_ancestors, exp_jacobian_contraction, log6_hessian,
-                                    translation_hessian)
+from ddpkit.costs.curvature import (add_log6_hessians, column_ancestors,
+                                    exp_jacobian_contraction, log6_hessian, translation_hessian)
 from ddpkit.multibody.second_order import euler_terms
 
 
@@ -135,6 +135,26 @@ def test_log6_hessian_matches_value_differences(rng):
     reference = np.array([[(phi(a + b) - phi(a - b) - phi(b - a) + phi(-a - b)) / (4 * h * h)
                            for b in steps] for a in steps])
     np.testing.assert_allclose(log6_hessian(E, w), reference, atol=1e-5)
+
+
+@pytest.mark.parametrize("translation", [1.0, 10.0])
+def test_log6_hessians_match_pinocchios_jlog6(translation, rng):
+    """The batch kernel (Jr and its inverse from the series) against the same formula with
+    Pinocchio's Jlog6, -Jlog6' Y(Jlog6' w) Jlog6 symmetrised, through a Jacobian J."""
+    n, m = 5, 8
+    Es = [pin.SE3(pin.exp3(rng.uniform(-3, 3) * pin.utils.rand(3).ravel() / 2),
+                  translation * rng.standard_normal(3)) for _ in range(n)]
+    w, J = rng.standard_normal((n, 6)), rng.standard_normal((6, m))
+    H = np.zeros((n, m + 2, m + 2))
+    add_log6_hessians(np.array([pin.log6(E).vector for E in Es]), w, J, 2, H)
+    for i, E in enumerate(Es):
+        Jinv, Y = pin.Jlog6(E), np.empty((6, 6))
+        exp_jacobian_contraction(pin.log6(E).vector, Jinv.T @ w[i], Y)
+        Hl = -Jinv.T @ Y @ Jinv
+        reference = J.T @ (0.5 * (Hl + Hl.T)) @ J
+        assert not H[i, :2].any() and not H[i, :, :2].any()
+        np.testing.assert_allclose(H[i, 2:, 2:], reference, rtol=1e-10,
+                                   atol=1e-11 * np.abs(reference).max())
 
 
 @pytest.mark.parametrize("scale", [3.0, 1.0, 1e-2, 0.0])

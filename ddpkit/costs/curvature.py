@@ -4,8 +4,9 @@ Jacobians, never differences of whole residuals.
 
 - A frame's position on joints of one degree of freedom: :func:`translation_hessian`.
 - The SE(3) log of a free-flyer's placement error (a state residual's base block, the
-  placement of a frame on the base): :func:`log6_hessian`, from the derivatives of the
-  right Jacobian of exp6 (:func:`exp_jacobian_contraction`, also the Euler step's).
+  placement of a frame on the base): :func:`add_log6_hessians` over a stack from the
+  residual's own logs, through the series of exp6's right Jacobian
+  (:func:`exp_jacobian_series`, also the Euler step's).
 """
 
 from __future__ import annotations
@@ -35,19 +36,106 @@ def free_flyer_joint(model: pin.Model) -> int | None:
 
 
 def log6_hessian(E: pin.SE3, w: np.ndarray) -> np.ndarray:
-    """The Hessian (6, 6) at 0 of d -> w·log6(E exp6(d)).
+    """The Hessian (6, 6) at 0 of d -> w·log6(E exp6(d)) (:func:`add_log6_hessians`)."""
+    H = np.zeros((1, 6, 6))
+    add_log6_hessians(pin.log6(E).vector[None], np.asarray(w, dtype=float)[None], np.eye(6),
+                      0, H)
+    return H[0]
+
+
+@njit(cache=True, error_model="numpy")
+def add_log6_hessians(l, w, J, offset, H):
+    """Add J' (w[i]·∂²log6(E_i exp6(d))/∂d²) J to H[i, o:o+m, o:o+m] (o = ``offset``, J
+    (6, m)) at each node i, from the logs l[i] = log6(E_i) (n, 6) alone.
 
     With l(d) = log6(E exp6(d)), l0 = l(0) and Jr the right Jacobian of exp6 (its inverse
     at l0 is Jlog6(E)): dl/dd = Jr(l)^-1 Jr(d), and differentiating once more at 0,
     d²l/dd_i dd_j = -Jr^-1 (Σ_m dJr/dl_m Jr^-1[m, j]) Jr^-1 e_i plus Jr^-1 dJr(0)/dd_j e_i,
-    antisymmetric in (i, j) (dJr(0) = -½ ad), which the symmetric Hessian drops. The
-    contraction of dJr at l0 comes from Jr's series (:func:`exp_jacobian_contraction`)."""
-    l0 = pin.log6(E).vector
-    Jinv = pin.Jlog6(E)
+    antisymmetric in (i, j) (dJr(0) = -½ ad), which the symmetric Hessian drops. Jr(l0)
+    and the contraction of dJr there come from Jr's series (:func:`exp_jacobian_series`),
+    so no Jlog6 of E is needed."""
+    m = J.shape[1]
+    Jr = np.empty((6, 6))
+    Jinv = np.empty((6, 6))
+    u = np.empty(6)
     Y = np.empty((6, 6))
-    exp_jacobian_contraction(l0, Jinv.T @ w, Y)
-    H = -Jinv.T @ Y @ Jinv
-    return 0.5 * (H + H.T)
+    YJ = np.empty((6, 6))
+    Hl = np.empty((6, 6))
+    HJ = np.empty((6, m))
+    for i in range(l.shape[0]):
+        A, Q = exp_jacobian_series(l[i])
+        for r in range(6):  # Jr = I + A Q_0
+            for c in range(6):
+                acc = 1.0 if r == c else 0.0
+                for t in range(6):
+                    acc += A[r, t] * Q[0, t, c]
+                Jr[r, c] = acc
+        _inverse(Jr, Jinv)
+        for c in range(6):
+            acc = 0.0
+            for r in range(6):
+                acc += Jinv[r, c] * w[i, r]
+            u[c] = acc
+        series_contraction(A, Q, u, Y)
+        for r in range(6):  # Hl = -Jinv' Y Jinv, symmetrised
+            for c in range(6):
+                acc = 0.0
+                for t in range(6):
+                    acc += Y[r, t] * Jinv[t, c]
+                YJ[r, c] = acc
+        for r in range(6):
+            for c in range(6):
+                acc = 0.0
+                for t in range(6):
+                    acc += Jinv[t, r] * YJ[t, c]
+                Hl[r, c] = -acc
+        for r in range(6):
+            for c in range(r):
+                h = 0.5 * (Hl[r, c] + Hl[c, r])
+                Hl[r, c] = h
+                Hl[c, r] = h
+        for r in range(6):
+            for c in range(m):
+                acc = 0.0
+                for t in range(6):
+                    acc += Hl[r, t] * J[t, c]
+                HJ[r, c] = acc
+        for a in range(m):
+            for b in range(m):
+                acc = 0.0
+                for t in range(6):
+                    acc += J[t, a] * HJ[t, b]
+                H[i, offset + a, offset + b] += acc
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse(A, out):
+    """out = A^-1 (Gauss-Jordan with partial pivoting; A is not modified)."""
+    n = A.shape[0]
+    M = A.copy()
+    for r in range(n):
+        for c in range(n):
+            out[r, c] = 1.0 if r == c else 0.0
+    for k in range(n):
+        p = k
+        for r in range(k + 1, n):
+            if abs(M[r, k]) > abs(M[p, k]):
+                p = r
+        if p != k:
+            for c in range(n):
+                M[k, c], M[p, c] = M[p, c], M[k, c]
+                out[k, c], out[p, c] = out[p, c], out[k, c]
+        d = M[k, k]
+        for c in range(n):
+            M[k, c] /= d
+            out[k, c] /= d
+        for r in range(n):
+            if r != k:
+                f = M[r, k]
+                if f != 0.0:
+                    for c in range(n):
+                        M[r, c] -= f * M[k, c]
+                        out[r, c] -= f * out[k, c]
 
 
 @njit(cache=True, error_model="numpy")

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector, checked_property
-from ddpkit.costs.curvature import column_ancestors, log6_hessian, translation_hessian
+from ddpkit.costs.curvature import add_log6_hessians, column_ancestors, translation_hessian
 from ddpkit.costs.residual import Residual, default_nu, done_by_readers, reference_property
 from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
@@ -113,13 +113,17 @@ class ResidualFramePlacement(_FrameResidual):
 
     def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
                            w: np.ndarray, H: np.ndarray) -> None:
-        """Jᵀ (w·∂²log6(E exp6(d))/∂d²) J at each node (see :attr:`has_hessian`)."""
+        """Jᵀ (w·∂²log6(E exp6(d))/∂d²) J at each node from r = log6(E) (see
+        :attr:`has_hessian`), J the frame's LOCAL Jacobian, on a base frame the constant
+        Ad(fMj) on the free-flyer's columns."""
         if not self.has_hessian:
             super().calc_hessian_batch(stack, xs, us, w, H)
-        nv = self.state.nv
-        for i, rdata in enumerate(stack.nodes):
-            J = rdata.J
-            H[i, :nv, :nv] += J.T @ log6_hessian(rdata.error, w[i]) @ J
+        model = self.pin_model
+        frame = model.frames[self.frame_id]
+        J = np.zeros((6, self.state.nv))
+        iv = model.idx_vs[frame.parentJoint]
+        J[:, iv:iv + 6] = frame.placement.inverse().action
+        add_log6_hessians(stack.r, np.ascontiguousarray(w), J, 0, H)
 
 
 class ResidualFrameTranslation(_FrameResidual):

@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_count, as_instance, as_vector, checked_property, unwritten
-from ddpkit.costs.curvature import free_flyer_joint, log6_hessian
+from ddpkit.costs.curvature import add_log6_hessians, free_flyer_joint
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
@@ -254,7 +254,8 @@ class ResidualState(Residual):
     def has_hessian(self) -> bool:
         """On a Euclidean state x - x_ref is affine (no curvature); on a multibody state
         whose joints are flat but for a free-flyer, only the free-flyer's log6 curves
-        (:func:`~ddpkit.costs.curvature.log6_hessian`); other Lie groups are not written."""
+        (:func:`~ddpkit.costs.curvature.add_log6_hessians`); other Lie groups are not
+        written."""
         return self._euclidean or self._free_flyer is not None
 
     def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
@@ -265,12 +266,10 @@ class ResidualState(Residual):
             return
         if self._free_flyer is None:
             super().calc_hessian_batch(stack, xs, us, w, H)
-        iq, iv = self._free_flyer
-        M_ref_inv = pin.XYZQUATToSE3(self._x_ref[iq:iq + 7]).inverse()
+        iv = self._free_flyer[1]  # r's block there is log6(M_ref⁻¹ M), by calc
         block = slice(iv, iv + 6)
-        for i, x in enumerate(xs):
-            H[i, block, block] += log6_hessian(M_ref_inv * pin.XYZQUATToSE3(x[iq:iq + 7]),
-                                               w[i, block])
+        add_log6_hessians(np.ascontiguousarray(stack.r[:, block]),
+                          np.ascontiguousarray(w[:, block]), np.eye(6), iv, H)
 
     x_ref = checked_property("x_ref", lambda self, value: self.state.check(value, "x_ref"),
                              "The reference state (a point of the manifold).")
