@@ -12,7 +12,8 @@ of the free dynamics a(q, v, tau) with tau = S u, the pieces are:
   Hessian from dM/dq, Hamel's equations) by differentiating RNEA(q, v, a) = tau
   twice; a is linear in tau (a_tt = a_tv = 0). They do not depend on lam, so a whole run
   is done before the backward pass, against 2 (ndx + nu) calc + calc_diff calls of the
-  node otherwise.
+  node otherwise. A free body (one rigid body on a free-flyer: M constant) has them in
+  closed form, without Pinocchio calls (:func:`free_body_hessians`).
 - the weight of a_zz: ``dt lam_v + dt^2 G_eta' lam_q`` (semi-implicit; ``dt lam_v``
   explicit), G_eta = d(q ⊕ eta)/d eta at eta0 = dt w (the identity on Euclidean joints);
 - the curvature of the configuration's Lie group, ``E' Gamma(lam_q) E`` with
@@ -368,9 +369,9 @@ def _bracket(X, Y, o, i, j, out):
 def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
     """Exact DDP's terms of the nodes of an Euler integrator's ``stack`` at (xs, us) (us
     None: a terminal node), after calc_diff there, as ``terms(i, lam) -> (Hxx, Hux,
-    Huu)`` (see :meth:`ddpkit.ActionModel.second_order_batch`); None when the node is not
-    free dynamics of a linear actuation without armature on joints this module covers, or
-    its cost sum has a residual without curvature.
+    Huu)`` (see :meth:`ddpkit.ActionModel.second_order_batch`), a :class:`LinearTerms`;
+    None when the node is not free dynamics of a linear actuation on joints this module
+    covers, or its cost sum has a residual without curvature.
 
     Armature (M + diag(armature)) a = tau - b adds a term linear in a to RNEA, so the
     second derivatives of RNEA and M are unchanged and M^-1 is the node's
