@@ -27,7 +27,8 @@ KERNEL_MODULES = ("ddpkit._dense", "ddpkit.policy", "ddpkit.solvers.kernels",
                   "ddpkit.analytic.cartpole", "ddpkit.costs.cost_sum",
                   "ddpkit.multibody.actuation", "ddpkit.multibody.free_fwd",
                   "ddpkit.multibody.contact_fwd", "ddpkit.multibody.impulse",
-                  "ddpkit.multibody.integrators", "ddpkit.solvers.kkt")
+                  "ddpkit.multibody.integrators", "ddpkit.solvers.kkt",
+                  "ddpkit.costs.curvature", "ddpkit.multibody.second_order")
 
 #: Seconds a cold :func:`warm_up` took per kernel it compiled, measured on a 2-core
 #: machine (21 s for the whole library's 28); the notice scales it by the cold kernels.
@@ -39,6 +40,8 @@ TINY_PROBLEMS = (("cartpole_swingup", {"N": 5}), ("panda_reaching", {"N": 3}),
                  ("quadruped_gait", {"gait": "trotting", "step_knots": 2,
                                      "support_knots": 1}),
                  ("biped_gait", {"step_knots": 2, "support_knots": 1}))  # 6D contacts
+#: The tiny problems exact DDP also solves: their second-order terms have kernels.
+EXACT_DDP = ("panda_reaching", "quadrotor")
 #: The keyword of each builder that gives the bounded variant the box solvers solve (the
 #: gaits have no bounds: FDDP alone).
 BOUNDED = {"cartpole_swingup": {"u_bound": 10.0}, "panda_reaching": {"bounded": True},
@@ -113,13 +116,14 @@ def warm_up(stream: TextIO | None = None) -> float:
     """Compile (or load) every kernel the library uses and return the seconds it took:
     the solver kernels (:func:`ddpkit.solvers.kernels.warm_up`), then FDDP and BoxFDDP
     (FDDP alone on a gait) for 2 iterations on each tiny problem of
-    :data:`TINY_PROBLEMS`, which compiles the models' kernels, and the one kernel they
+    :data:`TINY_PROBLEMS`, which compiles the models' kernels, DDP on those of
+    :data:`EXACT_DDP` (its second-order terms' kernels), and the one kernel they
     leave out (the inverse mass matrix of models with armature). Prints one line per step on ``stream`` if given."""
     import numpy as np
 
     from ddpkit import problems
     from ddpkit._dense import inverse_from_factor
-    from ddpkit.solvers import BoxFDDP, FDDP, kernels as solver_kernels, kkt
+    from ddpkit.solvers import DDP, BoxFDDP, FDDP, kernels as solver_kernels, kkt
 
     start = time.perf_counter()
     step = time.perf_counter()
@@ -130,8 +134,9 @@ def warm_up(stream: TextIO | None = None) -> float:
         print(f"  solver kernels: {time.perf_counter() - step:.1f} s", file=stream)
     for name, keywords in TINY_PROBLEMS:
         builder = getattr(problems, name)
-        for solver_class in (FDDP, BoxFDDP) if name in BOUNDED else (FDDP,):
-            bounds = {} if solver_class is FDDP else BOUNDED[name]
+        solver_classes = (FDDP, BoxFDDP) if name in BOUNDED else (FDDP,)
+        for solver_class in solver_classes + ((DDP,) if name in EXACT_DDP else ()):
+            bounds = BOUNDED[name] if solver_class is BoxFDDP else {}
             seconds = warm_up_solver(solver_class, builder, **keywords, **bounds)
             if stream is not None:
                 print(f"  {name}, {solver_class.__name__}: {seconds:.1f} s", file=stream)

@@ -138,8 +138,7 @@ def _inverse(A, out):
                         out[r, c] -= f * out[k, c]
 
 
-@njit(cache=True, error_model="numpy")
-def exp_jacobian_contraction(eta, u, Y):
+def exp_jacobian_contraction(eta: np.ndarray, u: np.ndarray, Y: np.ndarray) -> None:
     """Y (6, 6): Y[c, j] = u · dJr(eta)[:, c]/d eta_j, Jr the right Jacobian of SE(3)'s
     exp6 (Pinocchio's Jexp6) at the twist eta (6), from its series
     Jr = Σ_k c_k A^k (A = ad eta, c_k = (-1)^k / (k + 1)!), whose derivative along
