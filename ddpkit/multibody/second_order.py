@@ -399,14 +399,19 @@ def euler_terms(integrator, stack, xs: np.ndarray, us: np.ndarray | None):
             Hc *= integrator.dt
     if not running:
         return LinearTerms(Hc, ndx)
-    A, T = work["A"], work["T"]
+    T = work["T"]
+    S = np.ascontiguousarray(S, dtype=float)
+    # tau = u on every joint without a free-flyer (a fixed arm): T is A itself
+    direct = ff < 0 and S.shape == (diff.nv, diff.nv) and np.array_equal(S, np.eye(diff.nv))
+    A = T if direct else work["A"]
     if is_free_body(diff.pin_model):
         free_body_hessians(diff.pin_model, dstack.Fx, dstack.Minv[0], A, work["free_body"])
     else:
         acceleration_hessians(diff.pin_model, work["data"], xs[:, :nq], xs[:, nq:],
                               dstack.xout, dstack.Fx, dstack.Minv, A, ff,
                               integrator.state.configuration_euclidean)
-    control_hessians(A, np.ascontiguousarray(S, dtype=float), T)
+    if not direct:
+        control_hessians(A, S, T)
     dt, semi, nv = integrator.dt, integrator.semi_implicit, diff.nv
     W = work["W"]
     if ff < 0:  # lam' f_zz = Σ_k w_k a_zz[k], w = dt lam_v (+ dt² lam_q)
