@@ -15,6 +15,7 @@ from ddpkit._jit import njit
 
 from ddpkit import se3
 from ddpkit._checks import as_frame, as_instance, as_rotation, as_vector, checked_property
+from ddpkit.costs.curvature import add_log6_hessians, column_ancestors, translation_hessian
 from ddpkit.costs.residual import Residual, default_nu, done_by_readers, reference_property
 from ddpkit.stack import Row, Stack
 from ddpkit.state import StateMultibody
@@ -144,6 +145,29 @@ def _jlog6_jacobian(error, J, Rx):
                     s += Jlog[a, k] * J[i, k, b]
                 Rx[i, a, b] = s
 
+    @property
+    def has_hessian(self) -> bool:
+        """When the frame moves with a free-flyer alone (a base frame): then
+        oMf(q ⊕ d) = oMf exp6(J d), J the LOCAL Jacobian, and r = log6(E exp6(J d))."""
+        model = self.pin_model
+        support = list(model.supports[model.frames[self.frame_id].parentJoint])
+        return (len(support) == 2 and model.joints[support[1]].shortname()
+                == "JointModelFreeFlyer")
+
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """Jᵀ (w·∂²log6(E exp6(d))/∂d²) J at each node from r = log6(E) (see
+        :attr:`has_hessian`), J the frame's LOCAL Jacobian, on a base frame the constant
+        Ad(fMj) on the free-flyer's columns."""
+        if not self.has_hessian:
+            super().calc_hessian_batch(stack, xs, us, w, H)
+        model = self.pin_model
+        frame = model.frames[self.frame_id]
+        J = np.zeros((6, self.state.nv))
+        iv = model.idx_vs[frame.parentJoint]
+        J[:, iv:iv + 6] = frame.placement.inverse().action
+        add_log6_hessians(stack.r, np.ascontiguousarray(w), J, 0, H)
+
 
 class ResidualFrameTranslation(_FrameResidual):
     """r = p_f - p_ref (3, world frame); Rx = [linear rows of the LOCAL_WORLD_ALIGNED J, 0]."""
@@ -176,6 +200,24 @@ class ResidualFrameTranslation(_FrameResidual):
 
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         stack.Rx[:, :, :self.state.nv] = stack.J[:, :3]
+
+    @property
+    def has_hessian(self) -> bool:
+        """On joints of one degree of freedom (revolute, prismatic: q Euclidean), where
+        each Jacobian column moves only with its ancestors' coordinates."""
+        return self.state.configuration_euclidean and all(n == 1 for n in self.pin_model.nvs[1:])
+
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """Σ_k w_k ∂²p_k/∂q² from each node's Jacobian (:func:`translation_hessian`)."""
+        if not self.has_hessian:
+            super().calc_hessian_batch(stack, xs, us, w, H)
+        if "ancestors" not in self.__dict__:
+            self.ancestors = column_ancestors(self.pin_model)
+        nodes = stack.nodes
+        J = np.array([rdata.J for rdata in nodes])
+        p = np.array([rdata.p for rdata in nodes])
+        translation_hessian(J, p, self.ancestors, np.ascontiguousarray(w), H)
 
 
 class ResidualFrameRotation(_FrameResidual):
@@ -288,3 +330,4 @@ class ResidualCoMPosition(_MultibodyResidual):
         rdata.Rx[:, :self.state.nv] = pin_data.Jcom
 
     calc_batch = calc_diff_batch = done_by_readers
+

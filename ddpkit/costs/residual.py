@@ -31,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from ddpkit._checks import as_count, as_instance, as_vector, checked_property, unwritten
+from ddpkit.costs.curvature import add_log6_hessians, free_flyer_joint
 from ddpkit.stack import OnePath, Row, Stack, inherited_unless
 from ddpkit.state import State, StateMultibody
 
@@ -246,6 +247,13 @@ class ResidualState(Residual):
         # For a plain StateMultibody only the q block of Rx varies: pin.dDifference gives it
         # alone. On a Euclidean state Rx = I, written once by create_stack.
         self._multibody, self._euclidean = type(state) is StateMultibody, state.euclidean
+        # The free-flyer's (q, v) indices when it is the only curved joint, else None.
+        self._free_flyer = None
+        if self._multibody and not self._euclidean:
+            model = state.pin_model
+            joint = free_flyer_joint(model)
+            if joint:
+                self._free_flyer = (model.idx_qs[joint], model.idx_vs[joint])
 
     @property
     def constant_jacobians(self) -> bool:
@@ -253,15 +261,24 @@ class ResidualState(Residual):
 
     @property
     def has_hessian(self) -> bool:
-        """On a Euclidean state x - x_ref is affine (no curvature); a Lie group's
-        difference curves, and its Hessian is not written."""
-        return self._euclidean
+        """On a Euclidean state x - x_ref is affine (no curvature); on a multibody state
+        whose joints are flat but for a free-flyer, only the free-flyer's log6 curves
+        (:func:`~ddpkit.costs.curvature.add_log6_hessians`); other Lie groups are not
+        written."""
+        return self._euclidean or self._free_flyer is not None
 
     def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
                            w: np.ndarray, H: np.ndarray) -> None:
-        """x - x_ref on a Euclidean state: no curvature."""
-        if not self._euclidean:
+        """The free-flyer block's curvature, w·∂²log6(M_ref⁻¹ M exp6(d))/∂d² (none on a
+        Euclidean state)."""
+        if self._euclidean:
+            return
+        if self._free_flyer is None:
             super().calc_hessian_batch(stack, xs, us, w, H)
+        iv = self._free_flyer[1]  # r's block there is log6(M_ref⁻¹ M), by calc
+        block = slice(iv, iv + 6)
+        add_log6_hessians(np.ascontiguousarray(stack.r[:, block]),
+                          np.ascontiguousarray(w[:, block]), np.eye(6), iv, H)
 
     x_ref = checked_property("x_ref", lambda self, value: self.state.check(value, "x_ref"),
                              "The reference state (a point of the manifold).")

@@ -179,20 +179,27 @@ class SolverDDPFamily:
         if not self.exact_hessian:
             return None
         problem = self.problem
+        # Each run's terms at once (what does not depend on lam), then node by node.
+        node_terms, runs = [None] * problem.N, []
+        for model, a, b, stack in problem.runs:
+            run = (a, model.nu, model.second_order_batch(stack, xs[a:b], us[a:b, :model.nu]))
+            node_terms[a:b] = [run] * (b - a)
+            runs.append(run)
+        terminal = problem.terminal_model.second_order_batch(problem.terminal_stack,
+                                                             xs[-1:], None)
 
         def terms(t, lam):
             if t == problem.N:
-                return problem.terminal_model.second_order_terms(problem.terminal_data,
-                                                                 xs[t], None, None)
-            model, data = problem.running_models[t], problem.running_datas[t]
-            m = model.nu
-            Hxx, Hux, Huu = model.second_order_terms(data, xs[t], us[t, :m], lam)
+                return terminal(0, None)
+            a, m, run_terms = node_terms[t]
+            Hxx, Hux, Huu = run_terms(t - a, lam)
             if m == problem.nu:
                 return Hxx, Hux, Huu
             Hux_p, Huu_p = np.zeros((problem.nu, problem.ndx)), np.zeros((problem.nu,) * 2)
             Hux_p[:m], Huu_p[:m, :m] = Hux, Huu  # none on the padding
             return Hxx, Hux_p, Huu_p
 
+        terms.linear = _linear_terms(runs, terminal, problem)  # then one compiled sweep
         return terms
 
     def step_bounds(self, us: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -626,11 +633,11 @@ class ILQR(SolverDDPFamily):
 class DDP(SolverDDPFamily):
     """DDP with the exact Hessian, single shooting, free controls: Q adds the dynamics'
     lambda·f_xx, lambda·f_ux, lambda·f_uu with lambda = V'x and, where a cost's Hessian is
-    Gauss-Newton, the curvature it drops (each model's ``second_order_terms``). Newton's
-    method on the controls: quadratic convergence near a minimum, also where the residual
-    does not vanish. At a point where these terms leave no positive-definite backward
-    pass at any mu (far from a minimum, with large multipliers) the iteration takes the
-    Gauss-Newton step."""
+    Gauss-Newton, the curvature it drops (each run's ``second_order_batch``, by default
+    each node's ``second_order_terms``). Newton's method on the controls: quadratic
+    convergence near a minimum, also where the residual does not vanish. At a point where
+    these terms leave no positive-definite backward pass at any mu (far from a minimum,
+    with large multipliers) the iteration takes the Gauss-Newton step."""
 
     exact_hessian = True
 
@@ -657,3 +664,26 @@ class BoxFDDP(SolverDDPFamily):
 
     multiple_shooting = True
     box = True
+
+
+def _linear_terms(runs, terminal, problem):
+    """(H0 (N+1, nz, nz), W, T) over the horizon for :func:`kernels.exact_sweep` when the
+    terms of every run, given as (start, nu, terms), and the terminal's are linear in
+    lambda (a ``linear`` attribute) and every run has all of the problem's controls; else
+    None."""
+    if any(getattr(terms, "linear", None) is None for _, _, terms in runs) or \
+            getattr(terminal, "linear", None) is None:
+        return None
+    if any(m != problem.nu for _, m, _ in runs):
+        return None
+    parts = [terms.linear for _, _, terms in runs]  # problem.runs are in node order
+    H0 = np.concatenate([H0 for H0, _, _ in parts] + [np.zeros((1,) + parts[0][0].shape[1:])])
+    H0[-1, :problem.ndx, :problem.ndx] = terminal.linear[0][0]
+    if len(parts) == 1:
+        return H0, parts[0][1], parts[0][2]
+    nk = max(W.shape[1] for _, W, _ in parts)  # runs with fewer terms padded with zeros
+
+    def padded(X):
+        return np.pad(X, [(0, 0), (0, nk - X.shape[1])] + [(0, 0)] * (X.ndim - 2))
+    return (H0, np.concatenate([padded(W) for _, W, _ in parts]),
+            np.concatenate([padded(T) for _, _, T in parts]))
