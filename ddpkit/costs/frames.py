@@ -114,6 +114,29 @@ class ResidualFramePlacement(_FrameResidual):
     def calc_diff_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None) -> None:
         _jlog6_jacobian(stack.error, stack.J, stack.Rx)
 
+    @property
+    def has_hessian(self) -> bool:
+        """When the frame moves with a free-flyer alone (a base frame): then
+        oMf(q ⊕ d) = oMf exp6(J d), J the LOCAL Jacobian, and r = log6(E exp6(J d))."""
+        model = self.pin_model
+        support = list(model.supports[model.frames[self.frame_id].parentJoint])
+        return (len(support) == 2 and model.joints[support[1]].shortname()
+                == "JointModelFreeFlyer")
+
+    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
+                           w: np.ndarray, H: np.ndarray) -> None:
+        """Jᵀ (w·∂²log6(E exp6(d))/∂d²) J at each node from r = log6(E) (see
+        :attr:`has_hessian`), J the frame's LOCAL Jacobian, on a base frame the constant
+        Ad(fMj) on the free-flyer's columns."""
+        if not self.has_hessian:
+            return super().calc_hessian_batch(stack, xs, us, w, H)  # raises: none known
+        model = self.pin_model
+        frame = model.frames[self.frame_id]
+        J = np.zeros((6, self.state.nv))
+        iv = model.idx_vs[frame.parentJoint]
+        J[:, iv:iv + 6] = frame.placement.inverse().action
+        add_log6_hessians(stack.r, np.ascontiguousarray(w), J, 0, H)
+
 
 @njit(cache=True, error_model="numpy")
 def _placement_log6(M_ref, oMf, error, r):
@@ -144,29 +167,6 @@ def _jlog6_jacobian(error, J, Rx):
                 for k in range(6):
                     s += Jlog[a, k] * J[i, k, b]
                 Rx[i, a, b] = s
-
-    @property
-    def has_hessian(self) -> bool:
-        """When the frame moves with a free-flyer alone (a base frame): then
-        oMf(q ⊕ d) = oMf exp6(J d), J the LOCAL Jacobian, and r = log6(E exp6(J d))."""
-        model = self.pin_model
-        support = list(model.supports[model.frames[self.frame_id].parentJoint])
-        return (len(support) == 2 and model.joints[support[1]].shortname()
-                == "JointModelFreeFlyer")
-
-    def calc_hessian_batch(self, stack: Stack, xs: np.ndarray, us: np.ndarray | None,
-                           w: np.ndarray, H: np.ndarray) -> None:
-        """Jᵀ (w·∂²log6(E exp6(d))/∂d²) J at each node from r = log6(E) (see
-        :attr:`has_hessian`), J the frame's LOCAL Jacobian, on a base frame the constant
-        Ad(fMj) on the free-flyer's columns."""
-        if not self.has_hessian:
-            super().calc_hessian_batch(stack, xs, us, w, H)
-        model = self.pin_model
-        frame = model.frames[self.frame_id]
-        J = np.zeros((6, self.state.nv))
-        iv = model.idx_vs[frame.parentJoint]
-        J[:, iv:iv + 6] = frame.placement.inverse().action
-        add_log6_hessians(stack.r, np.ascontiguousarray(w), J, 0, H)
 
 
 class ResidualFrameTranslation(_FrameResidual):
