@@ -508,7 +508,7 @@ def _targets(cases, slope=math.nan) -> list:
             out.append((desc, value, limit, value <= limit if ok is None else ok))
 
     add("Panda FDDP time/iteration, ddpkit/Crocoddyl", _per_iteration_ratio(cases, "panda", "FDDP"),
-        2.0)
+        1.5)
     add("quadrotor FDDP time/iteration, ddpkit/Crocoddyl",
         _per_iteration_ratio(cases, "quadrotor", "FDDP"), 2.0)
     add("cart-pole FDDP time/iteration, ddpkit/Crocoddyl C++ URDF",
