@@ -33,8 +33,8 @@ KERNEL_MODULES = ("ddpkit._dense", "ddpkit.policy", "ddpkit.solvers.kernels",
                   "ddpkit.costs.curvature", "ddpkit.multibody.second_order")
 
 #: Seconds a cold :func:`warm_up` took per kernel it compiled, measured on a 2-core
-#: machine (21 s for the whole library's 28); the notice scales it by the cold kernels.
-SECONDS_PER_KERNEL = 0.75
+#: machine (61 s for the whole library's 91); the notice scales it by the cold kernels.
+SECONDS_PER_KERNEL = 0.67
 
 #: The tiny reference problems :func:`warm_up` solves: a builder's name and its keywords.
 TINY_PROBLEMS = (("cartpole_swingup", {"N": 5}), ("panda_reaching", {"N": 3}),
