@@ -54,8 +54,9 @@ def test_notice_only_when_cold(monkeypatch):
     monkeypatch.setattr(warmup, "cold_kernels", lambda: ["a"] * 8)
     assert warmup.notice(stream)
     (line,) = stream.getvalue().splitlines()
+    seconds = round(8 * warmup.SECONDS_PER_KERNEL)  # the measured rate, whatever it is now
     assert line.startswith("ddpkit: compiling ddpkit's kernels (8 not in numba's cache), "
-                           "once, about 6 s")
+                           f"once, about {seconds} s")
 
 
 def test_notice_on_compile_waits_for_a_compilation(tmp_path, monkeypatch):
