@@ -21,6 +21,8 @@ FLAT_JOINTS = frozenset({"JointModelRX", "JointModelRY", "JointModelRZ",
                          "JointModelPZ", "JointModelPrismaticUnaligned",
                          "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
                          "JointModelRevoluteUnboundedUnaligned"})
+
+
 def free_flyer_joint(model: pin.Model) -> int | None:
     """The index of the model's free-flyer joint if every other joint is flat
     (:data:`FLAT_JOINTS`), 0 when all joints are flat, None when some joint's Lie group
