@@ -33,7 +33,6 @@ from ddpkit._checks import as_trajectory, as_vector
 from ddpkit.action import ActionModel
 from ddpkit.costs.cost_sum import CostSum
 from ddpkit.stack import Row, Stack
-from ddpkit.state import State, StateMultibody
 
 
 class ShootingProblem:
@@ -62,7 +61,6 @@ class ShootingProblem:
                             dtype=int)
         self.ng = int(self.ngs.max())
         self._x0 = self.state.check(x0, "x0")
-        self._check_points = _checks_more(self.state)
         #: Default controls of an initial guess (None: zeros). Problem builders may set it.
         self.default_us: np.ndarray | None = None
         #: Default states of a multiple-shooting guess: "rollout" (of the controls), "x0"
@@ -221,7 +219,7 @@ class ShootingProblem:
     def check_xs(self, xs, name: str = "xs") -> np.ndarray:
         """``xs`` as an (N+1, nx) array of states on the manifold, or raise ValueError."""
         xs = as_trajectory(xs, self.N + 1, self.nx, name)
-        if self._check_points:
+        if self.state.checks_points:
             for k, x in enumerate(xs):
                 self.state.check(x, f"{name}[{k}]")
         return xs
@@ -368,16 +366,6 @@ def _cost_sum(model: ActionModel, stack: Stack) -> tuple:
         if isinstance(costs, CostSum):
             return costs, owned.costs
     return None, None
-
-
-def _checks_more(state: State) -> bool:
-    """Whether ``state.check`` tests a point for more than its size and finiteness (what
-    a trajectory's check already did): a configuration with quaternions or unit complex
-    numbers to be normalised, or a subclass's own test."""
-    check = type(state).check
-    if check is State.check:
-        return False
-    return not (check is StateMultibody.check and state.configuration_euclidean)
 
 
 def _check_models(running_models, terminal_model) -> tuple[list[ActionModel], ActionModel]:

@@ -63,6 +63,9 @@ class State:
 
     #: True when ⊕ and ⊖ are plain + and - (then Jdiff and Jintegrate are ± identities).
     euclidean = False
+    #: True when :meth:`check` tests a point for more than its size and finiteness (a
+    #: trajectory's check then tests each point); a subclass that redefines check claims it.
+    checks_points = False
     #: True when ⊕ and ⊖ are Pinocchio's integrate and difference on q and + and - on v,
     #: so that a compiled kernel or ``pin.dIntegrate`` may do them in their stead.
     pinocchio_ops = False
@@ -75,6 +78,8 @@ class State:
         super().__init_subclass__(**kwargs)
         if cls.__module__ == __name__:
             return
+        if "check" in cls.__dict__ and "checks_points" not in cls.__dict__:
+            cls.checks_points = True
         redefined = cls._POINT_OPS.keys() & cls.__dict__.keys()
         for name in redefined:
             for batch in cls._POINT_OPS[name]:
@@ -318,6 +323,11 @@ class StateMultibody(State):
             q0s = np.broadcast_to(x0s[..., :nq], (len(x1s), nq))
             J[:] = np.array([ddifference(model, q0, q1, pin.ARG1)
                              for q0, q1 in zip(q0s, x1s[:, :nq])])
+
+    @property
+    def checks_points(self) -> bool:
+        """True with quaternions or unit complex numbers to be normalised."""
+        return not self.configuration_euclidean
 
     def check(self, x, name: str = "x") -> np.ndarray:
         x = as_vector(x, self.nx, name)
