@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from ddpkit._checks import as_count, as_number
+from ddpkit._checks import as_number
 from ddpkit.problem import ShootingProblem
 from ddpkit.solvers import penalty
 from ddpkit.solvers.ddp import SolverDDPFamily, _read_only
@@ -194,22 +194,12 @@ class AugLagDDP(ConstraintMultipliers, SolverDDPFamily):
         current :attr:`multipliers` and penalty (a receding horizon's warm start);
         ``maxiter`` bounds the iterations (a backward pass and a line search), the other
         arguments as :meth:`SolverDDPFamily.solve`."""
-        maxiter = as_count(maxiter, "maxiter", 0)
-        if time_limit is not None:
-            time_limit = as_number(time_limit, "time_limit")
-        verbose = self.verbose if verbose is None else verbose
-        start = time.perf_counter()
+        maxiter, time_limit, verbose, start = self._solve_options(maxiter, time_limit, verbose)
         problem, bp = self.problem, self.backward
-        current = isinstance(init_multipliers, str) and init_multipliers == "current"
-        lam0 = self.multipliers.copy() if current else self._check_multipliers(
-            init_multipliers)
+        lam0, current = self._start_multipliers(init_multipliers)
         rho0 = self.rho if current else self.rho0
-        xs, us = self.initial_guess(init_xs, init_us)
+        xs, us, cost = self._guess(init_xs, init_us)
         bp.k[:] = 0.0
-        with np.errstate(all="ignore"):
-            cost = problem.calc(xs, us)
-        if not np.isfinite(cost):
-            raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
         self.multipliers[:] = lam0
         self._lb, self._ub = problem.constraint_bounds()
         self._start_schedule(rho0)

@@ -493,19 +493,11 @@ class SolverDDPFamily:
         (``maxiter`` linearisations): a budgeted MPC step of 2 iterations saves one
         linearisation and backward pass of three.
         """
-        maxiter = as_count(maxiter, "maxiter", 0)
-        if time_limit is not None:
-            time_limit = as_number(time_limit, "time_limit")
-        verbose = self.verbose if verbose is None else verbose
-        start = time.perf_counter()
+        maxiter, time_limit, verbose, start = self._solve_options(maxiter, time_limit, verbose)
         problem, bp = self.problem, self.backward
-        xs, us = self.initial_guess(init_xs, init_us)
+        xs, us, cost = self._guess(init_xs, init_us)
         self._rollout = xs if init_xs is None and not self.multiple_shooting else None
         bp.k[:] = 0.0  # the box QP warm-starts from k
-        with np.errstate(all="ignore"):  # a diverging guess is reported below, not warned
-            cost = problem.calc(xs, us)
-        if not np.isfinite(cost):
-            raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
         self.reset_mu()
         history = History()
         status, converged, stalled, fresh, iterations = "", False, False, True, 0
@@ -569,6 +561,26 @@ class SolverDDPFamily:
                             status=status, history=history,
                             solve_time=time.perf_counter() - start,
                             gaps=float(np.abs(problem.gaps(xs)).max()))
+
+    def _solve_options(self, maxiter, time_limit, verbose) -> tuple[int, float | None, bool,
+                                                                    float]:
+        """A solve's checked ``maxiter`` and ``time_limit``, its ``verbose`` (default: the
+        option) and its start time."""
+        maxiter = as_count(maxiter, "maxiter", 0)
+        if time_limit is not None:
+            time_limit = as_number(time_limit, "time_limit")
+        return maxiter, time_limit, self.verbose if verbose is None else verbose, \
+            time.perf_counter()
+
+    def _guess(self, init_xs, init_us) -> tuple[np.ndarray, np.ndarray, float]:
+        """(xs, us, cost) of the initial guess (:meth:`initial_guess`); ValueError when its
+        cost is not finite."""
+        xs, us = self.initial_guess(init_xs, init_us)
+        with np.errstate(all="ignore"):  # a diverging guess is reported here, not warned
+            cost = self.problem.calc(xs, us)
+        if not np.isfinite(cost):
+            raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
+        return xs, us, cost
 
     def _take_step(self, xs: np.ndarray, us: np.ndarray,
                    alpha: float) -> tuple[np.ndarray, np.ndarray]:

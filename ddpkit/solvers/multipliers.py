@@ -44,6 +44,13 @@ class ConstraintMultipliers:
         lam = self.multipliers
         lam[:-2] = lam[1:-1].copy()
 
+    def _start_multipliers(self, init_multipliers) -> tuple[np.ndarray, bool]:
+        """(the multipliers a solve starts from, whether they are the solver's
+        ``"current"`` ones: a receding horizon's warm start) for ``init_multipliers``."""
+        if isinstance(init_multipliers, str) and init_multipliers == "current":
+            return self.multipliers.copy(), True
+        return self._check_multipliers(init_multipliers), False
+
     def _check_multipliers(self, multipliers) -> np.ndarray:
         """``multipliers`` (N+1 arrays of each node's size, or (N+1, ng)) padded, or
         zeros for None; ValueError naming the argument otherwise."""

@@ -231,6 +231,12 @@ class SQP(ConstraintMultipliers, SolverDDPFamily):
 
     # -- the loop -----------------------------------------------------------------------
 
+    def initial_guess(self, init_xs, init_us) -> tuple[np.ndarray, np.ndarray]:
+        """The family's guess (:meth:`SolverDDPFamily.initial_guess`), its controls clipped
+        into the box (whose rows the QPs hold)."""
+        xs, us = super().initial_guess(init_xs, init_us)
+        return xs, np.clip(us, self.problem.u_lb, self.problem.u_ub)
+
     def solve(self, init_xs=None, init_us=None, maxiter: int = 100,
               verbose: bool | None = None, callback=None, time_limit: float | None = None,
               init_multipliers=None) -> SolverResult:
@@ -240,22 +246,10 @@ class SQP(ConstraintMultipliers, SolverDDPFamily):
         horizon's warm start), which only the first iterate's KKT test reads (each QP
         gives its own); ``maxiter`` bounds the QPs, the other arguments as
         :meth:`SolverDDPFamily.solve`."""
-        maxiter = as_count(maxiter, "maxiter", 0)
-        if time_limit is not None:
-            time_limit = as_number(time_limit, "time_limit")
-        verbose = self.verbose if verbose is None else verbose
-        start = time.perf_counter()
+        maxiter, time_limit, verbose, start = self._solve_options(maxiter, time_limit, verbose)
         problem = self.problem
-        xs, us = self.initial_guess(init_xs, init_us)
-        us = np.clip(us, problem.u_lb, problem.u_ub)
-        with np.errstate(all="ignore"):
-            cost = problem.calc(xs, us)
-        if not np.isfinite(cost):
-            raise ValueError("init_xs, init_us: the initial guess has a non-finite cost")
-        current = isinstance(init_multipliers, str) and init_multipliers == "current"
-        lam0 = self.multipliers.copy() if current else self._check_multipliers(
-            init_multipliers)
-        self.multipliers[:] = lam0
+        xs, us, cost = self._guess(init_xs, init_us)
+        self.multipliers[:] = self._start_multipliers(init_multipliers)[0]
         self._penalty, self._filter, self._h_min = 0.0, [], None
         history = SQPHistory()
         if verbose:
